@@ -1,0 +1,118 @@
+"""The batched multi-agent environment contract shared by every simulator in ``magicgnn.envs``.
+
+One implementation per environment serves both interfaces: the batched form below (B
+environments stepped as numpy array operations) and the PettingZoo ``ParallelEnv`` form, which
+wraps a batch of one (``magicgnn.envs.parallel``).
+
+Contract (gymnasium 1.x vector conventions where they fit):
+
+* attributes ``num_envs`` (B), ``num_agents`` (N, the fixed number of agent slots), ``obs_dim``
+  (D), ``num_actions`` (A), ``single_observation_space`` (``Box(D)``) and
+  ``single_action_space`` (``Discrete(A)``), both per agent.
+* ``reset(seed=None) -> (obs [B, N, D] float32, info)``.
+* ``step(actions [B, N] int) -> (obs, rewards [B, N] float32, terminated [B] bool,
+  truncated [B] bool, info)``.
+* Autoreset is *same-step* (gymnasium's ``AutoresetMode.SAME_STEP``): an environment that
+  finishes in a step is reset inside that step, so the returned ``obs`` row is the first
+  observation of its next episode; the last observation of the finished episode is in
+  ``info["final_obs"]``.
+* ``info`` always holds:
+
+  - ``"alive"`` bool [B, N]: agents present in the returned observation (they act next step).
+    Absent agents (for example cars outside the junction) have all-zero observations, and their
+    actions are ignored.
+  - ``"final_obs"`` float32 [B, N, D] and ``"final_alive"`` bool [B, N]: the observation and mask
+    at the end of each finished episode (equal to ``obs``/``alive`` where not finished).
+  - ``"episode_done"`` bool [B], and for the rows where it is true: ``"episode_success"`` bool [B],
+    ``"episode_length"`` int64 [B] (steps taken), ``"episode_return"`` float32 [B] (rewards
+    summed over steps and agents). Other rows hold 0.
+
+Settings are a frozen dataclass per environment; ``configure(ConfigCls, overrides)`` builds one
+and rejects unknown fields with a ``ValueError`` naming them.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping
+
+import numpy as np
+from gymnasium import spaces
+
+
+def configure(config_cls: type, overrides: Mapping[str, Any] | None = None, base: Any = None):
+    """Return ``config_cls`` (or ``base``, an instance of it) with ``overrides`` applied.
+
+    Unknown field names raise ``ValueError`` (a misspelled key must never pass silently)."""
+    overrides = dict(overrides or {})
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(
+            f"unknown {config_cls.__name__} field(s) {unknown}; expected some of {sorted(names)}"
+        )
+    if base is None:
+        return config_cls(**overrides)
+    return dataclasses.replace(base, **overrides)
+
+
+def check_actions(actions: Any, num_envs: int, num_agents: int, num_actions: int) -> np.ndarray:
+    """Validate a batch of discrete actions and return it as an int64 array [B, N]."""
+    arr = np.asarray(actions)
+    if arr.shape != (num_envs, num_agents):
+        raise ValueError(
+            f"actions: expected shape (num_envs, num_agents) = ({num_envs}, {num_agents}), "
+            f"got {arr.shape}"
+        )
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"actions: expected an integer dtype, got {arr.dtype}")
+    if arr.size and (arr.min() < 0 or arr.max() >= num_actions):
+        raise ValueError(
+            f"actions: expected values in [0, {num_actions - 1}], got range "
+            f"[{arr.min()}, {arr.max()}]"
+        )
+    return arr.astype(np.int64, copy=False)
+
+
+class MultiAgentVectorEnv:
+    """Base class of the batched environments. See the module docstring for the contract.
+
+    Subclasses set ``name``, ``num_envs``, ``num_agents``, ``obs_dim``, ``num_actions`` and
+    implement ``reset``, ``step`` and ``render``. ``action_names`` lists the meaning of each
+    discrete action.
+    """
+
+    name: str = "env"
+    metadata: dict = {"render_modes": ["ansi", "rgb_array"]}
+    num_envs: int
+    num_agents: int
+    obs_dim: int
+    num_actions: int
+    action_names: tuple[str, ...] = ()
+
+    @property
+    def single_observation_space(self) -> spaces.Box:
+        return spaces.Box(-np.inf, np.inf, shape=(self.obs_dim,), dtype=np.float32)
+
+    @property
+    def single_action_space(self) -> spaces.Discrete:
+        return spaces.Discrete(self.num_actions)
+
+    def reset(self, seed: int | None = None):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def step(self, actions):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def render(self, mode: str = "rgb_array", index: int = 0):  # pragma: no cover - interface
+        """``mode="ansi"`` returns a text view (str), ``"rgb_array"`` an [H, W, 3] uint8 image,
+        both of environment ``index`` of the batch."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(name={self.name!r}, num_envs={self.num_envs}, "
+            f"num_agents={self.num_agents}, obs_dim={self.obs_dim}, num_actions={self.num_actions})"
+        )

@@ -1,0 +1,88 @@
+"""The interface every communication policy implements, so the trainer can run any of them.
+
+A policy is a ``torch.nn.Module`` with parameters shared across agents, batched over
+environments (B) and agent slots (N), float32::
+
+    state = policy.initial_state(batch_size=B, num_agents=N)
+    out = policy(obs [B, N, D], state, alive [B, N] bool)
+    out.logits [B, N, A], out.value [B, N], out.state, out.graphs [R, B, N, N]
+
+* ``state`` is a tuple of tensors, each with leading dims [B, N] (recurrent memory and, for
+  gated policies, the previous gate decision). ``reset_state`` zeroes the rows of finished
+  environments; ``detach_state`` cuts backpropagation through time.
+* ``graphs`` holds the R communication graphs actually used this step (R = rounds; R = 0 for a
+  policy that does not communicate), ``graphs[r, b, i, j] = 1`` meaning agent j sent to agent i
+  (row = receiver, column = sender). Absent agents have all-zero rows and columns.
+* Policies that take internal discrete decisions (IC3Net's gate) return their log-probability
+  ``aux_log_prob`` [B, N] and entropy ``aux_entropy`` [B, N], which the trainer adds to the
+  policy-gradient loss, and the decision itself in ``aux_actions`` [B, N] (long). Passing
+  ``aux_actions`` back into ``forward`` re-evaluates those decisions instead of sampling (PPO).
+* ``policy.comm_blocked = True`` switches communication off (messages zeroed or graph empty)
+  for the communication-efficiency analysis; ``policy.eval()`` makes the internal decisions
+  deterministic (argmax / threshold instead of sampling).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+import torch
+from torch import Tensor, nn
+
+State = Tuple[Tensor, ...]
+
+
+@dataclass
+class PolicyOutput:
+    logits: Tensor  # [B, N, A] unnormalised log-probabilities of the env actions
+    value: Tensor  # [B, N]
+    state: State  # next recurrent state
+    graphs: Tensor  # [R, B, N, N] communication graphs used this step
+    aux_log_prob: Optional[Tensor] = None  # [B, N]
+    aux_entropy: Optional[Tensor] = None  # [B, N]
+    aux_actions: Optional[Tensor] = None  # [B, N] long
+
+
+class CommPolicy(nn.Module):
+    """Base class: subclasses implement ``initial_state`` and ``forward``."""
+
+    def __init__(self, obs_dim: int, num_actions: int):
+        super().__init__()
+        if not isinstance(obs_dim, int) or obs_dim < 1:
+            raise ValueError(f"obs_dim: expected a positive int, got {obs_dim!r}")
+        if not isinstance(num_actions, int) or num_actions < 1:
+            raise ValueError(f"num_actions: expected a positive int, got {num_actions!r}")
+        self.obs_dim = obs_dim
+        self.num_actions = num_actions
+        self.comm_blocked = False
+
+    def initial_state(self, batch_size: int, num_agents: int) -> State:  # pragma: no cover
+        raise NotImplementedError
+
+    def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
+                aux_actions: Optional[Tensor] = None) -> PolicyOutput:  # pragma: no cover
+        raise NotImplementedError
+
+    @staticmethod
+    def reset_state(state: State, done: Tensor) -> State:
+        """Zero the state rows of environments where ``done`` [B] is true."""
+        keep = (~done.bool()).to(torch.float32)
+        return tuple(s * keep.view(-1, *([1] * (s.dim() - 1))).to(s.dtype) for s in state)
+
+    @staticmethod
+    def detach_state(state: State) -> State:
+        return tuple(s.detach() for s in state)
+
+    def check_inputs(self, obs: Tensor, alive: Optional[Tensor]) -> Tensor:
+        """Validate ``obs`` [B, N, D] and return ``alive`` as a bool [B, N] (all true if None)."""
+        if obs.dim() != 3 or obs.shape[-1] != self.obs_dim:
+            raise ValueError(
+                f"obs: expected shape [B, N, {self.obs_dim}], got {list(obs.shape)}"
+            )
+        if alive is None:
+            return torch.ones(obs.shape[:2], dtype=torch.bool, device=obs.device)
+        if alive.shape != obs.shape[:2]:
+            raise ValueError(
+                f"alive: expected shape {list(obs.shape[:2])} (B, N of obs), got {list(alive.shape)}"
+            )
+        return alive.bool()
