@@ -1,0 +1,87 @@
+"""Env steps per second of the batched grid worlds beside a one-environment-at-a-time loop.
+
+For each preset and batch size B, both forms run the same step (same settings, random actions,
+same-step autoreset, observations built in full): the batched env of ``magicgnn.envs`` and
+``magicgnn.envs.reference_loop`` (per-agent Python loops, one env after another, the way the
+original code is written). Env steps/s counts B environment steps per batched step. Each cell is
+the median of ``--repeats`` timed runs of about ``--seconds`` each, all in this one process,
+pinned to one CPU core.
+
+    python benchmarks/bench_envs.py                      # all five presets, B in 1, 16, 256
+    python benchmarks/bench_envs.py --presets predator_prey_5 --batch-sizes 256 --seconds 0.5
+"""
+from __future__ import annotations
+
+import argparse
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from magicgnn.envs import make  # noqa: E402
+from magicgnn.envs.reference_loop import LoopBatch, LoopPredatorPrey, LoopTrafficJunction  # noqa: E402
+
+PRESETS = ("predator_prey_5", "predator_prey_10", "traffic_junction_easy", "traffic_junction_medium",
+           "traffic_junction_hard")
+
+
+def loop_env(name: str, num_envs: int, seed: int) -> LoopBatch:
+    config = make(name).config
+    cls = LoopPredatorPrey if name.startswith("predator_prey") else LoopTrafficJunction
+    return LoopBatch([cls(config, seed=seed + b) for b in range(num_envs)])
+
+
+def timed_rate(step, actions: np.ndarray, num_envs: int, seconds: float) -> float:
+    """Env steps/s of ``step`` run for about ``seconds`` (at least 3 calls)."""
+    n, start = 0, time.perf_counter()
+    while True:
+        step(actions[n % len(actions)])
+        n += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds and n >= 3:
+            return n * num_envs / elapsed
+
+
+def bench(name: str, num_envs: int, seconds: float, repeats: int, seed: int = 0) -> tuple[float, float]:
+    batched = make(name, num_envs=num_envs, seed=seed)
+    batched.reset()
+    ref = loop_env(name, num_envs, seed)
+    ref.reset()
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(0, batched.num_actions, size=(64, num_envs, batched.num_agents))
+    rates = {"batched": [], "loop": []}
+    for _ in range(repeats):  # interleaved, so that both see the same machine load
+        rates["batched"].append(timed_rate(batched.step, actions, num_envs, seconds))
+        rates["loop"].append(timed_rate(ref.step, actions, num_envs, seconds))
+    return float(np.median(rates["batched"])), float(np.median(rates["loop"]))
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--presets", nargs="+", default=list(PRESETS))
+    parser.add_argument("--batch-sizes", nargs="+", type=int, default=[1, 16, 256])
+    parser.add_argument("--seconds", type=float, default=0.25, help="length of one timed run [s]")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--core", type=int, default=None, help="CPU core to pin to (default: the first allowed)")
+    args = parser.parse_args(argv)
+    if hasattr(os, "sched_setaffinity"):
+        core = args.core if args.core is not None else min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {core})
+        where = f"pinned to core {core}"
+    else:
+        where = "not pinned"
+    print(f"numpy {np.__version__}, {where}, median of {args.repeats} runs of ~{args.seconds}s\n")
+    print("| preset | B | batched steps/s | loop steps/s | speed-up |")
+    print("|---|---:|---:|---:|---:|")
+    for name in args.presets:
+        for b in args.batch_sizes:
+            fast, slow = bench(name, b, args.seconds, args.repeats)
+            print(f"| {name} | {b} | {fast:,.0f} | {slow:,.0f} | {fast / slow:.1f}x |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

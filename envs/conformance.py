@@ -1,0 +1,144 @@
+"""Conformance checks of the batched-env contract (``magicgnn.envs.base``), shipped with the
+package in the way PettingZoo ships ``parallel_api_test`` and ``seed_test``.
+
+* ``check_batched_env(env, num_steps=...)``: spaces, shapes and dtypes, the ``info`` keys, the
+  alive mask (absent agents have zero observations), same-step autoreset and the ``final_*`` /
+  ``episode_*`` bookkeeping, and ``ValueError`` on bad actions.
+* ``check_seeding(name, ...)``: the same seed gives the same trajectories; another seed, and
+  another environment of the same batch, give different ones.
+* ``check_parallel_api(name, ...)``: PettingZoo's own ``parallel_api_test`` on
+  ``make_parallel(name)``.
+
+Each raises ``AssertionError`` with a message on the first violation.
+"""
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+_REQUIRED_INFO = ("alive", "final_obs", "final_alive", "episode_done", "episode_success",
+                  "episode_length", "episode_return")
+
+
+def _random_actions(rng: np.random.Generator, env) -> np.ndarray:
+    return rng.integers(0, env.num_actions, size=(env.num_envs, env.num_agents), dtype=np.int64)
+
+
+def _check_obs(env, obs, alive, where: str) -> None:
+    B, N, D = env.num_envs, env.num_agents, env.obs_dim
+    assert isinstance(obs, np.ndarray) and obs.shape == (B, N, D), f"{where}: obs shape {getattr(obs, 'shape', None)} != {(B, N, D)}"
+    assert obs.dtype == np.float32, f"{where}: obs dtype {obs.dtype} != float32"
+    assert np.isfinite(obs).all(), f"{where}: obs has non-finite values"
+    assert isinstance(alive, np.ndarray) and alive.shape == (B, N) and alive.dtype == bool, f"{where}: alive must be bool [B, N]"
+    assert not np.any(obs[~alive]), f"{where}: absent agents must have all-zero observations"
+
+
+def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
+    """Run ``env`` for ``num_steps`` random steps and check the contract. Returns counts
+    (``steps``, ``episodes``) so a caller can assert that episodes did finish."""
+    B, N = env.num_envs, env.num_agents
+    for attr in ("num_envs", "num_agents", "obs_dim", "num_actions"):
+        value = getattr(env, attr)
+        assert isinstance(value, (int, np.integer)) and value >= 1, f"{attr} must be a positive int, got {value!r}"
+    assert isinstance(env.single_observation_space, spaces.Box), "single_observation_space must be a Box"
+    assert env.single_observation_space.shape == (env.obs_dim,), "single_observation_space shape != (obs_dim,)"
+    assert isinstance(env.single_action_space, spaces.Discrete), "single_action_space must be Discrete"
+    assert env.single_action_space.n == env.num_actions, "single_action_space.n != num_actions"
+
+    obs, info = env.reset(seed=seed)
+    assert isinstance(info, dict) and "alive" in info, "reset() info must hold 'alive'"
+    _check_obs(env, obs, info["alive"], "reset")
+
+    # bad actions must raise ValueError
+    bad = {
+        "wrong shape": np.zeros((B, N + 1), dtype=np.int64),
+        "float dtype": np.zeros((B, N), dtype=np.float32),
+        "too large": np.full((B, N), env.num_actions, dtype=np.int64),
+        "negative": np.full((B, N), -1, dtype=np.int64),
+    }
+    for what, actions in bad.items():
+        try:
+            env.step(actions)
+        except ValueError:
+            pass
+        else:
+            raise AssertionError(f"step() with actions of {what} must raise ValueError")
+    obs, info = env.reset(seed=seed)
+    prev_alive = info["alive"]
+
+    rng = np.random.default_rng(seed)
+    lengths = np.zeros(B, dtype=np.int64)
+    returns = np.zeros(B, dtype=np.float64)
+    episodes = 0
+    for step in range(num_steps):
+        obs, rew, term, trunc, info = env.step(_random_actions(rng, env))
+        where = f"step {step}"
+        missing = [k for k in _REQUIRED_INFO if k not in info]
+        assert not missing, f"{where}: info lacks {missing}"
+        _check_obs(env, obs, info["alive"], where)
+        _check_obs(env, info["final_obs"], info["final_alive"], where + " final_obs")
+        assert rew.shape == (B, N) and rew.dtype == np.float32, f"{where}: rewards must be float32 [B, N]"
+        assert np.isfinite(rew).all(), f"{where}: non-finite rewards"
+        absent = ~prev_alive & ~info["final_alive"]  # absent before and after the step
+        assert not np.any(rew[absent]), f"{where}: an agent absent before and after a step got a reward"
+        prev_alive = info["alive"]
+        for name, arr in (("terminated", term), ("truncated", trunc)):
+            assert isinstance(arr, np.ndarray) and arr.shape == (B,) and arr.dtype == bool, f"{where}: {name} must be bool [B]"
+        done = info["episode_done"]
+        assert done.dtype == bool and done.shape == (B,), f"{where}: episode_done must be bool [B]"
+        assert np.array_equal(done, term | trunc), f"{where}: episode_done != terminated | truncated"
+        for key, dtype in (("episode_success", np.bool_), ("episode_length", np.int64), ("episode_return", np.float32)):
+            arr = info[key]
+            assert arr.shape == (B,) and arr.dtype == dtype, f"{where}: {key} must be {np.dtype(dtype)} [B], got {arr.dtype} {arr.shape}"
+            assert not np.any(arr[~done]), f"{where}: {key} must be 0 where the episode is not done"
+        not_done = ~done
+        assert np.array_equal(info["final_obs"][not_done], obs[not_done]), f"{where}: final_obs != obs where not done"
+        assert np.array_equal(info["final_alive"][not_done], info["alive"][not_done]), f"{where}: final_alive != alive where not done"
+        lengths += 1
+        returns += rew.sum(axis=1, dtype=np.float64)
+        if done.any():
+            assert np.array_equal(info["episode_length"][done], lengths[done]), (
+                f"{where}: episode_length {info['episode_length'][done]} != steps counted {lengths[done]}"
+            )
+            np.testing.assert_allclose(info["episode_return"][done], returns[done], rtol=1e-4, atol=1e-3,
+                                       err_msg=f"{where}: episode_return != summed rewards")
+            episodes += int(done.sum())
+            lengths[done] = 0
+            returns[done] = 0.0
+    return {"steps": num_steps, "episodes": episodes}
+
+
+def check_seeding(name: str, num_envs: int = 2, num_steps: int = 50, seed: int = 123, **overrides) -> None:
+    """Same seed -> identical trajectories; a different seed, and the other environments of a
+    batch, -> different ones (checked over ``num_steps`` steps with seeded random actions)."""
+    from . import make
+
+    def rollout(s):
+        env = make(name, num_envs=num_envs, seed=s, **overrides)
+        rng = np.random.default_rng(0)
+        obs, info = env.reset(seed=s)
+        trace = [obs]
+        for _ in range(num_steps):
+            obs, rew, term, trunc, info = env.step(_random_actions(rng, env))
+            trace += [obs, rew, term, trunc, info["alive"], info["final_obs"]]
+        env.close()
+        return trace
+
+    a, b, c = rollout(seed), rollout(seed), rollout(seed + 1)
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y), f"{name}: the same seed gave different trajectories"
+    assert any(not np.array_equal(x, y) for x, y in zip(a, c)), f"{name}: seeds {seed} and {seed + 1} gave the same trajectory"
+    if num_envs >= 2:
+        obs = np.stack([x for x in a[::6]])  # observations over time [T, B, N, D]
+        assert not np.array_equal(obs[:, 0], obs[:, 1]), f"{name}: environments 0 and 1 of a batch were identical"
+
+
+def check_parallel_api(name: str, num_cycles: int = 100, seed: int = 0, **overrides) -> None:
+    """PettingZoo's ``parallel_api_test`` on ``make_parallel(name, **overrides)``."""
+    from pettingzoo.test import parallel_api_test
+
+    from . import make_parallel
+
+    env = make_parallel(name, seed=seed, **overrides)
+    parallel_api_test(env, num_cycles=num_cycles)
+    env.close()

@@ -1,0 +1,446 @@
+"""Highway Junction: the Traffic Junction task on highway-env's continuous intersection.
+
+Environment card
+----------------
+**Scene.** highway-env 1.12.1's four-way intersection (``intersection-v0`` road network: four
+arms, each with one incoming and one outgoing lane, 100 m access roads, connector lanes for
+left, straight and right). There is no background traffic: every car is an agent.
+
+**Agents.** ``n_max`` car slots (default 10). Each step, each of the 4 arrival points (the
+incoming lanes, ``spawn_distance`` m before the junction) receives a new car with probability
+``p_arrive``, if a slot is free and the entry is clear: no car within ``spawn_clearance`` m of the
+spawn point along that lane (stock highway-env instead puts controlled car ``i`` on lane
+``i % 4``, so with more than four cars some start overlapping and crash at once). A new car enters
+at ``entry_speed`` with a uniformly drawn route (0 left, 1 straight, 2 right). A car leaves when it
+is ``exit_distance`` m down its exit lane, or when it crashes; its slot is then masked
+(``info["alive"]`` false, zero observation, zero reward) and can take a new car from the next
+step on (never in the step it was freed, so a slot's mask always drops between two cars).
+
+**Actions** (``Discrete(len(action_speeds))``, longitudinal only). Action ``k`` sets the car's
+target speed to ``action_speeds[k]``; the default ``(9.0, 0.0)`` m/s gives 0 = gas, 1 = brake,
+the grid task's order. highway-env's speed controller tracks it,
+:math:`a = (v^* - v)/\\tau`, :math:`\\tau = 0.6` s (brake: 9 m/s to 0.5 m/s in 1.7 s, about
+5.4 m), and its lateral controller steers along the route: the agent never steers.
+
+**Observation** (``Box(D)``, float32, per car, ego frame for neighbours):
+
+.. math::
+    o_i = [\\underbrace{v_i / v_{max},\\ x_i / 100,\\ y_i / 100,\\ \\cos h_i,\\ \\sin h_i}_{\\text{ego (5)}},
+    \\ \\text{onehot}(\\text{route}_i)\\ (3),\\ \\text{onehot}(a_i^{t-1})\\ (A),
+    \\ \\{p,\\ \\Delta x / R,\\ \\Delta y / R,\\ \\Delta v_x / v_{max},\\ \\Delta v_y / v_{max},
+    \\ \\cos \\Delta h,\\ \\sin \\Delta h\\}_{k=1..K}]
+
+with the ``K = vision_count`` nearest cars within ``R = vision_radius`` m, nearest first, their
+offsets rotated into car ``i``'s heading frame (``p`` = 1 for a present neighbour, rows of
+zeros pad). :math:`D = 8 + A + 7K` (52 by default). The last action is zero before a car's first
+step.
+
+**Rewards** (per car present during the step, as in the grid Traffic Junction):
+
+.. math::
+    r_i^t = -\\text{time\\_penalty} \\cdot \\tau_i^t - \\text{collision\\_penalty} \\cdot
+    \\mathbb{1}[\\text{car } i \\text{ crashed in step } t]
+
+where :math:`\\tau_i^t \\geq 1` counts the steps since the car entered. Cars not present get 0.
+
+**Termination.** None early: an episode lasts ``max_steps`` decisions (``truncated`` at the
+limit; ``terminated`` is always false). Success = no collision in the whole episode.
+``info["collisions"]`` [B] counts the cars that crashed in the step.
+
+**Differences from the grid task (IC3Net/MAGIC).** Continuous kinematics instead of cells;
+colliding cars are removed from the road at the end of the step of the crash (penalised once;
+in the grid they drive on and are penalised every step they overlap); arrivals need a clear
+entry; a freed slot waits one step.
+
+**Speed settings** (see docs/envs/highway_junction.md for measurements). Defaults differ from
+highway-env's ``intersection-v0`` (15 Hz physics, 1 Hz decisions): 10 Hz physics and 2 Hz
+decisions, and two bookkeeping speed-ups (``fast_collision_check``, ``fast_lane_lookup``) that
+leave trajectories bit-identical.
+
+Version history: v0 (this file).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import MultiAgentVectorEnv, check_actions, configure
+
+ROUTE_NAMES = ("left", "straight", "right")
+NUM_ARMS = 4  # arrival points
+CAR_LENGTH = 5.0  # [m] highway-env's Vehicle.LENGTH
+LANE_WIDTH = 4.0  # [m] highway-env's AbstractLane.DEFAULT_WIDTH
+JUNCTION_HALF_WIDTH = 11.0  # [m] centre to the end of an incoming lane in highway-env
+ACCESS_LENGTH = 100.0  # [m] length of highway-env's incoming and exit lanes
+POSITION_SCALE = 100.0  # [m] divides absolute ego positions in the observation
+EGO_FEATURES = 5
+NEIGHBOUR_FEATURES = 7
+
+
+@dataclass(frozen=True)
+class HighwayJunctionConfig:
+    """Settings of :class:`HighwayJunctionEnv`; build with ``configure`` (unknown keys raise)."""
+
+    n_max: int = 10  # car slots, the number of agents N
+    p_arrive: float = 0.1  # probability that a car arrives at each of the 4 entries per step
+    max_steps: int = 40  # [steps] episode length (20 s at 2 Hz)
+    simulation_frequency: int = 10  # [Hz] physics frames per second (highway-env default 15)
+    policy_frequency: int = 2  # [Hz] decisions per second (highway-env default 1)
+    action_speeds: tuple[float, ...] = (9.0, 0.0)  # [m/s] target speed of each action
+    entry_speed: float = 9.0  # [m/s] speed of a newly arrived car
+    spawn_distance: float = 30.0  # [m] distance of the spawn point before the junction
+    spawn_clearance: float = 15.0  # [m] free distance (centre to centre) needed to spawn
+    exit_distance: float = 20.0  # [m] a car leaves this far down its exit lane
+    time_penalty: float = 0.01  # reward per step and per step since entry (negated)
+    collision_penalty: float = 10.0  # reward lost by each car in a crash
+    vision_count: int = 6  # K: nearest cars in the observation
+    vision_radius: float = 40.0  # [m] R: farther cars are not observed
+    fast_collision_check: bool = True  # numpy pre-filter of collision pairs (same results)
+    fast_lane_lookup: bool = True  # lane lookup on the car's own route only (same results)
+    render_size: int = 600  # [px] side of RGB frames
+
+    def __post_init__(self):
+        def need(ok: bool, name: str, expected: str):
+            if not ok:
+                raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
+
+        def is_int(x):
+            return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+
+        need(is_int(self.n_max) and self.n_max >= 1, "n_max", "an int >= 1")
+        need(0.0 <= self.p_arrive <= 1.0, "p_arrive", "a probability in [0, 1]")
+        need(is_int(self.max_steps) and self.max_steps >= 1, "max_steps", "an int >= 1")
+        need(is_int(self.simulation_frequency) and self.simulation_frequency >= 1,
+             "simulation_frequency", "an int >= 1 [Hz]")
+        need(is_int(self.policy_frequency) and self.policy_frequency >= 1
+             and self.simulation_frequency % self.policy_frequency == 0,
+             "policy_frequency", "an int >= 1 [Hz] dividing simulation_frequency")
+        speeds = tuple(float(v) for v in self.action_speeds)
+        object.__setattr__(self, "action_speeds", speeds)
+        need(len(speeds) >= 2 and all(0.0 <= v <= 40.0 for v in speeds), "action_speeds",
+             "at least two target speeds in [0, 40] m/s")
+        need(0.0 <= self.entry_speed <= 40.0, "entry_speed", "a speed in [0, 40] m/s")
+        need(CAR_LENGTH / 2 <= self.spawn_distance <= ACCESS_LENGTH - CAR_LENGTH / 2,
+             "spawn_distance", f"a distance in [{CAR_LENGTH / 2}, {ACCESS_LENGTH - CAR_LENGTH / 2}] m")
+        need(self.spawn_clearance >= CAR_LENGTH, "spawn_clearance",
+             f"at least one car length ({CAR_LENGTH} m)")
+        need(0.0 <= self.exit_distance <= ACCESS_LENGTH, "exit_distance",
+             f"a distance in [0, {ACCESS_LENGTH}] m")
+        need(self.time_penalty >= 0.0, "time_penalty", "a value >= 0")
+        need(self.collision_penalty >= 0.0, "collision_penalty", "a value >= 0")
+        need(is_int(self.vision_count) and self.vision_count >= 0, "vision_count", "an int >= 0")
+        need(self.vision_radius > 0.0, "vision_radius", "a distance > 0 m")
+        need(is_int(self.render_size) and self.render_size >= 64, "render_size", "an int >= 64 px")
+
+
+class HighwayJunctionEnv(MultiAgentVectorEnv):
+    """B highway-env intersections stepped one after another in this process.
+
+    See the module docstring for the task. Per-car state (slot mask, time since entry, route,
+    last action, exit-lane geometry) is kept in numpy arrays [B, N]; highway-env holds the cars.
+
+    Args:
+        config (HighwayJunctionConfig): settings (default: :obj:`HighwayJunctionConfig()`).
+        num_envs (int): number of intersections B (default: :obj:`1`).
+        seed (int, optional): seed of the first ``reset`` without a seed (default: :obj:`None`).
+
+    Shapes:
+        - reset: obs [B, N, D] float32.
+        - step: actions [B, N] int -> obs [B, N, D], rewards [B, N] float32,
+          terminated [B], truncated [B] bool.
+    """
+
+    name = "highway_junction"
+
+    def __init__(self, config: HighwayJunctionConfig | None = None, num_envs: int = 1,
+                 seed: int | None = None):
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
+        from . import highway_sim  # lazy: highway-env and pygame only when this env is built
+
+        self.config = cfg = config if config is not None else HighwayJunctionConfig()
+        self.num_envs = B = int(num_envs)
+        self.num_agents = N = cfg.n_max
+        self.num_actions = A = len(cfg.action_speeds)
+        self.obs_dim = EGO_FEATURES + len(ROUTE_NAMES) + A + NEIGHBOUR_FEATURES * cfg.vision_count
+        if A == 2 and cfg.action_speeds[1] == 0.0:
+            self.action_names = ("gas", "brake")
+        else:
+            self.action_names = tuple(f"target_{v:g}_mps" for v in cfg.action_speeds)
+        self._speeds = np.asarray(cfg.action_speeds)
+        self._speed_scale = max(cfg.action_speeds + (cfg.entry_speed,)) or 1.0
+        self.sims = [
+            highway_sim.JunctionSim(
+                simulation_frequency=cfg.simulation_frequency,
+                policy_frequency=cfg.policy_frequency,
+                fast_collision_check=cfg.fast_collision_check,
+                fast_lane_lookup=cfg.fast_lane_lookup,
+                render_size=cfg.render_size,
+                render_extent=2.0 * (cfg.spawn_distance + JUNCTION_HALF_WIDTH + CAR_LENGTH),
+            )
+            for _ in range(B)
+        ]
+        self._seed = seed
+        self._rngs: list[np.random.Generator] | None = None
+        # per-slot state
+        self.vehicles: list[list] = [[None] * N for _ in range(B)]
+        self.alive = np.zeros((B, N), dtype=bool)
+        self.tau = np.zeros((B, N), dtype=np.int64)  # steps since entry
+        self.route = np.zeros((B, N), dtype=np.int64)
+        self.arm = np.zeros((B, N), dtype=np.int64)
+        self.last_action = np.full((B, N), -1, dtype=np.int64)  # -1: no action yet
+        self._exit_start = np.zeros((B, N, 2))
+        self._exit_dir = np.zeros((B, N, 2))
+        self._exit_lat = np.zeros((B, N, 2))
+        # per-episode state
+        self.t = np.zeros(B, dtype=np.int64)
+        self._ep_return = np.zeros(B, dtype=np.float64)
+        self._ep_collided = np.zeros(B, dtype=bool)
+
+    # --- episode management ------------------------------------------------------------------
+    def _seed_all(self, seed: int | None) -> None:
+        children = np.random.SeedSequence(seed).spawn(self.num_envs)
+        self._rngs = [np.random.default_rng(c) for c in children]
+
+    def reset(self, seed: int | None = None):
+        if seed is not None or self._rngs is None:
+            self._seed_all(seed if seed is not None else self._seed)
+        for b in range(self.num_envs):
+            self._reset_env(b)
+        obs = self._observe_all()
+        B = self.num_envs
+        info = {
+            "alive": self.alive.copy(),
+            "final_obs": obs.copy(),
+            "final_alive": self.alive.copy(),
+            "episode_done": np.zeros(B, dtype=bool),
+            "episode_success": np.zeros(B, dtype=bool),
+            "episode_length": np.zeros(B, dtype=np.int64),
+            "episode_return": np.zeros(B, dtype=np.float32),
+            "collisions": np.zeros(B, dtype=np.int64),
+        }
+        return obs, info
+
+    def _reset_env(self, b: int) -> None:
+        self.sims[b].reset(seed=int(self._rngs[b].integers(2**31 - 1)))
+        self.vehicles[b] = [None] * self.num_agents
+        self.alive[b] = False
+        self.tau[b] = 0
+        self.last_action[b] = -1
+        self.t[b] = 0
+        self._ep_return[b] = 0.0
+        self._ep_collided[b] = False
+        self._arrivals(b, blocked=np.zeros(self.num_agents, dtype=bool))
+
+    def _arrivals(self, b: int, blocked: np.ndarray) -> None:
+        """One arrival round: each entry gets a car with probability p_arrive if a slot is free
+        (and was not freed in this step) and the entry is clear."""
+        cfg, sim, rng = self.config, self.sims[b], self._rngs[b]
+        arrive = rng.random(NUM_ARMS) < cfg.p_arrive  # drawn every step: a fixed RNG stream
+        routes = rng.integers(0, len(ROUTE_NAMES), size=NUM_ARMS)
+        for arm in np.flatnonzero(arrive):
+            free = np.flatnonzero(~self.alive[b] & ~blocked)
+            if free.size == 0:
+                return
+            if sim.entry_is_free(arm, cfg.spawn_distance, cfg.spawn_clearance):
+                self._add_car(b, int(free[0]), int(arm), int(routes[arm]),
+                              cfg.spawn_distance, cfg.entry_speed)
+
+    def _add_car(self, b: int, slot: int, arm: int, route: int, distance: float,
+                 speed: float) -> None:
+        sim = self.sims[b]
+        vehicle = sim.spawn(arm, route, distance, speed)
+        exit_lane = sim.road.network.get_lane(vehicle.route_lane_indexes[-1])
+        self.vehicles[b][slot] = vehicle
+        self.alive[b, slot] = True
+        self.tau[b, slot] = 0
+        self.route[b, slot] = route
+        self.arm[b, slot] = arm
+        self.last_action[b, slot] = -1
+        self._exit_start[b, slot] = exit_lane.start
+        self._exit_dir[b, slot] = exit_lane.direction
+        self._exit_lat[b, slot] = exit_lane.direction_lateral
+
+    def place_car(self, index: int, arm: int, route: int, distance: float | None = None,
+                  speed: float | None = None, slot: int | None = None) -> int:
+        """Put a car into environment ``index`` by hand (scripted scenarios, tests), bypassing
+        ``p_arrive`` and the clearance check. Returns its slot; it acts from the next ``step``
+        (``observe()`` gives the updated observation).
+
+        Args:
+            arm (int): entry 0..3. route (int): 0 left, 1 straight, 2 right.
+            distance (float): [m] before the junction (default: ``spawn_distance``).
+            speed (float): [m/s] initial and target speed (default: ``entry_speed``).
+            slot (int): slot to use (default: the first free one).
+        """
+        cfg = self.config
+        if not 0 <= index < self.num_envs:
+            raise ValueError(f"index: expected 0 <= index < {self.num_envs}, got {index}")
+        if arm not in range(NUM_ARMS):
+            raise ValueError(f"arm: expected one of 0..{NUM_ARMS - 1}, got {arm}")
+        if route not in range(len(ROUTE_NAMES)):
+            raise ValueError(f"route: expected 0 (left), 1 (straight) or 2 (right), got {route}")
+        free = np.flatnonzero(~self.alive[index])
+        if slot is None:
+            if free.size == 0:
+                raise ValueError(f"place_car: environment {index} has no free slot")
+            slot = int(free[0])
+        elif slot not in free:
+            raise ValueError(f"slot: expected a free slot of {free.tolist()}, got {slot}")
+        distance = cfg.spawn_distance if distance is None else float(distance)
+        speed = cfg.entry_speed if speed is None else float(speed)
+        self._add_car(index, slot, arm, route, distance, speed)
+        return slot
+
+    # --- stepping ----------------------------------------------------------------------------
+    def step(self, actions):
+        cfg = self.config
+        B, N = self.num_envs, self.num_agents
+        actions = check_actions(actions, B, N, self.num_actions)
+        rewards = np.zeros((B, N), dtype=np.float32)
+        collisions = np.zeros(B, dtype=np.int64)
+        for b in range(B):
+            sim, cars = self.sims[b], self.vehicles[b]
+            idx = np.flatnonzero(self.alive[b])
+            targets = self._speeds[actions[b, idx]]
+            for i, target in zip(idx, targets):  # one attribute per highway-env car object
+                cars[i].target_speed = float(target)
+            self.last_action[b, idx] = actions[b, idx]
+            sim.simulate()
+            self.tau[b, idx] += 1
+            crashed = np.array([cars[i].crashed for i in idx], dtype=bool)
+            rewards[b, idx] = (-cfg.time_penalty * self.tau[b, idx]
+                               - cfg.collision_penalty * crashed)
+            gone = idx[crashed | self._exited(b, idx)]
+            for i in gone:
+                sim.remove(cars[i])
+                cars[i] = None
+            self.alive[b, gone] = False
+            collisions[b] = crashed.sum()
+            self._ep_collided[b] |= bool(crashed.any())
+            self._ep_return[b] += float(rewards[b].sum())
+            self.t[b] += 1
+            if self.t[b] < cfg.max_steps:
+                blocked = np.zeros(N, dtype=bool)
+                blocked[gone] = True
+                self._arrivals(b, blocked)
+
+        obs = self._observe_all()
+        terminated = np.zeros(B, dtype=bool)
+        truncated = self.t >= cfg.max_steps
+        done = terminated | truncated
+        info = {
+            "final_obs": obs.copy(),
+            "final_alive": self.alive.copy(),
+            "episode_done": done.copy(),
+            "episode_success": np.where(done, ~self._ep_collided, False),
+            "episode_length": np.where(done, self.t, 0).astype(np.int64),
+            "episode_return": np.where(done, self._ep_return, 0.0).astype(np.float32),
+            "collisions": collisions,
+        }
+        for b in np.flatnonzero(done):  # same-step autoreset
+            self._reset_env(b)
+            obs[b] = self._observe(b)
+        info["alive"] = self.alive.copy()
+        return obs, rewards, terminated, truncated, info
+
+    def _exited(self, b: int, idx: np.ndarray) -> np.ndarray:
+        """Cars ``idx`` that are at least exit_distance down their exit lane."""
+        if idx.size == 0:
+            return np.zeros(0, dtype=bool)
+        pos = np.array([self.vehicles[b][i].position for i in idx])  # [n, 2]
+        delta = pos - self._exit_start[b, idx]  # [n, 2]
+        s = np.einsum("nd,nd->n", delta, self._exit_dir[b, idx])
+        lat = np.einsum("nd,nd->n", delta, self._exit_lat[b, idx])
+        return (s >= self.config.exit_distance) & (np.abs(lat) < LANE_WIDTH)
+
+    # --- observations ------------------------------------------------------------------------
+    def observe(self):
+        """The current observation [B, N, D] and alive mask [B, N] (after ``place_car``)."""
+        return self._observe_all(), self.alive.copy()
+
+    def _observe_all(self) -> np.ndarray:
+        return np.stack([self._observe(b) for b in range(self.num_envs)])
+
+    def _observe(self, b: int) -> np.ndarray:
+        cfg = self.config
+        N, A, K, R = self.num_agents, self.num_actions, cfg.vision_count, cfg.vision_radius
+        out = np.zeros((N, self.obs_dim), dtype=np.float32)
+        idx = np.flatnonzero(self.alive[b])
+        if idx.size == 0:
+            return out
+        road_cars = self.sims[b].road.vehicles
+        where = {id(v): k for k, v in enumerate(road_cars)}
+        ego = np.array([where[id(self.vehicles[b][i])] for i in idx])  # [n] rows of road_cars
+        pos = np.array([v.position for v in road_cars])  # [M, 2]
+        head = np.array([v.heading for v in road_cars])  # [M]
+        speed = np.array([v.speed for v in road_cars])  # [M]
+        vel = speed[:, None] * np.stack([np.cos(head), np.sin(head)], axis=1)  # [M, 2]
+
+        c, s = np.cos(head[ego])[:, None], np.sin(head[ego])[:, None]  # [n, 1]
+        ego_feat = np.stack([speed[ego] / self._speed_scale, pos[ego, 0] / POSITION_SCALE,
+                             pos[ego, 1] / POSITION_SCALE, c[:, 0], s[:, 0]], axis=1)  # [n, 5]
+        col = 0
+        out[idx, col:col + EGO_FEATURES] = ego_feat
+        col += EGO_FEATURES
+        out[idx, col + self.route[b, idx]] = 1.0
+        col += len(ROUTE_NAMES)
+        acted = self.last_action[b, idx] >= 0
+        out[idx[acted], col + self.last_action[b, idx[acted]]] = 1.0
+        col += A
+        if K == 0 or len(road_cars) < 2:
+            return out
+
+        d = pos[None, :, :] - pos[ego][:, None, :]  # [n, M, 2]
+        dv = vel[None, :, :] - vel[ego][:, None, :]  # [n, M, 2]
+        rel = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+        rel_v = np.stack([c * dv[..., 0] + s * dv[..., 1], -s * dv[..., 0] + c * dv[..., 1]], -1)
+        dh = head[None, :] - head[ego][:, None]  # [n, M]
+        dist = np.linalg.norm(d, axis=-1)  # [n, M]
+        dist[np.arange(idx.size), ego] = np.inf  # not oneself
+        dist[dist > R] = np.inf
+        k = min(K, len(road_cars) - 1)
+        near = np.argsort(dist, axis=1, kind="stable")[:, :k]  # [n, k] nearest first
+        rows = np.arange(idx.size)[:, None]
+        present = np.isfinite(dist[rows, near])  # [n, k]
+        feat = np.concatenate([
+            present[..., None].astype(np.float64),
+            rel[rows, near] / R,
+            rel_v[rows, near] / self._speed_scale,
+            np.cos(dh[rows, near])[..., None],
+            np.sin(dh[rows, near])[..., None],
+        ], axis=-1) * present[..., None]  # [n, k, 7]
+        out[idx, col:col + NEIGHBOUR_FEATURES * k] = feat.reshape(idx.size, -1)
+        return out
+
+    # --- rendering ---------------------------------------------------------------------------
+    def render(self, mode: str = "rgb_array", index: int = 0):
+        if not 0 <= index < self.num_envs:
+            raise ValueError(f"index: expected 0 <= index < {self.num_envs}, got {index}")
+        if mode == "rgb_array":
+            return self.sims[index].render_rgb()
+        if mode == "ansi":
+            lines = [f"highway_junction env {index}: step {self.t[index]}/{self.config.max_steps}"]
+            for i in np.flatnonzero(self.alive[index]):
+                v = self.vehicles[index][i]
+                lines.append(
+                    f"  car {i}: arm {self.arm[index, i]} {ROUTE_NAMES[self.route[index, i]]:>8}"
+                    f"  x={v.position[0]:7.2f} y={v.position[1]:7.2f} m  v={v.speed:5.2f} m/s"
+                    f"  tau={self.tau[index, i]}"
+                )
+            return "\n".join(lines)
+        raise ValueError(f"mode: expected 'rgb_array' or 'ansi', got {mode!r}")
+
+    def close(self) -> None:
+        for sim in self.sims:
+            sim.close()
+
+
+def make_highway_junction(num_envs: int = 1, seed: int | None = None, **overrides):
+    """Build :class:`HighwayJunctionEnv`; ``overrides`` are fields of
+    :class:`HighwayJunctionConfig` (unknown ones raise ``ValueError``)."""
+    return HighwayJunctionEnv(configure(HighwayJunctionConfig, overrides), num_envs, seed)
+
+
+__all__ = ["HighwayJunctionConfig", "HighwayJunctionEnv", "make_highway_junction"]

@@ -1,0 +1,301 @@
+"""Predator-Prey (IC3Net's grid world, the MAGIC paper's §5.1), batched over environments.
+
+Card
+----
+**Agents.** ``n_predators`` predators on a ``dim x dim`` grid search for one fixed prey. All
+``n_predators + 1`` start cells are drawn uniformly at random without replacement (no two entities
+share a start cell). Every agent is alive for the whole episode (``info["alive"]`` is all true).
+
+**Actions** (``Discrete(5)``): 0 up, 1 right, 2 down, 3 left, 4 stay. Moves are clamped at the
+walls. A predator that has reached the prey stays on it for the rest of the episode (its
+actions are ignored).
+
+**Observation** (``Box(D)``, float32): the :math:`(2v+1) \\times (2v+1)` window around the
+predator (row-major, ``v = vision``), each cell a vector of length
+:math:`\\text{vocab} = \\text{dim}^2 + 4`:
+
+* ``[0, dim^2)``: one-hot of the cell's own index ``row * dim + col`` (an absolute position),
+* ``dim^2``: unused (never set, as in the original),
+* ``dim^2 + 1``: 1 for a cell outside the grid (and then no location one-hot),
+* ``dim^2 + 2``: number of prey in the cell, ``dim^2 + 3``: number of predators in the cell.
+
+.. math::
+    D = (2v + 1)^2 \\, (\\text{dim}^2 + 4)
+
+giving 936 for 10x10 vision 1, 3636 for 20x20 vision 1 and 104 for 10x10 vision 0.
+
+**Reward** per predator and step, after the moves, with ``p = time_penalty`` (-0.05),
+``q = prey_reward`` (0.05) and :math:`n_\\text{on}` predators on the prey:
+
+* ``"mixed"`` (the paper's): ``p`` until the predator reaches the prey, then 0,
+* ``"cooperative"``: ``p`` off the prey, :math:`q \\, n_\\text{on}` on it,
+* ``"competitive"``: ``p`` off the prey, :math:`q / n_\\text{on}` on it.
+
+**Termination.** ``terminated`` when every predator is on the prey (``episode_success``);
+``truncated`` at ``max_steps`` otherwise. Same-step autoreset, see ``magicgnn.envs.base``.
+
+**Settings** (``PredatorPreyConfig``; presets in ``magicgnn.envs``): ``predator_prey_5`` is
+10x10, 5 predators, vision 1, 40 steps; ``predator_prey_10`` is 20x20, 10 predators, vision 1,
+80 steps; ``predator_prey`` the config's defaults (those of ``predator_prey_5``).
+
+**Differences from the original** (``ic3net_envs/predator_prey_env.py``):
+
+* The original tests ``action == 5`` for "stay", which no action index ever takes; its action 4
+  stays in place only because no branch matches. Here 4 is stay by definition (the paper's five
+  actions); the behaviour is the same.
+* The original ends an episode early only in mode ``"mixed"``; here every mode ends when all
+  predators are on the prey (the episode has nothing left to decide: arrived predators are
+  frozen), and success means exactly that in every mode (the original records no success in
+  ``"competitive"``).
+* The prey neither moves nor acts (``moving_prey`` and ``enemy_comm`` of the original raise or
+  are unused there too); one prey only.
+* Seeding: the original draws from the global numpy state and ignores ``seed``; here each batch
+  has its own ``numpy.random.Generator``.
+
+State for tests: ``set_state(predator_pos=..., prey_pos=..., reached=..., t=...)`` replaces any of
+the arrays below and returns the matching observation; ``get_state()`` returns copies.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .base import MultiAgentVectorEnv, check_actions, configure
+from .grid_render import COLORS, color_array, rgb_grid, text_grid
+
+_MODES = ("mixed", "cooperative", "competitive")
+# (drow, dcol) of actions 0 up, 1 right, 2 down, 3 left, 4 stay
+_MOVES = np.array([[-1, 0], [0, 1], [1, 0], [0, -1], [0, 0]], dtype=np.int64)
+
+
+@dataclasses.dataclass(frozen=True)
+class PredatorPreyConfig:
+    """Settings of Predator-Prey.
+
+    Args:
+        dim (int): side of the square grid. (default: :obj:`10`)
+        n_predators (int): number of predators (agents). (default: :obj:`5`)
+        vision (int): half-width of the observed window. (default: :obj:`1`)
+        max_steps (int): steps before truncation. (default: :obj:`40`)
+        mode (str): ``"mixed"``, ``"cooperative"`` or ``"competitive"``. (default: :obj:`"mixed"`)
+        time_penalty (float): reward per step off the prey. (default: :obj:`-0.05`)
+        prey_reward (float): scale of the on-prey reward in the cooperative and competitive
+            modes. (default: :obj:`0.05`)
+    """
+
+    dim: int = 10
+    n_predators: int = 5
+    vision: int = 1
+    max_steps: int = 40
+    mode: str = "mixed"
+    time_penalty: float = -0.05
+    prey_reward: float = 0.05
+
+    def __post_init__(self):
+        for name, low in (("dim", 2), ("n_predators", 1), ("vision", 0), ("max_steps", 1)):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
+                raise ValueError(f"{name}: expected an int >= {low}, got {value!r}")
+        if self.n_predators + 1 > self.dim * self.dim:
+            raise ValueError(
+                f"n_predators: expected at most dim**2 - 1 = {self.dim ** 2 - 1} (distinct start "
+                f"cells), got {self.n_predators}"
+            )
+        if self.mode not in _MODES:
+            raise ValueError(f"mode: expected one of {_MODES}, got {self.mode!r}")
+
+
+class PredatorPreyEnv(MultiAgentVectorEnv):
+    """``num_envs`` Predator-Prey games stepped together; see the module docstring (the card).
+
+    Args:
+        config (PredatorPreyConfig): the settings.
+        num_envs (int): batch size B. (default: :obj:`1`)
+        seed (int, optional): seed of the batch's random generator. (default: :obj:`None`)
+
+    Shapes:
+        - **obs:** [B, N, D] float32, N = ``n_predators``, D = ``(2v+1)^2 (dim^2 + 4)``
+        - **actions:** [B, N] int in ``[0, 5)``; **rewards:** [B, N] float32
+    """
+
+    name = "predator_prey"
+    action_names = ("up", "right", "down", "left", "stay")
+
+    def __init__(self, config: PredatorPreyConfig, num_envs: int = 1, seed: int | None = None):
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
+        self.config = config
+        self.num_envs = int(num_envs)
+        self.num_agents = config.n_predators
+        self.num_actions = 5
+        dim, v = config.dim, config.vision
+        self.vocab = dim * dim + 4
+        self.outside_index, self.prey_index, self.predator_index = dim * dim + 1, dim * dim + 2, dim * dim + 3
+        self.window = 2 * v + 1
+        self.obs_dim = self.window ** 2 * self.vocab
+        # Padded grid (side P = dim + 2v) of each cell's one-hot index: its own location inside,
+        # the outside class in the border.
+        side = dim + 2 * v
+        self._side = side
+        cell_class = np.full((side, side), self.outside_index, dtype=np.int64)
+        cell_class[v:v + dim, v:v + dim] = np.arange(dim * dim).reshape(dim, dim)
+        dy, dx = np.divmod(np.arange(self.window ** 2), self.window)
+        self._win_offset = dy * side + dx  # [K] offsets from the window's top-left padded cell
+        # The static part of every observation (location one-hots and outside flags) depends only
+        # on the agent's cell: one table row per cell, so observing is a row gather plus counts.
+        K = self.window ** 2
+        top_left = (np.arange(dim)[:, None] * side + np.arange(dim)[None, :]).ravel()  # [dim^2]
+        classes = cell_class.ravel()[top_left[:, None] + self._win_offset]  # [dim^2, K]
+        table = np.zeros((dim * dim, K, self.vocab), dtype=np.float32)
+        np.put_along_axis(table, classes[..., None], 1.0, axis=2)
+        self._table = table.reshape(dim * dim, K * self.vocab)
+        self._rng = np.random.default_rng(seed)
+        B, N = self.num_envs, self.num_agents
+        self.predator_pos = np.zeros((B, N, 2), dtype=np.int64)
+        self.prey_pos = np.zeros((B, 2), dtype=np.int64)
+        self.reached = np.zeros((B, N), dtype=bool)
+        self.t = np.zeros(B, dtype=np.int64)
+        self.episode_return = np.zeros(B, dtype=np.float64)
+        self._alive = np.ones((B, N), dtype=bool)
+        self._started = False
+
+    # ----------------------------------------------------------------- state and observation
+    def _draw_starts(self, rows: np.ndarray) -> None:
+        """Distinct uniform start cells for the predators and the prey of ``rows``."""
+        dim, N = self.config.dim, self.num_agents
+        keys = self._rng.random((rows.size, dim * dim))
+        cells = np.argsort(keys, axis=1)[:, : N + 1]  # a uniform random ordered subset
+        rc = np.stack(np.divmod(cells, dim), axis=-1)  # [R, N+1, 2]
+        self.predator_pos[rows] = rc[:, :N]
+        self.prey_pos[rows] = rc[:, N]
+        self.reached[rows] = False
+        self.t[rows] = 0
+        self.episode_return[rows] = 0.0
+
+    def _observe(self, rows: np.ndarray) -> np.ndarray:
+        """Observations [R, N, D] of the environments ``rows`` (an int index array)."""
+        R, N, K, V = rows.size, self.num_agents, self.window ** 2, self.vocab
+        side, dim, cells = self._side, self.config.dim, self._side * self._side
+        pred = self.predator_pos[rows]  # [R, N, 2]
+        prey = self.prey_pos[rows]  # [R, 2]
+        obs = np.take(self._table, pred[..., 0] * dim + pred[..., 1], axis=0)  # [R, N, K*V]
+        # the window's top-left padded cell has the agent's grid coordinates
+        win_cell = (pred[..., 0] * side + pred[..., 1])[..., None] + self._win_offset  # [R, N, K]
+        v = self.config.vision
+        prey_cell = (prey[:, 0] + v) * side + prey[:, 1] + v  # [R] padded cell of the prey
+        pred_flat = np.arange(R)[:, None] * cells + (pred[..., 0] + v) * side + pred[..., 1] + v  # [R, N]
+        pred_count = np.bincount(pred_flat.ravel(), minlength=R * cells)  # predators per cell
+        cell_obs = obs.reshape(R, N, K, V)
+        cell_obs[..., self.prey_index] = win_cell == prey_cell[:, None, None]
+        cell_obs[..., self.predator_index] = pred_count[np.arange(R)[:, None, None] * cells + win_cell]
+        return obs
+
+    def get_state(self) -> dict:
+        """Copies of the state arrays (``predator_pos`` [B, N, 2], ``prey_pos`` [B, 2],
+        ``reached`` [B, N], ``t`` [B])."""
+        return dict(
+            predator_pos=self.predator_pos.copy(),
+            prey_pos=self.prey_pos.copy(),
+            reached=self.reached.copy(),
+            t=self.t.copy(),
+        )
+
+    def set_state(self, predator_pos=None, prey_pos=None, reached=None, t=None) -> np.ndarray:
+        """Replace parts of the state (for tests and demos) and return the observation [B, N, D].
+
+        Positions are ``(row, col)`` in ``[0, dim)``; shapes as in ``get_state``."""
+        B, N, dim = self.num_envs, self.num_agents, self.config.dim
+        for name, value, shape in (
+            ("predator_pos", predator_pos, (B, N, 2)),
+            ("prey_pos", prey_pos, (B, 2)),
+        ):
+            if value is None:
+                continue
+            arr = np.asarray(value, dtype=np.int64)
+            if arr.shape != shape or arr.min() < 0 or arr.max() >= dim:
+                raise ValueError(f"{name}: expected shape {shape} with values in [0, {dim}), got {arr.shape}")
+            getattr(self, name)[...] = arr
+        if reached is not None:
+            self.reached[...] = np.broadcast_to(np.asarray(reached, dtype=bool), (B, N))
+        if t is not None:
+            self.t[...] = np.broadcast_to(np.asarray(t, dtype=np.int64), (B,))
+        self._started = True
+        return self._observe(np.arange(B))
+
+    # ----------------------------------------------------------------------- the API
+    def reset(self, seed: int | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        rows = np.arange(self.num_envs)
+        self._draw_starts(rows)
+        self._started = True
+        return self._observe(rows), {"alive": self._alive.copy()}
+
+    def step(self, actions):
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        cfg, B = self.config, self.num_envs
+        act = check_actions(actions, B, self.num_agents, self.num_actions)
+        move = _MOVES[act]  # [B, N, 2]
+        move[self.reached] = 0  # arrived predators stay on the prey
+        np.clip(self.predator_pos + move, 0, cfg.dim - 1, out=self.predator_pos)
+
+        on_prey = np.all(self.predator_pos == self.prey_pos[:, None, :], axis=-1)  # [B, N]
+        n_on = on_prey.sum(axis=1, keepdims=True)  # [B, 1]
+        if cfg.mode == "mixed":
+            on_value = np.zeros((B, 1))
+        elif cfg.mode == "cooperative":
+            on_value = cfg.prey_reward * n_on
+        else:
+            on_value = cfg.prey_reward / np.maximum(n_on, 1)
+        rewards = np.where(on_prey, on_value, cfg.time_penalty).astype(np.float32)  # [B, N]
+        self.reached |= on_prey
+        self.t += 1
+        self.episode_return += rewards.sum(axis=1, dtype=np.float64)
+
+        terminated = self.reached.all(axis=1)
+        truncated = ~terminated & (self.t >= cfg.max_steps)
+        done = terminated | truncated
+        obs = self._observe(np.arange(B))
+        info = {
+            "alive": self._alive.copy(),
+            "final_obs": obs.copy(),
+            "final_alive": self._alive.copy(),
+            "episode_done": done.copy(),
+            "episode_success": terminated.copy(),
+            "episode_length": np.where(done, self.t, 0),
+            "episode_return": np.where(done, self.episode_return, 0.0).astype(np.float32),
+        }
+        if done.any():
+            rows = np.flatnonzero(done)
+            self._draw_starts(rows)
+            obs[rows] = self._observe(rows)
+        return obs, rewards, terminated, truncated, info
+
+    # ----------------------------------------------------------------------- rendering
+    def render(self, mode: str = "rgb_array", index: int = 0):
+        if not 0 <= index < self.num_envs:
+            raise ValueError(f"index: expected an int in [0, {self.num_envs}), got {index}")
+        dim = self.config.dim
+        count = np.zeros((dim, dim), dtype=np.int64)
+        np.add.at(count, (self.predator_pos[index, :, 0], self.predator_pos[index, :, 1]), 1)
+        pr, pc = self.prey_pos[index]
+        if mode == "ansi":
+            labels = np.full((dim, dim), ".", dtype=object)
+            labels[count > 0] = "X"
+            labels[count > 1] = [f"{c}X" for c in count[count > 1]]
+            n_on = count[pr, pc]
+            labels[pr, pc] = "P" if n_on == 0 else ("XP" if n_on == 1 else f"{n_on}XP")
+            return text_grid(labels) + f"\nt={self.t[index]} reached={int(self.reached[index].sum())}/{self.num_agents}"
+        if mode == "rgb_array":
+            colors = color_array((dim, dim))
+            colors[count > 0] = COLORS["predator"]
+            colors[pr, pc] = COLORS["predator_on_prey"] if count[pr, pc] else COLORS["prey"]
+            return rgb_grid(colors)
+        raise ValueError(f"mode: expected 'ansi' or 'rgb_array', got {mode!r}")
+
+
+def make_predator_prey(num_envs: int = 1, seed: int | None = None, **overrides) -> PredatorPreyEnv:
+    """Build a batch of Predator-Prey games; ``overrides`` are ``PredatorPreyConfig`` fields."""
+    return PredatorPreyEnv(configure(PredatorPreyConfig, overrides), num_envs=num_envs, seed=seed)

@@ -1,0 +1,18 @@
+"""Layers: graph attention with a differentiable adjacency, schedulers, communication stacks."""
+from .diff_gat_conv import DiffGATConv
+from .dense_diff_gat_conv import DenseDiffGATConv
+from .scheduler import Scheduler
+from .graph_schedulers import CompleteScheduler, FixedScheduler
+from .comm_stack import CommStack
+from .gumbel import gumbel_edge, sample_gumbel
+
+__all__ = [
+    "DiffGATConv",
+    "DenseDiffGATConv",
+    "Scheduler",
+    "CompleteScheduler",
+    "FixedScheduler",
+    "CommStack",
+    "gumbel_edge",
+    "sample_gumbel",
+]

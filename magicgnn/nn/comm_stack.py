@@ -1,0 +1,241 @@
+"""MAGIC's Scheduler + Message Processor as a stack of L communication rounds."""
+from __future__ import annotations
+
+from typing import Callable, Optional, Sequence, Tuple, Union
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from ._validation import check_mask, check_per_round, check_rank, check_self_loops
+from .dense_diff_gat_conv import DenseDiffGATConv
+from .diff_gat_conv import DiffGATConv
+from .graph_schedulers import CompleteScheduler, FixedScheduler
+from .scheduler import Scheduler
+
+_ACTIVATIONS = {"elu": F.elu, "relu": F.relu, "tanh": torch.tanh, "none": lambda x: x}
+_GRAPH_KINDS = ("learned", "shared", "complete")
+# The paper's two-round defaults. Left at these objects with rounds != 2, they extend to
+# (4, ..., 4, 1) heads and all-learned graphs instead of failing the length check.
+_DEFAULT_HEADS = (4, 1)
+_DEFAULT_GRAPHS = ("learned", "learned")
+
+
+def dense_to_edges(adj: Tensor, mask: Optional[Tensor] = None) -> Tuple[Tensor, Tensor]:
+    """Flattens ``B`` dense graphs into one sparse graph over ``B * N`` nodes.
+
+    Every (alive receiver, alive sender) pair becomes an edge, including those with
+    ``adj == 0``: a zero weight still has a gradient, which the learned scheduler needs.
+    Returns ``edge_index`` ``[2, E]`` (row 0 = sender ``b * N + j``, row 1 = receiver
+    ``b * N + i``) and ``edge_weight`` ``[E]``.
+    """
+    B, N, _ = adj.shape
+    valid = torch.ones(B, N, N, dtype=torch.bool, device=adj.device)
+    if mask is not None:
+        valid = mask.unsqueeze(2) & mask.unsqueeze(1)
+    b, i, j = valid.nonzero(as_tuple=True)
+    edge_index = torch.stack([b * N + j, b * N + i])
+    return edge_index, adj[b, i, j]
+
+
+class CommStack(torch.nn.Module):
+    r"""``rounds`` rounds of MAGIC communication (paper §4.1-4.3): in round :math:`l` a graph
+    source produces :math:`G^{(l)}` and a graph-attention layer processes the messages over it,
+
+    .. math::
+        G^{(l)} = \mathrm{Sched}^{(l)}(\mathbf{s}, \mathbf{m}), \qquad
+        \mathbf{m}^{(l)} = \sigma\left(\mathrm{DiffGAT}^{(l)}(\mathbf{m}^{(l-1)}, G^{(l)})\right),
+
+    with :math:`\mathbf{m}^{(0)} = \mathbf{x}`, :math:`\mathbf{s}` the scheduler input (default
+    :math:`\mathbf{x}`; MAGIC passes the LSTM state), :math:`\sigma` the activation on every round
+    but the last. Intermediate rounds output ``hidden_channels`` per head, heads concatenated;
+    the last outputs ``out_channels``, heads averaged. The paper's setting is the default:
+    ``CommStack(128, 128)`` = 2 rounds, 4 heads x 32 then 1 head, both graphs learned, the second
+    scheduler head sharing the first one's GAT encoder (computed once).
+
+    ``graphs[l]`` is ``"learned"`` (a :class:`Scheduler` head of its own; every learned head
+    after the first reads the first one's encoder output), ``"shared"`` (round :math:`l-1`'s
+    graph), ``"complete"`` (:class:`CompleteScheduler`) or a fixed ``[N, N]`` / ``[B, N, N]``
+    tensor (:class:`FixedScheduler`). Gradients of a loss on the output reach every learned
+    scheduler through the straight-through graphs. Masked agents' output rows are zero.
+
+    Args:
+        in_channels (int): message size :math:`C_{in}`.
+        out_channels (int): output size :math:`C_{out}`.
+        rounds (int, optional): number of rounds :math:`L \ge 1`. (default: :obj:`2`)
+        hidden_channels (int, optional): per-head size of intermediate rounds.
+            (default: :obj:`32`)
+        heads (int or Sequence[int], optional): heads per round (length ``rounds``); the
+            default extends to ``(4,) * (rounds - 1) + (1,)``. (default: :obj:`(4, 1)`)
+        graphs (Sequence, optional): graph source per round (length ``rounds``); the default
+            extends to ``("learned",) * rounds``. (default: :obj:`("learned", "learned")`)
+        scheduler_encoder (bool, optional): learned schedulers use a GAT encoder.
+            (default: :obj:`True`)
+        scheduler_encoder_channels (int, optional): encoder output size. (default: :obj:`32`)
+        scheduler_encoder_heads (int, optional): encoder heads. (default: :obj:`8`)
+        directed (bool, optional): learned graphs directed (else symmetric).
+            (default: :obj:`True`)
+        self_loops (str, optional): self-loop option of the learned and complete schedulers
+            (``"keep"``, ``"add"``, ``"remove"``). (default: :obj:`"keep"`)
+        tau (float, optional): Gumbel-softmax temperature. (default: :obj:`1.0`)
+        activation (str or callable, optional): ``"elu"``, ``"relu"``, ``"tanh"``, ``"none"``
+            or a callable, after every round but the last. (default: :obj:`"elu"`)
+        dropout (float, optional): attention dropout of the processor layers.
+            (default: :obj:`0.0`)
+        form (str, optional): ``"dense"`` (:class:`DenseDiffGATConv`, batched ``[B, N, N]``) or
+            ``"sparse"`` (:class:`DiffGATConv` over the flattened batch, every alive pair an
+            edge). Both compute the same function; dense is faster at the paper's sizes
+            (``benchmarks/bench_comm_stack.py``). (default: :obj:`"dense"`)
+        scheduler_in_channels (int, optional): size of the scheduler input; ``None`` means
+            ``in_channels``. (default: :obj:`None`)
+
+    Shapes:
+        - **input:** ``x`` :math:`(B, N, C_{in})`, ``mask`` :math:`(B, N)` bool or ``None``,
+          ``scheduler_input`` :math:`(B, N, C_s)` or ``None``
+        - **output:** ``(out, graphs)``: ``out`` :math:`(B, N, C_{out})`, ``graphs``
+          :math:`(L, B, N, N)` (round :math:`l`'s graph, row = receiver, column = sender)
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, rounds: int = 2,
+                 hidden_channels: int = 32, heads: Union[int, Sequence[int]] = _DEFAULT_HEADS,
+                 graphs: Sequence = _DEFAULT_GRAPHS, scheduler_encoder: bool = True,
+                 scheduler_encoder_channels: int = 32, scheduler_encoder_heads: int = 8,
+                 directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
+                 activation: Union[str, Callable, None] = "elu", dropout: float = 0.0,
+                 form: str = "dense", scheduler_in_channels: Optional[int] = None):
+        super().__init__()
+        if not isinstance(rounds, int) or rounds < 1:
+            raise ValueError(f"rounds must be an int >= 1, got {rounds!r}")
+        if form not in ("dense", "sparse"):
+            raise ValueError(f"form must be 'dense' or 'sparse', got {form!r}")
+        if heads is _DEFAULT_HEADS:
+            heads = (4,) * (rounds - 1) + (1,)
+        if graphs is _DEFAULT_GRAPHS:
+            graphs = ("learned",) * rounds
+        if isinstance(heads, int):
+            heads = (heads,) * rounds
+        heads = tuple(check_per_round("heads", heads, rounds))
+        graphs = tuple(check_per_round("graphs", graphs, rounds))
+        check_self_loops(self_loops)
+        if activation is None:
+            activation = "none"
+        if isinstance(activation, str):
+            if activation not in _ACTIVATIONS:
+                raise ValueError(f"activation must be one of {tuple(_ACTIVATIONS)} or a callable, "
+                                 f"got {activation!r}")
+            self._act = _ACTIVATIONS[activation]
+        elif callable(activation):
+            self._act = activation
+        else:
+            raise ValueError(f"activation must be a str or callable, got {activation!r}")
+
+        self.in_channels = in_channels
+        self.out_channels = out_channels
+        self.rounds = rounds
+        self.hidden_channels = hidden_channels
+        self.heads = heads
+        self.form = form
+        self.scheduler_in_channels = scheduler_in_channels or in_channels
+
+        # ---- graph sources: ModuleDict keyed by round; "shared" rounds have no module
+        self.graph_kinds = []
+        self.schedulers = torch.nn.ModuleDict()
+        first_learned: Optional[Scheduler] = None
+        self._first_learned: Optional[str] = None  # key of the scheduler owning the encoder
+        for l, kind in enumerate(graphs):
+            if isinstance(kind, torch.Tensor):
+                self.graph_kinds.append("fixed")
+                self.schedulers[str(l)] = FixedScheduler(kind)
+            elif kind == "shared":
+                if l == 0:
+                    raise ValueError("graphs[0] cannot be 'shared' (there is no previous round)")
+                self.graph_kinds.append("shared")
+            elif kind == "complete":
+                self.graph_kinds.append("complete")
+                self.schedulers[str(l)] = CompleteScheduler(self_loops=self_loops)
+            elif kind == "learned":
+                self.graph_kinds.append("learned")
+                shared_enc = first_learned.encoder if first_learned is not None else None
+                sched = Scheduler(self.scheduler_in_channels, use_encoder=scheduler_encoder,
+                                  encoder_channels=scheduler_encoder_channels,
+                                  encoder_heads=scheduler_encoder_heads, directed=directed,
+                                  self_loops=self_loops, tau=tau, encoder=shared_enc)
+                self.schedulers[str(l)] = sched
+                if first_learned is None:
+                    first_learned, self._first_learned = sched, str(l)
+            else:
+                raise ValueError(f"graphs[{l}] must be one of {_GRAPH_KINDS} or a tensor, "
+                                 f"got {kind!r}")
+
+        # ---- processors
+        conv_cls = DenseDiffGATConv if form == "dense" else DiffGATConv
+        self.convs = torch.nn.ModuleList()
+        dim = in_channels
+        for l in range(rounds):
+            last = l == rounds - 1
+            out = out_channels if last else hidden_channels
+            self.convs.append(conv_cls(dim, out, heads=heads[l], concat=not last,
+                                       dropout=dropout))
+            dim = out if last else out * heads[l]
+
+    def reset_parameters(self):
+        for conv in self.convs:
+            conv.reset_parameters()
+        for sched in self.schedulers.values():
+            if hasattr(sched, "reset_parameters"):
+                sched.reset_parameters()
+
+    def forward(self, x: Tensor, mask: Optional[Tensor] = None,
+                scheduler_input: Optional[Tensor] = None,
+                deterministic: Optional[bool] = None) -> Tuple[Tensor, Tensor]:
+        check_rank("x", x, 3, "[B, N, C]")
+        B, N, C = x.shape
+        if C != self.in_channels:
+            raise ValueError(f"x must have shape [B, N, {self.in_channels}] (in_channels), "
+                             f"got {tuple(x.shape)}")
+        mask = check_mask(mask, B, N)
+        s = x if scheduler_input is None else scheduler_input
+        check_rank("scheduler_input", s, 3, "[B, N, C_s]")
+        if s.shape[:2] != (B, N) or s.size(-1) != self.scheduler_in_channels:
+            raise ValueError(f"scheduler_input must have shape [B, N, C_s] = "
+                             f"{(B, N, self.scheduler_in_channels)} (from x {tuple(x.shape)}), "
+                             f"got {tuple(s.shape)}")
+
+        # the shared encoder output, computed once for all learned heads
+        z = None
+        if self._first_learned is not None:
+            z = self.schedulers[self._first_learned].encode(s, mask)
+
+        graphs = []
+        pairs = edge_index = None
+        if self.form == "sparse":
+            # every alive (receiver, sender) pair is an edge, also where g = 0 (it has a gradient)
+            valid = torch.ones(B, N, N, dtype=torch.bool, device=x.device)
+            if mask is not None:
+                valid = mask.unsqueeze(2) & mask.unsqueeze(1)
+            pairs = valid.nonzero(as_tuple=True)  # (b, i, j)
+            edge_index = torch.stack([pairs[0] * N + pairs[2], pairs[0] * N + pairs[1]])
+        h = x
+        for l, kind in enumerate(self.graph_kinds):
+            if kind == "shared":
+                adj = graphs[-1]
+            elif kind == "learned":
+                adj = self.schedulers[str(l)].forward_from_encoding(z, mask, deterministic)
+            else:
+                adj = self.schedulers[str(l)](s, mask)
+            adj = adj.to(x.dtype)
+            graphs.append(adj)
+            if self.form == "dense":
+                h = self.convs[l](h, adj, mask)
+            else:
+                h = self.convs[l](h.reshape(B * N, -1), edge_index, adj[pairs]).view(B, N, -1)
+                if mask is not None:
+                    h = h * mask.unsqueeze(-1).to(h.dtype)  # as dense: masked rows are zero
+            if l < self.rounds - 1:
+                h = self._act(h)
+        return h, torch.stack(graphs)
+
+    def __repr__(self) -> str:
+        return (f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, "
+                f"rounds={self.rounds}, heads={self.heads}, graphs={tuple(self.graph_kinds)}, "
+                f"form={self.form!r})")

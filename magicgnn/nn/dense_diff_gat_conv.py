@@ -1,0 +1,144 @@
+"""Dense (batched [B, N, N]) twin of :class:`DiffGATConv`."""
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+from torch.nn import Parameter
+from torch_geometric.nn.dense.linear import Linear
+from torch_geometric.nn.inits import glorot, zeros
+
+from ._validation import check_dense_graph, check_mask, check_rank, check_self_loops
+
+_MAX_EXPONENT = 60.0  # see diff_gat_conv.py
+
+
+def weighted_softmax_dense(logits: Tensor, g: Tensor) -> Tensor:
+    r"""Row-wise weighted softmax :math:`g_{ij} e^{s_{ij}} / \sum_k g_{ik} e^{s_{ik}}` over ``j``.
+
+    ``logits`` ``[B, N, N, H]``, ``g`` ``[B, N, N, 1]``. Shift as in
+    :func:`~magicgnn.nn.diff_gat_conv.weighted_softmax_sparse`; all-zero rows give zero rows.
+    """
+    positive = g > 0
+    shifted = torch.where(positive, logits + torch.log(torch.where(positive, g, 1.0)),
+                          torch.full_like(logits, float("-inf"))).detach()
+    shift = shifted.amax(dim=2, keepdim=True)  # [B, N, 1, H]
+    shift = torch.where(torch.isfinite(shift), shift, logits.detach().amax(dim=2, keepdim=True))
+    num = g * torch.exp((logits - shift).clamp(max=_MAX_EXPONENT))  # [B, N, N, H]
+    den = num.sum(dim=2, keepdim=True)  # [B, N, 1, H]
+    den = torch.where(den > 0, den, torch.ones_like(den))
+    return num / den
+
+
+class DenseDiffGATConv(torch.nn.Module):
+    r"""Dense, batched version of :class:`~magicgnn.nn.DiffGATConv` (MAGIC eq. 8-9) for
+    ``B`` graphs of ``N`` agents given as weighted adjacency matrices.
+
+    .. math::
+        e_{bij} = \mathrm{LeakyReLU}\left(\mathbf{a}_{dst}^{\top} \mathbf{W} \mathbf{x}_{bi}
+        + \mathbf{a}_{src}^{\top} \mathbf{W} \mathbf{x}_{bj}\right), \qquad
+        \alpha_{bij} = \frac{g_{bij} \exp(e_{bij})}{\sum_{k} g_{bik} \exp(e_{bik})},
+
+    .. math::
+        \mathbf{x}_{bi}' = m_{bi} \left( \sum_{j} \alpha_{bij} \mathbf{W} \mathbf{x}_{bj}
+        + \mathbf{b} \right),
+
+    where ``adj[b, i, j]`` :math:`= g_{bij} \in [0, 1]` is the weight of the edge
+    :math:`j \to i` (row = receiver, column = sender) and :math:`m_{bi}` the agent mask. Masked
+    agents send and receive nothing: their rows and columns of :math:`g` are zeroed and their
+    output rows are **zero** (not the bias), so they contribute nothing downstream. An alive agent
+    with no incoming weight outputs the bias. Heads are computed in one batched operation.
+    The parameters have the same names and shapes as :class:`DiffGATConv` (and PyG's
+    ``GATConv``), so state dicts are interchangeable.
+
+    Args:
+        in_channels (int): size of each input sample.
+        out_channels (int): size of each output sample per head.
+        heads (int, optional): number of attention heads. (default: :obj:`1`)
+        concat (bool, optional): concatenate the heads (else average them). (default: :obj:`True`)
+        negative_slope (float, optional): LeakyReLU slope. (default: :obj:`0.2`)
+        dropout (float, optional): dropout on the attention coefficients in training.
+            (default: :obj:`0.0`)
+        bias (bool, optional): learn an additive bias. (default: :obj:`True`)
+        self_loops (str, optional): ``"keep"`` uses ``adj`` as given, ``"add"`` sets the
+            diagonal to 1, ``"remove"`` sets it to 0 (for alive agents). (default: :obj:`"keep"`)
+
+    Shapes:
+        - **input:** ``x`` :math:`(B, N, F_{in})`, ``adj`` :math:`(B, N, N)` (or :math:`(N, N)`,
+          shared by the batch) with values in [0, 1], ``mask`` :math:`(B, N)` bool or ``None``
+        - **output:** :math:`(B, N, H \cdot F_{out})` if ``concat`` else :math:`(B, N, F_{out})`
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, heads: int = 1, concat: bool = True,
+                 negative_slope: float = 0.2, dropout: float = 0.0, bias: bool = True,
+                 self_loops: str = "keep"):
+        super().__init__()
+        if heads < 1 or in_channels < 1 or out_channels < 1:
+            raise ValueError(
+                f"in_channels, out_channels and heads must be >= 1, got "
+                f"({in_channels}, {out_channels}, heads={heads})")
+        self.in_channels = in_channels
+        self.out_channels = out_channels
+        self.heads = heads
+        self.concat = concat
+        self.negative_slope = negative_slope
+        self.dropout = dropout
+        self.self_loops = check_self_loops(self_loops)
+
+        self.lin = Linear(in_channels, heads * out_channels, bias=False,
+                          weight_initializer="glorot")
+        self.att_src = Parameter(torch.empty(1, heads, out_channels))
+        self.att_dst = Parameter(torch.empty(1, heads, out_channels))
+        if bias:
+            self.bias = Parameter(torch.empty(heads * out_channels if concat else out_channels))
+        else:
+            self.register_parameter("bias", None)
+        self.reset_parameters()
+
+    def reset_parameters(self):
+        """Xavier (Glorot) weights, zero bias."""
+        self.lin.reset_parameters()
+        glorot(self.att_src)
+        glorot(self.att_dst)
+        zeros(self.bias)
+
+    def forward(self, x: Tensor, adj: Tensor, mask: Optional[Tensor] = None) -> Tensor:
+        check_rank("x", x, 3, "[B, N, F]")
+        B, N, Fin = x.shape
+        if Fin != self.in_channels:
+            raise ValueError(
+                f"x must have shape [B, N, {self.in_channels}] (in_channels), got {tuple(x.shape)}")
+        adj = check_dense_graph("adj", adj, B, N).to(x.dtype)
+        mask = check_mask(mask, B, N)
+
+        g = adj
+        if self.self_loops != "keep":
+            eye = torch.eye(N, dtype=x.dtype, device=x.device)
+            g = g * (1 - eye)
+            if self.self_loops == "add":
+                g = g + eye
+        if mask is not None:
+            m = mask.to(x.dtype)
+            g = g * m.unsqueeze(2) * m.unsqueeze(1)  # zero rows (receivers) and columns (senders)
+
+        H, C = self.heads, self.out_channels
+        h = self.lin(x).view(B, N, H, C)  # [B, N, H, C]
+        alpha_src = (h * self.att_src).sum(-1)  # [B, N, H]
+        alpha_dst = (h * self.att_dst).sum(-1)  # [B, N, H]
+        logits = alpha_dst.unsqueeze(2) + alpha_src.unsqueeze(1)  # [B, N(i), N(j), H]
+        logits = F.leaky_relu(logits, self.negative_slope)
+        alpha = weighted_softmax_dense(logits, g.unsqueeze(-1))  # [B, N, N, H]
+        alpha = F.dropout(alpha, p=self.dropout, training=self.training)
+
+        out = torch.einsum("bijh,bjhc->bihc", alpha, h)  # [B, N, H, C]
+        out = out.reshape(B, N, H * C) if self.concat else out.mean(dim=2)
+        if self.bias is not None:
+            out = out + self.bias
+        if mask is not None:
+            out = out * mask.unsqueeze(-1).to(out.dtype)  # masked agents: zero rows
+        return out
+
+    def __repr__(self) -> str:
+        return f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, heads={self.heads})"

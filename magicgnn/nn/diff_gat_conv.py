@@ -1,0 +1,183 @@
+"""Graph attention whose adjacency is a differentiable weight (sparse, PyG ``MessagePassing``)."""
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+from torch.nn import Parameter
+from torch_geometric.nn import MessagePassing
+from torch_geometric.nn.dense.linear import Linear
+from torch_geometric.nn.inits import glorot, zeros
+from torch_geometric.utils import add_self_loops, remove_self_loops, scatter
+
+from ._validation import check_rank, check_self_loops, check_unit_interval
+
+# Exponents above this are clamped. They only occur on zero-weight edges whose logit exceeds every
+# weighted one by > 60 nats; their forward value is 0 either way, only their gradient is capped.
+_MAX_EXPONENT = 60.0
+
+
+def weighted_softmax_sparse(logits: Tensor, weight: Tensor, index: Tensor,
+                            num_nodes: int) -> Tensor:
+    r"""Per-receiver weighted softmax :math:`g_e e^{s_e} / \sum_{e' \to i} g_{e'} e^{s_{e'}}`.
+
+    ``logits`` ``[E, H]``, ``weight`` ``[E]``, ``index`` ``[E]`` (receiver of each edge). The
+    shift subtracted from the exponent is :math:`\max_{e: g_e > 0} (s_e + \log g_e)` (detached:
+    it cancels exactly, so the gradient is unchanged), so the largest weighted term is exactly 1.
+    Receivers with no positive weight get all-zero coefficients.
+    """
+    g = weight.unsqueeze(-1)  # [E, 1]
+    positive = g > 0
+    # log g only where g > 0, so no -inf / NaN enters the graph.
+    shifted = torch.where(positive, logits + torch.log(torch.where(positive, g, 1.0)),
+                          torch.full_like(logits, float("-inf"))).detach()  # [E, H]
+    shift = scatter(shifted, index, dim=0, dim_size=num_nodes, reduce="max")  # [N, H]
+    # Receivers without a positive edge: shift by the plain max so exp(.) <= 1 there.
+    plain = scatter(logits.detach(), index, dim=0, dim_size=num_nodes, reduce="max")  # [N, H]
+    shift = torch.where(torch.isfinite(shift), shift, plain)
+    shift = torch.nan_to_num(shift, neginf=0.0, posinf=0.0)
+    num = g * torch.exp((logits - shift[index]).clamp(max=_MAX_EXPONENT))  # [E, H]
+    den = scatter(num, index, dim=0, dim_size=num_nodes, reduce="sum")  # [N, H]
+    den = torch.where(den > 0, den, torch.ones_like(den))  # empty receiver: 0 / 1 = 0
+    return num / den[index]
+
+
+class DiffGATConv(MessagePassing):
+    r"""Graph attention with a differentiable adjacency, from `"Multi-Agent Graph-Attention
+    Communication and Teaming" <https://dl.acm.org/doi/10.5555/3463952.3464065>`_ (MAGIC, eq. 8-9).
+
+    Each edge :math:`j \to i` carries a weight :math:`g_{ij} \in [0, 1]` (for example a
+    straight-through Gumbel sample) that scales its attention inside the softmax:
+
+    .. math::
+        e_{ij} = \mathrm{LeakyReLU}\left(\mathbf{a}_{dst}^{\top} \mathbf{W} \mathbf{x}_i
+        + \mathbf{a}_{src}^{\top} \mathbf{W} \mathbf{x}_j\right), \qquad
+        \alpha_{ij} = \frac{g_{ij} \exp(e_{ij})}{\sum_{k \in \mathcal{N}(i)} g_{ik} \exp(e_{ik})},
+
+    .. math::
+        \mathbf{x}_i' = \sum_{j \in \mathcal{N}(i)} \alpha_{ij} \mathbf{W} \mathbf{x}_j + \mathbf{b},
+
+    per head, heads concatenated or averaged. Unlike :class:`~torch_geometric.nn.conv.GATConv`
+    (which uses the graph only to mask), :math:`\partial \mathbf{x}'/\partial g_{ij}` is exact and
+    non-zero also for :math:`g_{ij} = 0`, so a loss on the output trains whatever produced
+    :math:`g`. The softmax is max-subtracted; a node whose incoming weights are all zero gets zero
+    attention, so its output is the bias (never NaN). With unit weights the layer equals
+    :class:`~torch_geometric.nn.conv.GATConv` and loads its state dict (``strict=True``); PyG's
+    default ``add_self_loops=True`` corresponds to ``self_loops="add"`` here.
+
+    Args:
+        in_channels (int): size of each input sample.
+        out_channels (int): size of each output sample per head.
+        heads (int, optional): number of attention heads. (default: :obj:`1`)
+        concat (bool, optional): concatenate the heads (else average them). (default: :obj:`True`)
+        negative_slope (float, optional): LeakyReLU slope. (default: :obj:`0.2`)
+        dropout (float, optional): dropout on the attention coefficients in training.
+            (default: :obj:`0.0`)
+        bias (bool, optional): learn an additive bias. (default: :obj:`True`)
+        self_loops (str, optional): ``"keep"`` uses the graph as given, ``"add"`` replaces any
+            self-loop by one of weight 1 on every node, ``"remove"`` drops self-loops.
+            (default: :obj:`"keep"`)
+        **kwargs (optional): additional arguments of
+            :class:`torch_geometric.nn.conv.MessagePassing`.
+
+    Shapes:
+        - **input:** node features :math:`(|\mathcal{V}|, F_{in})`, edge indices
+          :math:`(2, |\mathcal{E}|)` with ``edge_index[:, e] = (j, i)`` for :math:`j \to i`, edge
+          weights :math:`(|\mathcal{E}|)` in [0, 1] or ``None`` (all 1)
+        - **output:** :math:`(|\mathcal{V}|, H \cdot F_{out})` if ``concat`` else
+          :math:`(|\mathcal{V}|, F_{out})`
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, heads: int = 1, concat: bool = True,
+                 negative_slope: float = 0.2, dropout: float = 0.0, bias: bool = True,
+                 self_loops: str = "keep", **kwargs):
+        kwargs.setdefault("aggr", "add")
+        super().__init__(node_dim=0, **kwargs)
+        if heads < 1 or in_channels < 1 or out_channels < 1:
+            raise ValueError(
+                f"in_channels, out_channels and heads must be >= 1, got "
+                f"({in_channels}, {out_channels}, heads={heads})")
+        self.in_channels = in_channels
+        self.out_channels = out_channels
+        self.heads = heads
+        self.concat = concat
+        self.negative_slope = negative_slope
+        self.dropout = dropout
+        self.self_loops = check_self_loops(self_loops)
+
+        # Same names and shapes as PyG 2.8's GATConv, so its state dict loads with strict=True.
+        self.lin = Linear(in_channels, heads * out_channels, bias=False,
+                          weight_initializer="glorot")
+        self.att_src = Parameter(torch.empty(1, heads, out_channels))
+        self.att_dst = Parameter(torch.empty(1, heads, out_channels))
+        if bias:
+            self.bias = Parameter(torch.empty(heads * out_channels if concat else out_channels))
+        else:
+            self.register_parameter("bias", None)
+        self.reset_parameters()
+
+    def reset_parameters(self):
+        """Xavier (Glorot) weights, zero bias."""
+        super().reset_parameters()
+        self.lin.reset_parameters()
+        glorot(self.att_src)
+        glorot(self.att_dst)
+        zeros(self.bias)
+
+    def forward(self, x: Tensor, edge_index: Tensor,
+                edge_weight: Optional[Tensor] = None) -> Tensor:
+        check_rank("x", x, 2, "[N, F]")
+        if x.size(-1) != self.in_channels:
+            raise ValueError(
+                f"x must have shape [N, {self.in_channels}] (in_channels), got {tuple(x.shape)}")
+        num_nodes = x.size(0)
+        check_rank("edge_index", edge_index, 2, "[2, E]")
+        if edge_index.size(0) != 2 or edge_index.dtype != torch.long:
+            raise ValueError(
+                f"edge_index must be a long tensor of shape [2, E], got shape "
+                f"{tuple(edge_index.shape)} and dtype {edge_index.dtype}")
+        if edge_index.numel() > 0:
+            lo, hi = int(edge_index.min()), int(edge_index.max())
+            if lo < 0 or hi >= num_nodes:
+                raise ValueError(
+                    f"edge_index must index nodes in [0, N) with N = {num_nodes} (from x of shape "
+                    f"{tuple(x.shape)}), got values in [{lo}, {hi}]")
+        if edge_weight is None:
+            edge_weight = x.new_ones(edge_index.size(1))
+        else:
+            check_rank("edge_weight", edge_weight, 1, "[E]")
+            if edge_weight.size(0) != edge_index.size(1):
+                raise ValueError(
+                    f"edge_weight must have shape [E] = [{edge_index.size(1)}] (from edge_index "
+                    f"of shape {tuple(edge_index.shape)}), got {tuple(edge_weight.shape)}")
+            check_unit_interval("edge_weight", edge_weight)
+            edge_weight = edge_weight.to(x.dtype)
+
+        if self.self_loops != "keep":
+            edge_index, edge_weight = remove_self_loops(edge_index, edge_weight)
+            if self.self_loops == "add":
+                edge_index, edge_weight = add_self_loops(edge_index, edge_weight, fill_value=1.0,
+                                                         num_nodes=num_nodes)
+
+        H, C = self.heads, self.out_channels
+        h = self.lin(x).view(-1, H, C)  # [N, H, C]
+        alpha_src = (h * self.att_src).sum(-1)  # [N, H]
+        alpha_dst = (h * self.att_dst).sum(-1)  # [N, H]
+        src, dst = edge_index[0], edge_index[1]
+        logits = F.leaky_relu(alpha_src[src] + alpha_dst[dst], self.negative_slope)  # [E, H]
+        alpha = weighted_softmax_sparse(logits, edge_weight, dst, num_nodes)  # [E, H]
+        alpha = F.dropout(alpha, p=self.dropout, training=self.training)
+
+        out = self.propagate(edge_index, x=h, alpha=alpha, size=(num_nodes, num_nodes))  # [N, H, C]
+        out = out.reshape(-1, H * C) if self.concat else out.mean(dim=1)
+        if self.bias is not None:
+            out = out + self.bias
+        return out
+
+    def message(self, x_j: Tensor, alpha: Tensor) -> Tensor:
+        return alpha.unsqueeze(-1) * x_j  # [E, H, C]
+
+    def __repr__(self) -> str:
+        return f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, heads={self.heads})"

@@ -1,0 +1,52 @@
+"""Straight-through Gumbel-softmax over two channels (0 = no edge, 1 = edge)."""
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+from torch import Tensor
+
+
+def sample_gumbel(shape, like: Tensor, generator: Optional[torch.Generator] = None) -> Tensor:
+    """Standard Gumbel noise ``-log(-log U)``, ``U ~ Uniform(0, 1)``, clamped away from 0 and 1."""
+    u = torch.rand(shape, dtype=like.dtype, device=like.device, generator=generator)
+    tiny = torch.finfo(like.dtype).tiny
+    return -torch.log(-torch.log(u.clamp(min=tiny, max=1.0 - torch.finfo(like.dtype).eps)))
+
+
+def gumbel_edge(logits: Tensor, tau: float = 1.0, hard: bool = True,
+                noise: Optional[Tensor] = None, deterministic: bool = False) -> Tensor:
+    r"""Edge probability/sample from two-channel logits ``[..., 2]``.
+
+    .. math::
+        y = \mathrm{softmax}\big((\ell + \gamma) / \tau\big)_1, \qquad
+        \gamma \sim \mathrm{Gumbel}(0, 1)^2
+
+    With ``hard=True`` the forward value is :math:`\mathbb{1}[y > 1/2]` (the argmax over the two
+    channels) and the backward pass is that of the soft :math:`y` (straight-through).
+    ``deterministic=True`` uses no noise and returns the argmax (exactly 0/1, no gradient path
+    beyond the straight-through one).
+
+    Args:
+        logits (Tensor): ``[..., 2]``, channel 1 = edge.
+        tau (float): temperature :math:`\tau > 0`. (default: :obj:`1.0`)
+        hard (bool): straight-through 0/1 output. (default: :obj:`True`)
+        noise (Tensor, optional): Gumbel noise ``[..., 2]`` to use instead of a fresh draw.
+        deterministic (bool): no noise, argmax. (default: :obj:`False`)
+
+    Returns:
+        Tensor ``[...]`` with values in [0, 1] (exactly 0 or 1 if ``hard`` or ``deterministic``).
+    """
+    if deterministic:
+        noise = torch.zeros_like(logits)
+    elif noise is None:
+        noise = sample_gumbel(logits.shape, logits)
+    soft = torch.softmax((logits + noise) / tau, dim=-1)[..., 1]
+    if not (hard or deterministic):
+        return soft
+    # argmax over two channels; ties (equal perturbed logits) go to "no edge", like argmax.
+    z = logits + noise
+    hard_val = (z[..., 1] > z[..., 0]).to(soft.dtype)
+    # h + (s - s.detach()) is exactly h in the forward pass (unlike h - s.detach() + s, which can
+    # round to 0.99999994) and has the soft gradient in the backward pass.
+    return hard_val + (soft - soft.detach())

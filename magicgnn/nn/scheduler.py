@@ -1,0 +1,223 @@
+"""MAGIC's learned Sub-Scheduler: GAT encoder, pairwise MLP, straight-through Gumbel-softmax."""
+from __future__ import annotations
+
+from typing import Optional, Sequence, Union
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from ._validation import check_mask, check_rank, check_self_loops
+from .dense_diff_gat_conv import DenseDiffGATConv
+from .gumbel import gumbel_edge, sample_gumbel
+
+
+def apply_self_loops(adj: Tensor, self_loops: str) -> Tensor:
+    """``"keep"``: unchanged; ``"add"``: diagonal forced to 1; ``"remove"``: forced to 0."""
+    if self_loops == "keep":
+        return adj
+    eye = torch.eye(adj.size(-1), dtype=adj.dtype, device=adj.device)
+    adj = adj * (1 - eye)
+    return adj + eye if self_loops == "add" else adj
+
+
+def apply_mask(adj: Tensor, mask: Optional[Tensor]) -> Tensor:
+    """Zeroes the rows and columns of masked (absent) agents: ``adj * m_i * m_j``."""
+    if mask is None:
+        return adj
+    m = mask.to(adj.dtype)
+    return adj * m.unsqueeze(2) * m.unsqueeze(1)
+
+
+class Scheduler(torch.nn.Module):
+    r"""MAGIC's learned Sub-Scheduler (paper §4.2): decides, per step, who talks to whom.
+
+    An optional GAT encoder (a :class:`DenseDiffGATConv` over the complete graph of alive agents,
+    heads averaged) maps each agent's state to :math:`\mathbf{z}_i`; an MLP :math:`f` scores every
+    ordered pair; a straight-through Gumbel-softmax turns the scores into a hard graph:
+
+    .. math::
+        \boldsymbol{\ell}_{ij} = f\left([\mathbf{z}_i \,\|\, \mathbf{z}_j]\right) \in
+        \mathbb{R}^2, \qquad
+        g_{ij} = \mathbb{1}\left[\ell_{ij,1} + \gamma_{ij,1} > \ell_{ij,0} + \gamma_{ij,0}\right]
+        \cdot m_i m_j,
+
+    with :math:`\gamma \sim \mathrm{Gumbel}(0, 1)`. The backward pass uses
+    :math:`\partial\,\mathrm{softmax}((\boldsymbol{\ell}_{ij} + \gamma_{ij}) / \tau)_1`, so a loss
+    on anything computed from :math:`g` (for example :class:`DenseDiffGATConv`) trains the
+    scheduler. Row :math:`i` = receiver, column :math:`j` = sender. In undirected mode the logits
+    of :math:`(i, j)` and :math:`(j, i)` are averaged and one noise sample is drawn per unordered
+    pair, so the graph is exactly symmetric. In deterministic mode (default: in ``eval()``) there
+    is no noise and :math:`g_{ij} = \mathbb{1}[\ell_{ij,1} > \ell_{ij,0}]`.
+
+    The MLP is, as in the paper's code, :math:`2D \to 16 \to 16 \to 2` with the encoder
+    (:math:`D` = ``encoder_channels``) and :math:`2C \to C/2 \to C/8 \to 2` without it, ReLU
+    between layers. Its first layer is applied as :math:`W_a \mathbf{z}_i + W_b \mathbf{z}_j`
+    (identical to a linear layer on the concatenation) so no :math:`[B, N, N, 2D]` tensor is built.
+
+    A second scheduler may share this one's encoder (paper: the second-round graph reads the same
+    encoder output through its own head): pass ``encoder=first.encoder``, and feed it
+    ``first.encode(x, mask)`` through :meth:`forward_from_encoding` to avoid recomputing it.
+
+    Args:
+        in_channels (int): size of each agent's input :math:`C`.
+        hidden_channels (int or Sequence[int], optional): hidden sizes of the pair MLP;
+            ``None`` gives the paper's ``(16, 16)`` with the encoder and ``(C // 2, C // 8)``
+            without. (default: :obj:`None`)
+        use_encoder (bool, optional): use a GAT encoder. (default: :obj:`True`)
+        encoder_channels (int, optional): encoder output size :math:`D`. (default: :obj:`32`)
+        encoder_heads (int, optional): encoder heads (averaged). (default: :obj:`8`)
+        directed (bool, optional): directed graphs; else exactly symmetric ones.
+            (default: :obj:`True`)
+        self_loops (str, optional): ``"keep"`` the sampled diagonal, ``"add"`` force it to 1,
+            ``"remove"`` force it to 0. (default: :obj:`"keep"`)
+        tau (float, optional): Gumbel-softmax temperature. (default: :obj:`1.0`)
+        hard (bool, optional): exact 0/1 samples with straight-through gradients; ``False``
+            returns the soft relaxation (in training). (default: :obj:`True`)
+        encoder (torch.nn.Module, optional): an existing encoder to share (its parameters are
+            then common to both schedulers); must map ``(x, adj, mask)`` to
+            ``[B, N, encoder_channels]``. Implies ``use_encoder=True``. (default: :obj:`None`)
+
+    Shapes:
+        - **input:** ``x`` :math:`(B, N, C)`, ``mask`` :math:`(B, N)` bool or ``None``
+        - **output:** ``adj`` :math:`(B, N, N)`, values in {0, 1} (in [0, 1] if not ``hard``)
+    """
+
+    def __init__(self, in_channels: int, hidden_channels: Union[int, Sequence[int], None] = None,
+                 use_encoder: bool = True, encoder_channels: int = 32, encoder_heads: int = 8,
+                 directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
+                 hard: bool = True, encoder: Optional[torch.nn.Module] = None):
+        super().__init__()
+        if in_channels < 1:
+            raise ValueError(f"in_channels must be >= 1, got {in_channels}")
+        if not tau > 0:
+            raise ValueError(f"tau must be > 0, got {tau}")
+        self.in_channels = in_channels
+        self.directed = directed
+        self.self_loops = check_self_loops(self_loops)
+        self.tau = float(tau)
+        self.hard = hard
+        # a shared encoder belongs to its first owner: reset_parameters() here leaves it alone
+        self._owns_encoder = encoder is None
+        if encoder is not None:
+            out = getattr(encoder, "out_channels", encoder_channels)
+            self.encoder = encoder
+            self.encoder_channels = out
+        elif use_encoder:
+            self.encoder = DenseDiffGATConv(in_channels, encoder_channels, heads=encoder_heads,
+                                            concat=False)
+            self.encoder_channels = encoder_channels
+        else:
+            self.encoder = None
+            self.encoder_channels = None
+        dim = self.encoder_channels if self.encoder is not None else in_channels
+
+        if hidden_channels is None:
+            hidden = (16, 16) if self.encoder is not None else (max(in_channels // 2, 1),
+                                                                max(in_channels // 8, 1))
+        elif isinstance(hidden_channels, int):
+            hidden = (hidden_channels,)
+        else:
+            hidden = tuple(int(h) for h in hidden_channels)
+        if len(hidden) == 0 or min(hidden) < 1:
+            raise ValueError(f"hidden_channels must be positive sizes, got {hidden_channels!r}")
+        self.hidden_channels = hidden
+        sizes = (2 * dim,) + hidden + (2,)
+        self.mlp = torch.nn.ModuleList(
+            torch.nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+        self.reset_parameters()
+
+    def reset_parameters(self):
+        """Xavier weights, zero biases; also the encoder's, unless it was passed in (shared)."""
+        for lin in self.mlp:
+            torch.nn.init.xavier_uniform_(lin.weight)
+            torch.nn.init.zeros_(lin.bias)
+        if self._owns_encoder and self.encoder is not None:
+            self.encoder.reset_parameters()
+
+    # ------------------------------------------------------------------ encoding
+    def encode(self, x: Tensor, mask: Optional[Tensor] = None) -> Tensor:
+        """The per-agent encoding :math:`\\mathbf{z}` ``[B, N, D]`` (``x`` itself without encoder)."""
+        x, mask = self._check_input(x, mask, self.in_channels, "in_channels")
+        if self.encoder is None:
+            return x
+        B, N, _ = x.shape
+        complete = x.new_ones(B, N, N)  # complete graph among alive agents (masked in the conv)
+        return self.encoder(x, complete, mask)
+
+    def pair_logits(self, z: Tensor) -> Tensor:
+        """Two-channel scores ``[B, N, N, 2]`` of every ordered pair ``[z_i || z_j]``."""
+        first = self.mlp[0]
+        d = z.size(-1)
+        a = F.linear(z, first.weight[:, :d])  # [B, N, h] receiver part
+        b = F.linear(z, first.weight[:, d:])  # [B, N, h] sender part
+        h = a.unsqueeze(2) + b.unsqueeze(1) + first.bias  # [B, N(i), N(j), h]
+        for lin in self.mlp[1:]:
+            h = lin(torch.relu(h))
+        if not self.directed:
+            h = 0.5 * (h + h.transpose(1, 2))
+        return h
+
+    # ------------------------------------------------------------------ sampling
+    def forward(self, x: Tensor, mask: Optional[Tensor] = None,
+                deterministic: Optional[bool] = None, noise: Optional[Tensor] = None) -> Tensor:
+        """Samples a graph from agent states ``x`` ``[B, N, C]``; see the class docstring.
+
+        ``noise`` (``[B, N, N, 2]``, optional) replaces the Gumbel draw (for tests).
+        """
+        z = self.encode(x, mask)
+        return self.forward_from_encoding(z, mask, deterministic=deterministic, noise=noise)
+
+    def forward_from_encoding(self, z: Tensor, mask: Optional[Tensor] = None,
+                              deterministic: Optional[bool] = None,
+                              noise: Optional[Tensor] = None) -> Tensor:
+        """Samples a graph from an encoding ``z`` ``[B, N, D]`` (e.g. a shared encoder's output)."""
+        dim = self.encoder_channels if self.encoder is not None else self.in_channels
+        z, mask = self._check_input(z, mask, dim, "the encoding size", name="z")
+        if deterministic is None:
+            deterministic = not self.training
+        logits = self.pair_logits(z)  # [B, N, N, 2]
+        if not deterministic:
+            if noise is None:
+                noise = sample_gumbel(logits.shape, logits)
+            elif tuple(noise.shape) != tuple(logits.shape):
+                raise ValueError(f"noise must have shape {tuple(logits.shape)}, "
+                                 f"got {tuple(noise.shape)}")
+            if not self.directed:
+                # one draw per unordered pair: keep the upper triangle (incl. diagonal), mirror it
+                up = torch.triu(torch.ones(z.size(1), z.size(1), dtype=torch.bool,
+                                           device=z.device)).unsqueeze(-1)
+                noise = torch.where(up, noise, noise.transpose(1, 2))
+        adj = gumbel_edge(logits, tau=self.tau, hard=self.hard, noise=noise,
+                          deterministic=deterministic)  # [B, N, N]
+        adj = apply_self_loops(adj, self.self_loops)
+        return apply_mask(adj, mask)
+
+    @staticmethod
+    def density(adj: Tensor, mask: Optional[Tensor] = None) -> Tensor:
+        """Mean of ``adj`` over valid entries (alive receiver x alive sender), a scalar tensor.
+
+        Returns 0 when no entry is valid.
+        """
+        check_rank("adj", adj, 3, "[B, N, N]")
+        B, N, _ = adj.shape
+        mask = check_mask(mask, B, N)
+        if mask is None:
+            return adj.detach().float().mean() if adj.numel() else adj.new_zeros(())
+        m = mask.to(adj.dtype)
+        valid = m.unsqueeze(2) * m.unsqueeze(1)
+        return (adj.detach() * valid).sum() / valid.sum().clamp(min=1)
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _check_input(x, mask, channels, what, name="x"):
+        check_rank(name, x, 3, "[B, N, C]")
+        if x.size(-1) != channels:
+            raise ValueError(f"{name} must have shape [B, N, {channels}] ({what}), "
+                             f"got {tuple(x.shape)}")
+        return x, check_mask(mask, x.size(0), x.size(1))
+
+    def __repr__(self) -> str:
+        return (f"{self.__class__.__name__}({self.in_channels}, encoder="
+                f"{self.encoder_channels if self.encoder is not None else None}, "
+                f"directed={self.directed})")

@@ -1,0 +1,162 @@
+"""MAGIC: Multi-Agent Graph-attentIon Communication (Niu, Paleja and Gombolay, AAMAS 2021).
+
+Per step (paper §4.1, Fig. 1): observation encoder -> LSTM cell -> message encoder -> L rounds of
+(learned Sub-Scheduler + graph-attention Sub-Processor) -> message decoder -> concatenated with the
+hidden state -> policy and value heads. The rounds are :class:`magicgnn.nn.CommStack`; its
+graphs are hard 0/1 samples whose straight-through gradients let the policy-gradient loss train
+the scheduler end to end (paper eq. 8).
+"""
+from __future__ import annotations
+
+from typing import Optional, Sequence, Union
+
+import torch
+from torch import Tensor, nn
+
+from ..nn import CommStack
+from . import register
+from .base import CommPolicy, PolicyOutput, State
+from .encoders import ActorCriticHeads, RecurrentEncoder, check_bool, check_state, positive_int
+
+_SCHEDULER_INPUTS = ("message", "hidden")
+
+
+@register("magic")
+class MAGIC(CommPolicy):
+    r"""The MAGIC policy, parameters shared across agents.
+
+    .. math::
+        h_i^t, c_i^t &= \mathrm{LSTMCell}(W_e o_i + b_e, (h_i^{t-1}, c_i^{t-1})) \\
+        m_i^{(0)} &= \text{alive}_i\, e_m(h_i^t) \\
+        \{G^{(l)}\}_{l=1}^L &= f_\text{Sched}(m^{(0)}), \qquad
+        m^{(l)} = \sigma\big(\mathrm{DiffGAT}^{(l)}(m^{(l-1)}, G^{(l)})\big) \\
+        m_i &= e'_m(\text{alive}_i\, m_i^{(L)}), \qquad
+        \pi_i = \mathrm{softmax}(W_\pi [h_i^t \| m_i]), \quad V_i = w_V^\top [h_i^t \| m_i]
+
+    with :math:`\sigma` = ELU on every round but the last, :math:`e_m`, :math:`e'_m` optional
+    ``Linear(H, H)`` layers (identity when off) and
+    :math:`\alpha_{ij} = g_{ij} e^{s_{ij}} / \sum_k g_{ik} e^{s_{ik}}` in each GAT round.
+    The heads read :math:`[h \| m]`, the LSTM hidden state and the decoded message (the original
+    code's ``cat(hidden_state, comm)``; the cell state is not used).
+
+    Absent agents (``alive`` false) neither send nor receive: their messages are zeroed before
+    the stack, the graphs' rows and columns are zeroed, and their received message is zero
+    (:math:`e'_m(0)` = its bias when the decoder is on). ``comm_blocked`` skips the stack:
+    :math:`m_i = e'_m(0)` and all graphs are zero. ``eval()`` samples the graphs without Gumbel
+    noise (argmax); the original code samples at evaluation too.
+
+    ``graphs`` is :math:`(L, B, N, N)`, round :math:`l`'s graph :math:`G^{(l)}` (row = receiver,
+    column = sender), 0/1 values carrying the straight-through gradient.
+
+    Args:
+        obs_dim (int): observation size :math:`D`.
+        num_actions (int): number of discrete actions :math:`A`.
+        hidden_size (int, optional): LSTM and message size :math:`H`. (default: :obj:`128`)
+        rounds (int, optional): communication rounds :math:`L`. (default: :obj:`2`)
+        gat_hidden_size (int, optional): per-head output size of the intermediate GAT rounds
+            (the code's ``gat_hid_size``: 32 in Predator-Prey and Traffic Junction, 128 in GRF).
+            (default: :obj:`32`)
+        heads (int or Sequence[int], optional): GAT heads per round, concatenated in
+            intermediate rounds and averaged in the last (PP: ``(4, 1)``, GRF: ``(1, 1)``);
+            :obj:`None` means 4 per intermediate round and 1 in the last. (default: :obj:`None`)
+        graphs (Sequence, optional): per round ``"learned"`` (its own scheduler head),
+            ``"shared"`` (the previous round's graph), ``"complete"`` (Scheduler off, as in
+            Traffic Junction) or a fixed ``[N, N]`` tensor. PP: ``("learned", "learned")``,
+            GRF: ``("learned", "shared")``, TJ: ``("complete", "complete")``; :obj:`None`
+            means every round learned. (default: :obj:`None`)
+        scheduler_encoder (bool, optional): GAT encoder in the scheduler, shared by the learned
+            heads. (default: :obj:`True`)
+        scheduler_encoder_channels (int, optional): its output size. (default: :obj:`32`)
+        scheduler_encoder_heads (int, optional): its heads, averaged (PP-5 and GRF: 8, PP-10: 4).
+            (default: :obj:`8`)
+        directed (bool, optional): directed learned graphs; ``False`` gives exactly symmetric
+            ones (the original draws noise per ordered pair, so its "undirected" graphs are
+            not symmetric). Every published run is directed. (default: :obj:`True`)
+        self_loops (str, optional): ``"keep"`` the scheduler's choice (the code's type 2, PP and
+            GRF), ``"add"`` force them (type 1, TJ), ``"remove"`` (type 0). (default: :obj:`"keep"`)
+        tau (float, optional): Gumbel-softmax temperature. (default: :obj:`1.0`)
+        message_encoder (bool, optional): :math:`e_m` on (GRF). (default: :obj:`False`)
+        message_decoder (bool, optional): :math:`e'_m` on (TJ, GRF). (default: :obj:`False`)
+        scheduler_input (str, optional): what the scheduler reads: ``"message"``
+            :math:`m^{(0)}` (paper eq. 4 and the code) or ``"hidden"`` :math:`h` (the same
+            unless ``message_encoder``). (default: :obj:`"message"`)
+
+    Shapes:
+        - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
+          alive :math:`(B, N)` bool
+        - **output:** logits :math:`(B, N, A)`, value :math:`(B, N)`, graphs :math:`(L, B, N, N)`
+    """
+
+    def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128, rounds: int = 2,
+                 gat_hidden_size: int = 32, heads: Union[int, Sequence[int], None] = None,
+                 graphs: Optional[Sequence] = None, scheduler_encoder: bool = True,
+                 scheduler_encoder_channels: int = 32, scheduler_encoder_heads: int = 8,
+                 directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
+                 message_encoder: bool = False, message_decoder: bool = False,
+                 scheduler_input: str = "message"):
+        super().__init__(obs_dim, num_actions)
+        self.hidden_size = positive_int(hidden_size, "hidden_size")
+        positive_int(rounds, "rounds")
+        positive_int(gat_hidden_size, "gat_hidden_size")
+        if heads is None:
+            heads = (4,) * (rounds - 1) + (1,)
+        if graphs is None:
+            graphs = ("learned",) * rounds
+        if isinstance(graphs, (str, Tensor)):
+            raise ValueError(f"graphs: expected a sequence of {rounds} graph kinds, got {graphs!r}")
+        if scheduler_input not in _SCHEDULER_INPUTS:
+            raise ValueError(f"scheduler_input: expected one of {_SCHEDULER_INPUTS}, got {scheduler_input!r}")
+        self.scheduler_input = scheduler_input
+        self.core = RecurrentEncoder(obs_dim, hidden_size)
+        self.message_encoder = (nn.Linear(hidden_size, hidden_size)
+                                if check_bool(message_encoder, "message_encoder") else None)
+        self.message_decoder = (nn.Linear(hidden_size, hidden_size)
+                                if check_bool(message_decoder, "message_decoder") else None)
+        self.comm = CommStack(hidden_size, hidden_size, rounds=rounds, hidden_channels=gat_hidden_size,
+                              heads=heads, graphs=graphs,
+                              scheduler_encoder=check_bool(scheduler_encoder, "scheduler_encoder"),
+                              scheduler_encoder_channels=scheduler_encoder_channels,
+                              scheduler_encoder_heads=scheduler_encoder_heads,
+                              directed=check_bool(directed, "directed"), self_loops=self_loops,
+                              tau=tau, activation="elu", dropout=0.0, form="dense")
+        self.heads = ActorCriticHeads(2 * hidden_size, num_actions)
+
+    @property
+    def rounds(self) -> int:
+        return self.comm.rounds
+
+    def initial_state(self, batch_size: int, num_agents: int) -> State:
+        p = self.heads.value_head.weight
+        z = torch.zeros(batch_size, num_agents, self.hidden_size, dtype=p.dtype, device=p.device)
+        return (z, z.clone())
+
+    def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
+                aux_actions: Optional[Tensor] = None) -> PolicyOutput:
+        alive = self.check_inputs(obs, alive)
+        B, N, _ = obs.shape
+        check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
+        a = alive.to(obs.dtype).unsqueeze(-1)  # [B, N, 1]
+        h, c = self.core.step(self.core.encode(obs), state[0], state[1])  # [B, N, H]
+        if self.comm_blocked:
+            m = torch.zeros_like(h)
+            graphs = h.new_zeros(self.rounds, B, N, N)
+        else:
+            m0 = h if self.message_encoder is None else self.message_encoder(h)
+            m0 = m0 * a  # absent agents send nothing
+            sched_in = h * a if self.scheduler_input == "hidden" else None
+            m, graphs = self.comm(m0, mask=alive, scheduler_input=sched_in,
+                                  deterministic=not self.training)  # [B, N, H], [L, B, N, N]
+            m = m * a  # absent agents receive nothing
+        if self.message_decoder is not None:
+            m = self.message_decoder(m)
+        logits, value = self.heads(torch.cat([h, m], dim=-1))
+        return PolicyOutput(logits=logits, value=value, state=(h, c), graphs=graphs)
+
+    def __repr__(self) -> str:
+        kinds = tuple(self.comm.graph_kinds)
+        learned = [s for s in self.comm.schedulers.values() if hasattr(s, "encoder")]
+        enc = learned[0].encoder is not None if learned else False
+        return (f"MAGIC({self.obs_dim}, {self.num_actions}, hidden_size={self.hidden_size}, "
+                f"rounds={self.rounds}, heads={self.comm.heads}, graphs={kinds}, "
+                f"scheduler_encoder={enc}, message_encoder={self.message_encoder is not None}, "
+                f"message_decoder={self.message_decoder is not None})")

@@ -1,0 +1,55 @@
+"""The no-communication baseline: each agent acts on its own recurrent encoding of its observations."""
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+from torch import Tensor
+
+from . import register
+from .base import CommPolicy, PolicyOutput, State
+from .encoders import ActorCriticHeads, RecurrentEncoder, check_state, positive_int
+
+
+@register("no_comm")
+class NoComm(CommPolicy):
+    r"""Independent recurrent agents with shared parameters:
+
+    .. math::
+        h_i^t, c_i^t = \mathrm{LSTMCell}(W_e o_i + b_e, (h_i^{t-1}, c_i^{t-1})), \qquad
+        \pi_i = \mathrm{softmax}(W_\pi h_i^t), \quad V_i = w_V^\top h_i^t
+
+    ``graphs`` is empty, :math:`(0, B, N, N)`; ``comm_blocked`` changes nothing.
+
+    Args:
+        obs_dim (int): observation size :math:`D`.
+        num_actions (int): number of discrete actions :math:`A`.
+        hidden_size (int, optional): size of :math:`h` and :math:`c`. (default: :obj:`128`)
+
+    Shapes:
+        - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`, alive :math:`(B, N)`
+        - **output:** logits :math:`(B, N, A)`, value :math:`(B, N)`, graphs :math:`(0, B, N, N)`
+    """
+
+    def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128):
+        super().__init__(obs_dim, num_actions)
+        self.hidden_size = positive_int(hidden_size, "hidden_size")
+        self.core = RecurrentEncoder(obs_dim, hidden_size)
+        self.heads = ActorCriticHeads(hidden_size, num_actions)
+
+    def initial_state(self, batch_size: int, num_agents: int) -> State:
+        p = self.heads.value_head.weight
+        z = torch.zeros(batch_size, num_agents, self.hidden_size, dtype=p.dtype, device=p.device)
+        return (z, z.clone())
+
+    def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
+                aux_actions: Optional[Tensor] = None) -> PolicyOutput:
+        self.check_inputs(obs, alive)
+        B, N, _ = obs.shape
+        check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
+        h, c = self.core.step(self.core.encode(obs), state[0], state[1])
+        logits, value = self.heads(h)
+        return PolicyOutput(logits=logits, value=value, state=(h, c), graphs=h.new_zeros(0, B, N, N))
+
+    def __repr__(self) -> str:
+        return f"NoComm({self.obs_dim}, {self.num_actions}, hidden_size={self.hidden_size})"

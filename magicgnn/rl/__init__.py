@@ -1,0 +1,14 @@
+"""Training: batched rollouts, the paper's policy gradient (and A2C / PPO), checkpoints, logs,
+data-parallel scale-out, evaluation and plots. See docs/training.md.
+
+The trainer depends on the env contract (``magicgnn.envs.base``) and the policy interface
+(``magicgnn.policies.base``) only.
+"""
+from .config import ALGORITHMS, TrainConfig
+from .trainer import Trainer, train_run
+from .rollout import Collector, Batch
+from .evaluate import evaluate, communication_efficiency
+from .presets import PRESETS, Preset
+
+__all__ = ["TrainConfig", "ALGORITHMS", "Trainer", "train_run", "Collector", "Batch", "evaluate",
+           "communication_efficiency", "PRESETS", "Preset"]

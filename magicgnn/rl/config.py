@@ -1,0 +1,179 @@
+"""Training settings: one frozen dataclass, every default written once, here.
+
+``TrainConfig()`` is the paper's algorithm (MAGIC §4.4, eq. 10): synchronous REINFORCE with a
+value baseline, Monte-Carlo returns with gamma = 1, RMSprop(lr 1e-3, alpha 0.97, eps 1e-6),
+backpropagation through time cut every 10 steps. ``TrainConfig.for_algo("ppo", **overrides)``
+starts from the named algorithm's settings in :data:`ALGORITHMS` (the only other table of values)
+and applies ``overrides`` on top. Unknown field names raise ``ValueError``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping, Optional
+
+ALGOS = ("paper", "a2c", "ppo")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    # ---- algorithm -------------------------------------------------------------------------
+    algo: str = "paper"
+    """Update rule: ``"paper"`` (one gradient step of eq. 10 per batch), ``"a2c"`` (the same
+    single step, usually with GAE, advantage normalisation and an entropy bonus) or ``"ppo"``
+    (clipped-ratio surrogate, ``ppo_epochs`` passes over each batch)."""
+    gamma: float = 1.0
+    """Discount factor of the returns (the paper: 1)."""
+    gae_lambda: Optional[float] = None
+    """``None``: Monte-Carlo returns and advantage ``R - V`` (the paper). A float in [0, 1]:
+    generalised advantage estimation with this lambda; the value target is then ``A + V``."""
+    team_return: bool = False
+    """Replace each agent's return by the mean over alive agents of its environment (CommNet's
+    baseline in the paper); MAGIC trains on per-agent returns."""
+    value_coef: float = 0.01
+    """beta of eq. 10: weight of the squared value error (the paper: 0.01, 0.015 for PP-5)."""
+    entropy_coef: float = 0.0
+    """Weight of the entropy bonus (action entropy plus the policy's internal decisions')."""
+    normalize_advantage: bool = False
+    """Standardise advantages over the alive agent-steps of the batch (per process)."""
+    loss_normalizer: str = "env_steps"
+    """Divide the summed loss by ``"env_steps"`` (t_max of eq. 10: env steps in the batch over
+    all processes, the paper) or by ``"agent_steps"`` (alive agent-steps: a plain mean)."""
+    max_grad_norm: Optional[float] = None
+    """Clip the global gradient norm to this value (``None``: no clipping, the paper)."""
+    ppo_clip: float = 0.2
+    """PPO: clip range epsilon of the probability ratio."""
+    ppo_epochs: int = 4
+    """PPO: optimisation passes over each batch."""
+    bootstrap_rollout_end: bool = True
+    """Episodes still running when a batch ends are bootstrapped with V of the next observation
+    (they continue in the next batch). ``False`` treats the batch end as the episode end."""
+
+    # ---- optimiser -------------------------------------------------------------------------
+    optimizer: str = "rmsprop"
+    """``"rmsprop"`` (the paper) or ``"adam"``."""
+    lr: float = 1e-3
+    """Learning rate (the paper: 1e-3, 3e-4 for PP-10)."""
+    rmsprop_alpha: float = 0.97
+    """RMSprop smoothing constant (the paper: 0.97)."""
+    eps: float = 1e-6
+    """Optimiser epsilon (the paper: 1e-6)."""
+
+    # ---- collection --------------------------------------------------------------------------
+    num_envs: int = 200
+    """Environments stepped in lockstep, summed over all processes (each of W processes steps
+    ``num_envs / W``). The paper's 16 workers x 500 steps = ``num_envs * rollout_steps`` 8000."""
+    rollout_steps: int = 40
+    """Steps of every environment per update; one update uses ``num_envs * rollout_steps`` env
+    steps. Episodes run across update boundaries."""
+    tbptt: int = 10
+    """Backpropagation through time is cut every this many steps (the paper: 10)."""
+    total_steps: int = 2_000_000
+    """Environment steps of the whole run (over all processes); rounded up to whole updates."""
+
+    # ---- run -------------------------------------------------------------------------------
+    seed: int = 0
+    """Seed of torch, numpy and the environments (process r uses ``seed + 1000 * r``)."""
+    deterministic: bool = True
+    """``torch.use_deterministic_algorithms(True, warn_only=True)`` for the run."""
+    torch_threads: Optional[int] = None
+    """``torch.set_num_threads`` per process (``None``: leave torch's default)."""
+    device: str = "cpu"
+    """Torch device of the policy."""
+    checkpoint_every: int = 50
+    """Save a checkpoint every this many updates (and at the end); 0: only at the end."""
+    log_every: int = 1
+    """Write a metrics row every this many updates."""
+    tensorboard: bool = True
+    """Also write TensorBoard event files (``RUN_DIR/tb``)."""
+    progress: bool = True
+    """Show a tqdm progress bar (process 0 only)."""
+
+    def __post_init__(self):
+        def bad(name, expected):
+            raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
+
+        if self.algo not in ALGOS:
+            bad("algo", f"one of {ALGOS}")
+        if not 0.0 <= self.gamma <= 1.0:
+            bad("gamma", "a float in [0, 1]")
+        if self.gae_lambda is not None and not 0.0 <= self.gae_lambda <= 1.0:
+            bad("gae_lambda", "None or a float in [0, 1]")
+        if self.loss_normalizer not in ("env_steps", "agent_steps"):
+            bad("loss_normalizer", "'env_steps' or 'agent_steps'")
+        if self.optimizer not in ("rmsprop", "adam"):
+            bad("optimizer", "'rmsprop' or 'adam'")
+        if self.max_grad_norm is not None and self.max_grad_norm <= 0:
+            bad("max_grad_norm", "None or a positive float")
+        for name in ("lr", "eps", "ppo_clip"):
+            if not getattr(self, name) > 0:
+                bad(name, "a positive float")
+        for name in ("num_envs", "rollout_steps", "tbptt", "total_steps", "ppo_epochs", "log_every"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                bad(name, "a positive int")
+        if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
+            bad("checkpoint_every", "an int >= 0")
+        if self.value_coef < 0 or self.entropy_coef < 0:
+            bad("value_coef" if self.value_coef < 0 else "entropy_coef", "a float >= 0")
+
+    @property
+    def steps_per_update(self) -> int:
+        """Env steps of one update over all processes."""
+        return self.num_envs * self.rollout_steps
+
+    @property
+    def num_updates(self) -> int:
+        return -(-self.total_steps // self.steps_per_update)
+
+    def replace(self, **overrides) -> "TrainConfig":
+        return from_dict(overrides, base=self)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def for_algo(cls, algo: str, **overrides) -> "TrainConfig":
+        """The settings of ``ALGORITHMS[algo]`` with ``overrides`` applied."""
+        if algo not in ALGORITHMS:
+            raise ValueError(f"algo: expected one of {sorted(ALGORITHMS)}, got {algo!r}")
+        return from_dict({**ALGORITHMS[algo], "algo": algo, **overrides})
+
+
+# The named algorithms, as differences from the dataclass defaults (which are "paper").
+ALGORITHMS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "a2c": dict(gae_lambda=0.95, gamma=0.99, normalize_advantage=True, entropy_coef=0.01,
+                value_coef=0.5, loss_normalizer="agent_steps", max_grad_norm=0.5,
+                optimizer="adam", lr=7e-4, eps=1e-5),
+    "ppo": dict(gae_lambda=0.95, gamma=0.99, normalize_advantage=True, entropy_coef=0.01,
+                value_coef=0.5, loss_normalizer="agent_steps", max_grad_norm=0.5,
+                optimizer="adam", lr=3e-4, eps=1e-5, ppo_epochs=4, ppo_clip=0.2),
+}
+
+
+def from_dict(values: Mapping[str, Any], base: Optional[TrainConfig] = None) -> TrainConfig:
+    """Build a ``TrainConfig`` from ``values`` (on top of ``base``); unknown keys raise."""
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"unknown TrainConfig field(s) {unknown}; expected some of {sorted(names)}")
+    if base is None:
+        return TrainConfig(**values)
+    return dataclasses.replace(base, **values)
+
+
+def field_docs() -> dict[str, str]:
+    """Field name -> its docstring (parsed from this file; used by the CLI help and the docs)."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(TrainConfig))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
+            getattr(nxt, "value", None), ast.Constant
+        ):
+            docs[node.target.id] = " ".join(str(nxt.value.value).split())
+    return docs

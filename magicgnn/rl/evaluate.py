@@ -1,0 +1,210 @@
+"""Evaluation: success and steps taken, communication-blocked runs, the paper's communication
+efficiency (Table 4), heatmaps of the communication graphs over an episode (Fig. 4), GIFs.
+
+* ``deterministic=True``: ``policy.eval()`` (the policy's internal decisions without sampling,
+  e.g. MAGIC's graphs by argmax) and greedy actions. ``False``: the training-time behaviour,
+  actions and internal decisions sampled.
+* Every environment of the batch contributes the same number of episodes (its first
+  ``ceil(episodes / B)``), so short episodes are not over-counted.
+* Communication efficiency (Table 4), with both runs in the same mode:
+
+  .. math::
+      \\text{efficiency} = \\frac{\\text{steps}_{\\text{blocked}} - \\text{steps}}{\\text{density}}
+
+  where density is the mean fraction of ones in the graphs among alive (receiver, sender)
+  pairs, self-pairs included, averaged over rounds, in the unblocked run.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import asdict, dataclass, field
+from typing import List, Optional
+
+import numpy as np
+import torch
+
+from .rollout import act
+
+
+@dataclass
+class EvalResult:
+    episodes: int
+    success: float  # fraction of successful episodes
+    steps_taken: float  # mean episode length
+    episodic_return: float  # mean return (summed over agents)
+    density: List[float] = field(default_factory=list)  # per round
+    steps_taken_stderr: float = math.nan
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@contextlib.contextmanager
+def _mode(policy, deterministic: bool, comm_blocked: bool):
+    was_training, was_blocked = policy.training, policy.comm_blocked
+    policy.train(not deterministic)
+    policy.comm_blocked = comm_blocked
+    try:
+        yield
+    finally:
+        policy.train(was_training)
+        policy.comm_blocked = was_blocked
+
+
+@torch.no_grad()
+def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
+             comm_blocked: bool = False, seed: Optional[int] = 0,
+             max_steps: int = 100_000) -> EvalResult:
+    """Run ``episodes`` episodes on the batched ``env`` (see the module docstring).
+
+    Args:
+        policy: a ``CommPolicy``.
+        env: a batched environment (``magicgnn.envs.base`` contract).
+        episodes: number of episodes (rounded up to a multiple of ``env.num_envs``).
+        deterministic: greedy actions and ``policy.eval()``. (default: :obj:`False`)
+        comm_blocked: switch communication off. (default: :obj:`False`)
+        seed: seed of the env reset and of the action sampling. (default: :obj:`0`)
+        max_steps: safety cap on batch steps.
+    """
+    if not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes: expected a positive int, got {episodes!r}")
+    device = next(policy.parameters()).device
+    B, N = env.num_envs, env.num_agents
+    quota = -(-episodes // B)
+    gen = torch.Generator(device=device).manual_seed(int(seed or 0))
+    obs, info = env.reset(seed=seed)
+    obs = torch.as_tensor(obs, dtype=torch.float32, device=device)
+    alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
+    state = tuple(s.to(device) for s in policy.initial_state(B, N))
+    done_count = np.zeros(B, dtype=np.int64)
+    succ, lens, rets = [], [], []
+    edges, pairs = None, 0.0
+    with _mode(policy, deterministic, comm_blocked):
+        for _ in range(max_steps):
+            if (done_count >= quota).all():
+                break
+            res = act(policy, obs, state, alive, generator=gen, greedy=deterministic)
+            counting = torch.as_tensor(done_count < quota, device=device)  # [B]
+            pair = (alive.unsqueeze(-1) & alive.unsqueeze(-2) & counting.view(B, 1, 1)).float()
+            e = (res.graphs * pair).sum(dim=(1, 2, 3))
+            edges = e if edges is None else edges + e
+            pairs += float(pair.sum())
+            nobs, _, term, trunc, info = env.step(res.actions.cpu().numpy())
+            ep = np.asarray(info["episode_done"], dtype=bool)
+            for b in np.flatnonzero(ep & (done_count < quota)):
+                succ.append(float(info["episode_success"][b]))
+                lens.append(float(info["episode_length"][b]))
+                rets.append(float(info["episode_return"][b]))
+            done_count += ep
+            done = torch.as_tensor(np.logical_or(term, trunc), device=device)
+            state = policy.reset_state(res.state, done)
+            obs = torch.as_tensor(nobs, dtype=torch.float32, device=device)
+            alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
+    n = len(lens)
+    density = [float(x) / pairs if pairs else math.nan for x in (edges.tolist() if edges is not None else [])]
+    return EvalResult(
+        episodes=n, success=float(np.mean(succ)) if n else math.nan,
+        steps_taken=float(np.mean(lens)) if n else math.nan,
+        episodic_return=float(np.mean(rets)) if n else math.nan, density=density,
+        steps_taken_stderr=float(np.std(lens, ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
+    )
+
+
+def communication_efficiency(policy, env, episodes: int = 100, deterministic: bool = False,
+                             seed: int = 0) -> dict:
+    """Table 4 of the paper: the improvement of ``policy`` over its communication-blocked
+    variant (blocked steps - steps) divided by its mean graph density."""
+    full = evaluate(policy, env, episodes, deterministic=deterministic, seed=seed)
+    blocked = evaluate(policy, env, episodes, deterministic=deterministic, comm_blocked=True, seed=seed)
+    density = float(np.mean(full.density)) if full.density else math.nan
+    improvement = blocked.steps_taken - full.steps_taken
+    return {
+        "steps": full.steps_taken, "blocked_steps": blocked.steps_taken, "improvement": improvement,
+        "density": density, "efficiency": improvement / density if density else math.nan,
+        "success": full.success, "blocked_success": blocked.success,
+    }
+
+
+@torch.no_grad()
+def record_episode(policy, env, seed: int = 0, deterministic: bool = True, frames: bool = False):
+    """Play the first episode of environment 0 of ``env`` (ideally ``num_envs=1``).
+
+    Returns a dict with ``graphs`` [T, R, N, N] (float numpy), ``alive`` [T, N], ``actions``
+    [T, N], ``length``, ``success`` and, if ``frames``, the ``env.render("rgb_array")`` images
+    before each step (the finished episode's last state is not rendered: same-step autoreset
+    has already replaced it).
+    """
+    device = next(policy.parameters()).device
+    B, N = env.num_envs, env.num_agents
+    gen = torch.Generator(device=device).manual_seed(int(seed))
+    obs, info = env.reset(seed=seed)
+    obs = torch.as_tensor(obs, dtype=torch.float32, device=device)
+    alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
+    state = tuple(s.to(device) for s in policy.initial_state(B, N))
+    out = {"graphs": [], "alive": [], "actions": [], "frames": []}
+    with _mode(policy, deterministic, False):
+        for _ in range(100_000):
+            if frames:
+                out["frames"].append(np.asarray(env.render("rgb_array", index=0)))
+            res = act(policy, obs, state, alive, generator=gen, greedy=deterministic)
+            out["graphs"].append(res.graphs[:, 0].cpu().numpy())
+            out["alive"].append(alive[0].cpu().numpy())
+            out["actions"].append(res.actions[0].cpu().numpy())
+            nobs, _, term, trunc, info = env.step(res.actions.cpu().numpy())
+            if info["episode_done"][0]:
+                out["length"] = int(info["episode_length"][0])
+                out["success"] = bool(info["episode_success"][0])
+                break
+            done = torch.as_tensor(np.logical_or(term, trunc), device=device)
+            state = policy.reset_state(res.state, done)
+            obs = torch.as_tensor(nobs, dtype=torch.float32, device=device)
+            alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
+    out["graphs"] = np.stack(out["graphs"]) if out["graphs"] else np.zeros((0, 0, N, N))
+    out["alive"], out["actions"] = np.stack(out["alive"]), np.stack(out["actions"])
+    return out
+
+
+def plot_graph_heatmaps(graphs: np.ndarray, path: str, max_panels: int = 8, title: str = "") -> str:
+    """Heatmaps of the graphs of one episode (paper Fig. 4): one row per round, columns at up to
+    ``max_panels`` evenly spaced steps plus the mean over the episode. Row = receiver, column =
+    sender. Writes a PNG and returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    T, R = graphs.shape[:2]
+    if R == 0 or T == 0:
+        raise ValueError("graphs: expected at least one step and one round (a non-communicating "
+                         f"policy has none), got shape {graphs.shape}")
+    steps = sorted(set(np.linspace(0, T - 1, min(max_panels, T)).round().astype(int).tolist()))
+    cols = len(steps) + 1
+    fig, axes = plt.subplots(R, cols, figsize=(1.8 * cols, 1.9 * R + 0.4), squeeze=False)
+    for r in range(R):
+        for k, t in enumerate(steps + [None]):
+            ax = axes[r, k]
+            img = graphs[:, r].mean(0) if t is None else graphs[t, r]
+            ax.imshow(img, vmin=0, vmax=1, cmap="viridis")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title("mean" if t is None else f"t={t}", fontsize=8)
+            if k == 0:
+                ax.set_ylabel(f"round {r}", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def save_gif(frames, path: str, fps: int = 4) -> str:
+    """Write RGB frames [H, W, 3] uint8 as an animated GIF (imageio)."""
+    import imageio.v2 as imageio
+
+    if not frames:
+        raise ValueError("frames: expected at least one frame")
+    imageio.mimsave(path, [np.asarray(f, dtype=np.uint8) for f in frames], duration=1.0 / fps, loop=0)
+    return path

@@ -1,0 +1,146 @@
+"""Returns, advantages and the policy-gradient losses (the paper's eq. 10, A2C and PPO).
+
+All tensors are time-major and batched: ``[T, B, N]`` (steps, environments, agent slots), with
+``mask`` [T, B, N] the alive agents (those that acted). Every sum runs over alive agent-steps only.
+
+The paper's loss (MAGIC §4.4, eq. 10), with ``A = R - V`` and V detached in A:
+
+.. math::
+    \\mathcal{L} = \\frac{1}{t_{max}} \\sum_{t, i \\text{ alive}} \\Big[
+        -A_i^t \\big(\\log \\pi(a_i^t \\mid o_i^t) + \\log p(\\text{aux}_i^t)\\big)
+        + \\beta \\big(V(o_i^t) - R_i^t\\big)^2 - c_H\\, H_i^t \\Big]
+
+where ``t_max`` is the number of env steps in the batch (over all processes), ``aux`` the policy's
+own discrete decisions (IC3Net's gate), and ``c_H = 0`` in the paper. PPO replaces the first term
+by the clipped surrogate ``-min(rho A, clip(rho, 1 - eps, 1 + eps) A)`` with
+``rho = pi_new(a) / pi_old(a)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import torch
+from torch import Tensor
+
+
+def discounted_returns(rewards: Tensor, dones: Tensor, next_value: Tensor, gamma: float) -> Tensor:
+    """Monte-Carlo returns per agent slot within each episode, bootstrapped at the batch end.
+
+    .. math::
+        R^t = r^t + \\gamma (1 - d^t) R^{t+1}, \\qquad R^{T} = \\text{next\\_value}
+
+    Args:
+        rewards: [T, B, N] rewards of the step's actions.
+        dones: [T, B] bool, the episode of that environment ended at step t.
+        next_value: [B, N] value of the observation after the last step (zeros: no bootstrap).
+        gamma: discount factor.
+
+    Returns:
+        [T, B, N] returns (no gradient).
+    """
+    notdone = (~dones.bool()).to(rewards.dtype).unsqueeze(-1)  # [T, B, 1]
+    out = torch.empty_like(rewards)
+    running = next_value.to(rewards.dtype)
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        running = rewards[t] + gamma * notdone[t] * running
+        out[t] = running
+    return out
+
+
+def gae_advantages(rewards: Tensor, values: Tensor, dones: Tensor, alive: Tensor,
+                   next_value: Tensor, next_alive: Tensor, gamma: float, lam: float) -> Tensor:
+    """Generalised advantage estimation (Schulman et al., 2016) per agent slot.
+
+    .. math::
+        \\delta^t = r^t + \\gamma\\, m^{t+1} V^{t+1} - V^t, \\qquad
+        A^t = \\delta^t + \\gamma \\lambda\\, m^{t+1} A^{t+1}
+
+    with ``m^{t+1} = (1 - d^t) alive^{t+1}``: the chain stops at an episode end and where the
+    agent slot is empty next step (a car that left the junction).
+
+    Args:
+        rewards, values: [T, B, N] (values detached).
+        dones: [T, B] bool; alive: [T, B, N] bool.
+        next_value, next_alive: [B, N] after the last step.
+    """
+    T = rewards.shape[0]
+    notdone = (~dones.bool()).to(rewards.dtype).unsqueeze(-1)
+    alive_next = torch.cat([alive[1:], next_alive.unsqueeze(0)], 0).to(rewards.dtype)
+    value_next = torch.cat([values[1:], next_value.unsqueeze(0)], 0)
+    m = notdone * alive_next  # [T, B, N]
+    delta = rewards + gamma * m * value_next - values
+    out = torch.empty_like(rewards)
+    running = torch.zeros_like(next_value, dtype=rewards.dtype)
+    for t in range(T - 1, -1, -1):
+        running = delta[t] + gamma * lam * m[t] * running
+        out[t] = running
+    return out
+
+
+def team_mean(x: Tensor, mask: Tensor) -> Tensor:
+    """Replace each agent's entry by the mean over the alive agents of its environment-step."""
+    m = mask.to(x.dtype)
+    mean = (x * m).sum(-1, keepdim=True) / m.sum(-1, keepdim=True).clamp_min(1.0)
+    return mean.expand_as(x)
+
+
+def masked_normalize(x: Tensor, mask: Tensor, eps: float = 1e-8) -> Tensor:
+    """Standardise ``x`` over the entries where ``mask`` is true."""
+    m = mask.to(x.dtype)
+    n = m.sum().clamp_min(1.0)
+    mean = (x * m).sum() / n
+    var = (((x - mean) * m) ** 2).sum() / n
+    return (x - mean) / (var.sqrt() + eps)
+
+
+@dataclass
+class LossTerms:
+    """``loss`` is what is differentiated; the rest are per-alive-agent-step means, for logs."""
+
+    loss: Tensor
+    policy_loss: Tensor
+    value_loss: Tensor
+    entropy: Tensor
+    approx_kl: Optional[Tensor] = None
+    clip_fraction: Optional[Tensor] = None
+
+
+def policy_gradient_loss(log_prob: Tensor, value: Tensor, entropy: Tensor, advantages: Tensor,
+                         returns: Tensor, mask: Tensor, normalizer: float, value_coef: float,
+                         entropy_coef: float, old_log_prob: Optional[Tensor] = None,
+                         clip: float = 0.2) -> LossTerms:
+    """The summed loss over alive agent-steps divided by ``normalizer``.
+
+    Args:
+        log_prob: [T, B, N] log-probability of the taken actions (env action plus the policy's
+            internal decisions), with gradient.
+        value: [T, B, N] value estimates, with gradient.
+        entropy: [T, B, N] entropy of the policy's distributions, with gradient.
+        advantages, returns: [T, B, N] targets, without gradient.
+        mask: [T, B, N] bool, alive agents.
+        normalizer: the divisor (env steps of the batch over all processes for the paper).
+        value_coef: beta; entropy_coef: weight of the entropy bonus.
+        old_log_prob: ``None`` for REINFORCE / A2C; the behaviour policy's log-probabilities
+            [T, B, N] for PPO's clipped surrogate.
+        clip: PPO's epsilon.
+    """
+    m = mask.to(value.dtype)
+    n_alive = m.sum().clamp_min(1.0)
+    adv = advantages.detach()
+    if old_log_prob is None:
+        pg = -adv * log_prob
+        approx_kl = clip_fraction = None
+    else:
+        log_ratio = log_prob - old_log_prob.detach()
+        ratio = log_ratio.exp()
+        pg = -torch.min(ratio * adv, ratio.clamp(1.0 - clip, 1.0 + clip) * adv)
+        with torch.no_grad():
+            approx_kl = (((ratio - 1.0) - log_ratio) * m).sum() / n_alive
+            clip_fraction = (((ratio - 1.0).abs() > clip).to(m.dtype) * m).sum() / n_alive
+    vf = (value - returns.detach()) ** 2
+    pg_sum, vf_sum, ent_sum = (pg * m).sum(), (vf * m).sum(), (entropy * m).sum()
+    loss = (pg_sum + value_coef * vf_sum - entropy_coef * ent_sum) / normalizer
+    return LossTerms(loss=loss, policy_loss=pg_sum.detach() / n_alive,
+                     value_loss=vf_sum.detach() / n_alive, entropy=ent_sum.detach() / n_alive,
+                     approx_kl=approx_kl, clip_fraction=clip_fraction)

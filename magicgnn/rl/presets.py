@@ -1,0 +1,100 @@
+"""Named runs: environment + its overrides + policy + its options + training settings.
+
+The paper presets reproduce the published runs' settings (paper §4.4, §6 and the run scripts
+of the original code; ``shared/reference/benchmarks.md``): the paper's algorithm, RMSprop
+(lr 1e-3, 3e-4 for PP-10, alpha 0.97, eps 1e-6), gamma 1, truncated BPTT of 10 steps, and one
+update per 8000 env steps (the paper's 16 workers x 500 steps; here ``num_envs=200`` environments
+x ``rollout_steps=40``, over all processes). ``total_steps`` = epochs x 10 updates x 8000.
+
+==================  =========================  ===============================================
+preset              environment                what it sets beyond the defaults
+==================  =========================  ===============================================
+pp5                 predator_prey_5            beta 0.015; scheduler GAT encoder 8 heads;
+                                               500 epochs (40M steps)
+pp10                predator_prey_10           lr 3e-4; encoder 4 heads; 1000 epochs (80M)
+tj_easy/medium/hard traffic_junction_*         complete graphs both rounds (Scheduler off),
+                                               self-loops forced, message decoder;
+                                               1500 / 2000 / 3000 epochs (120M / 160M / 240M)
+soccer              soccer_3v2                 1 head per GAT round, GAT hidden 128, round 2
+                                               reuses round 1's graph, message encoder and
+                                               decoder; 500 epochs (40M)
+highway_junction    highway_junction           not a paper run: PPO (see ``ALGORITHMS``),
+                                               learned graphs, 2M steps
+==================  =========================  ===============================================
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Dict
+
+from .config import TrainConfig, from_dict
+
+STEPS_PER_EPOCH = 10 * 8000  # 10 updates of the paper's 16 x 500 steps
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    env: str
+    env_options: Dict[str, Any] = field(default_factory=dict)
+    policy: str = "magic"
+    policy_options: Dict[str, Any] = field(default_factory=dict)
+    train: Dict[str, Any] = field(default_factory=dict)  # TrainConfig fields
+    description: str = ""
+
+    def config(self, **overrides) -> TrainConfig:
+        """The preset's :class:`TrainConfig` with ``overrides`` applied."""
+        values = {**self.train, **overrides}
+        return TrainConfig.for_algo(values.pop("algo", "paper"), **values)
+
+
+_PAPER = dict(algo="paper", num_envs=200, rollout_steps=40, tbptt=10, gamma=1.0, lr=1e-3,
+              value_coef=0.01)
+_PP_MAGIC = dict(rounds=2, heads=[4, 1], gat_hidden_size=32, graphs=["learned", "learned"],
+                 scheduler_encoder=True, scheduler_encoder_channels=32, scheduler_encoder_heads=8,
+                 directed=True, self_loops="keep")
+_TJ_MAGIC = dict(rounds=2, heads=[4, 1], gat_hidden_size=32, graphs=["complete", "complete"],
+                 self_loops="add", message_decoder=True)
+
+PRESETS: Dict[str, Preset] = {p.name: p for p in [
+    Preset("pp5", "predator_prey_5", policy_options=_PP_MAGIC,
+           train={**_PAPER, "value_coef": 0.015, "total_steps": 500 * STEPS_PER_EPOCH},
+           description="Predator-Prey 10x10, 5 predators (paper Table 1)"),
+    Preset("pp10", "predator_prey_10", policy_options={**_PP_MAGIC, "scheduler_encoder_heads": 4},
+           train={**_PAPER, "lr": 3e-4, "total_steps": 1000 * STEPS_PER_EPOCH},
+           description="Predator-Prey 20x20, 10 predators (paper Table 1)"),
+    Preset("tj_easy", "traffic_junction_easy", policy_options=_TJ_MAGIC,
+           train={**_PAPER, "total_steps": 1500 * STEPS_PER_EPOCH},
+           description="Traffic Junction easy (paper Table 2)"),
+    Preset("tj_medium", "traffic_junction_medium", policy_options=_TJ_MAGIC,
+           train={**_PAPER, "total_steps": 2000 * STEPS_PER_EPOCH},
+           description="Traffic Junction medium (paper Table 2)"),
+    Preset("tj_hard", "traffic_junction_hard", policy_options=_TJ_MAGIC,
+           train={**_PAPER, "total_steps": 3000 * STEPS_PER_EPOCH},
+           description="Traffic Junction hard (paper Table 2)"),
+    Preset("soccer", "soccer_3v2",
+           policy_options=dict(rounds=2, heads=[1, 1], gat_hidden_size=128,
+                               graphs=["learned", "shared"], scheduler_encoder=True,
+                               scheduler_encoder_heads=8, message_encoder=True,
+                               message_decoder=True, self_loops="keep"),
+           train={**_PAPER, "total_steps": 500 * STEPS_PER_EPOCH},
+           description="3 attackers vs defender + keeper (paper Table 3, our simulator)"),
+    Preset("highway_junction", "highway_junction", policy_options=_PP_MAGIC,
+           train=dict(algo="ppo", num_envs=32, rollout_steps=40, total_steps=2_000_000),
+           description="the junction task on highway-env (not a paper run)"),
+]}
+
+
+def get(name: str) -> Preset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+def available() -> list:
+    return sorted(PRESETS)
+
+
+# every preset's settings must build (unknown keys fail at import, not at train time)
+for _p in PRESETS.values():
+    from_dict(_p.train)

@@ -1,0 +1,224 @@
+"""Batched on-policy collection over a ``MultiAgentVectorEnv`` with truncated BPTT.
+
+One call of :meth:`Collector.collect` steps the B environments of this process ``T`` times in
+lockstep (``T x B`` env steps). Episodes end at different times: the env resets a finished row
+inside the step (same-step autoreset), the collector zeroes that row's recurrent state and
+records ``dones[t, b]`` so that returns stop there. Episodes still running at the end of a batch
+continue in the next one; ``next_value`` (V of the next observation) bootstraps them.
+
+With ``grad=True`` the policy runs with autograd on, so the batch's ``log_prob`` / ``value`` /
+``entropy`` carry the graph for one backward pass (the paper's single gradient per batch), and
+the recurrent state is detached every ``tbptt`` steps. With ``grad=False`` (PPO) the batch stores
+what :func:`replay` needs to re-evaluate the same steps later with gradient: observations, the
+initial recurrent state, and the torch RNG state, so that stochastic parts of the policy
+(Gumbel noise of a learned scheduler) draw the same noise again.
+
+Actions are sampled with the collector's own ``torch.Generator`` (seeded), so the global torch
+RNG is consumed by the policy's forward passes only.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..policies.base import CommPolicy, State
+
+
+@dataclass
+class StepResult:
+    actions: Tensor  # [B, N] long
+    log_prob: Tensor  # [B, N] env action + internal decisions
+    entropy: Tensor  # [B, N]
+    value: Tensor  # [B, N]
+    state: State
+    graphs: Tensor  # [R, B, N, N]
+    aux_actions: Optional[Tensor]
+
+
+def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
+        generator: Optional[torch.Generator] = None, actions: Optional[Tensor] = None,
+        aux_actions: Optional[Tensor] = None, greedy: bool = False) -> StepResult:
+    """One policy step: sample (or take the given / the greedy) actions and their log-probs.
+
+    ``log_prob`` and ``entropy`` include the policy's internal discrete decisions
+    (``aux_log_prob`` / ``aux_entropy``) when it has them.
+    """
+    out = policy(obs, state, alive, aux_actions=aux_actions)
+    logp_all = torch.log_softmax(out.logits, dim=-1)  # [B, N, A]
+    if actions is None:
+        if greedy:
+            actions = logp_all.argmax(-1)
+        else:
+            probs = logp_all.detach().exp().reshape(-1, logp_all.shape[-1])
+            actions = torch.multinomial(probs, 1, generator=generator).view(logp_all.shape[:-1])
+    log_prob = logp_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1)  # [B, N]
+    entropy = -(logp_all.exp() * logp_all).sum(-1)
+    if out.aux_log_prob is not None:
+        log_prob = log_prob + out.aux_log_prob
+    if out.aux_entropy is not None:
+        entropy = entropy + out.aux_entropy
+    return StepResult(actions, log_prob, entropy, out.value, out.state, out.graphs, out.aux_actions)
+
+
+@dataclass
+class Batch:
+    """One update's data, time-major. Tensors of ``grad=True`` batches carry the autograd graph."""
+
+    alive: Tensor  # [T, B, N] bool: agents that acted at t
+    actions: Tensor  # [T, B, N] long
+    rewards: Tensor  # [T, B, N]
+    dones: Tensor  # [T, B] bool: the env's episode ended at step t
+    log_prob: Tensor  # [T, B, N]
+    entropy: Tensor  # [T, B, N]
+    value: Tensor  # [T, B, N]
+    next_value: Tensor  # [B, N] V of the observation after the last step (no grad)
+    next_alive: Tensor  # [B, N]
+    graph_edges: Tensor  # [R] edges among alive agents, summed over the batch
+    graph_pairs: Tensor  # [] alive (receiver, sender) pairs, summed over the batch
+    episode_success: list = field(default_factory=list)
+    episode_length: list = field(default_factory=list)
+    episode_return: list = field(default_factory=list)
+    aux_actions: Optional[Tensor] = None  # [T, B, N] long
+    obs: Optional[Tensor] = None  # [T, B, N, D] (grad=False batches only)
+    initial_state: Optional[State] = None
+    rng_state: Optional[Tensor] = None
+    time_env: float = 0.0
+    time_forward: float = 0.0
+
+    @property
+    def env_steps(self) -> int:
+        return int(self.dones.numel())
+
+
+class Collector:
+    """Steps ``env`` with ``policy`` and carries observations and recurrent state across batches.
+
+    Args:
+        env: a ``MultiAgentVectorEnv`` (see ``magicgnn.envs.base``).
+        policy: a ``CommPolicy``.
+        action_seed: seed of the action-sampling generator.
+        device: torch device of the policy.
+    """
+
+    def __init__(self, env, policy: CommPolicy, action_seed: int = 0, device="cpu"):
+        self.env = env
+        self.policy = policy
+        self.device = torch.device(device)
+        self.generator = torch.Generator(device=self.device).manual_seed(int(action_seed))
+        self.obs: Optional[Tensor] = None
+        self.alive: Optional[Tensor] = None
+        self.state: Optional[State] = None
+
+    def _to_torch(self, array, dtype=None) -> Tensor:
+        t = torch.as_tensor(np.asarray(array))
+        if dtype is not None:
+            t = t.to(dtype)
+        return t.to(self.device)
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        """Reset every environment (``env.reset(seed)``) and the recurrent state."""
+        obs, info = self.env.reset(seed=seed)
+        self.obs = self._to_torch(obs, torch.float32)
+        self.alive = self._to_torch(info["alive"], torch.bool)
+        self.state = self.policy.initial_state(self.env.num_envs, self.env.num_agents)
+        self.state = tuple(s.to(self.device) for s in self.state)
+
+    def collect(self, steps: int, tbptt: int, grad: bool = True) -> Batch:
+        """Step every environment ``steps`` times; see the module docstring."""
+        if self.obs is None:
+            raise RuntimeError("Collector.collect: call reset() first")
+        env, policy = self.env, self.policy
+        cols = {k: [] for k in ("alive", "actions", "rewards", "dones", "log_prob", "entropy",
+                                "value", "aux", "obs")}
+        edges = None
+        pairs = torch.zeros((), device=self.device)
+        succ, lens, rets = [], [], []
+        t_env = t_fwd = 0.0
+        initial_state = policy.detach_state(self.state)
+        rng_state = torch.get_rng_state() if not grad else None
+        state = initial_state
+        obs, alive = self.obs, self.alive
+        for t in range(steps):
+            t0 = time.perf_counter()
+            with torch.set_grad_enabled(grad):
+                res = act(policy, obs, state, alive, generator=self.generator)
+            t1 = time.perf_counter()
+            nobs, rew, term, trunc, info = env.step(res.actions.cpu().numpy())
+            t2 = time.perf_counter()
+            t_fwd += t1 - t0
+            t_env += t2 - t1
+            done = self._to_torch(np.logical_or(term, trunc), torch.bool)
+            with torch.no_grad():
+                g = res.graphs.detach()
+                pair = (alive.unsqueeze(-1) & alive.unsqueeze(-2)).to(g.dtype)  # [B, N, N]
+                e = (g * pair).sum(dim=(1, 2, 3)) if g.shape[0] else g.new_zeros(0)
+                edges = e if edges is None else edges + e
+                pairs = pairs + pair.sum()
+            for k, v in (("alive", alive), ("actions", res.actions), ("dones", done),
+                         ("log_prob", res.log_prob), ("entropy", res.entropy), ("value", res.value),
+                         ("rewards", self._to_torch(rew, torch.float32))):
+                cols[k].append(v)
+            if res.aux_actions is not None:
+                cols["aux"].append(res.aux_actions)
+            if not grad:
+                cols["obs"].append(obs)
+            ep = np.asarray(info["episode_done"], dtype=bool)
+            if ep.any():
+                succ.extend(np.asarray(info["episode_success"])[ep].astype(float).tolist())
+                lens.extend(np.asarray(info["episode_length"])[ep].astype(float).tolist())
+                rets.extend(np.asarray(info["episode_return"])[ep].astype(float).tolist())
+            state = policy.reset_state(res.state, done)
+            if (t + 1) % tbptt == 0:
+                state = policy.detach_state(state)
+            obs = self._to_torch(nobs, torch.float32)
+            alive = self._to_torch(info["alive"], torch.bool)
+        # bootstrap value of the observation after the batch (its state is the carried one)
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            next_value = policy(obs, policy.detach_state(state), alive).value
+        t_fwd += time.perf_counter() - t0
+        self.obs, self.alive, self.state = obs, alive, policy.detach_state(state)
+        return Batch(
+            alive=torch.stack(cols["alive"]), actions=torch.stack(cols["actions"]),
+            rewards=torch.stack(cols["rewards"]), dones=torch.stack(cols["dones"]),
+            log_prob=torch.stack(cols["log_prob"]), entropy=torch.stack(cols["entropy"]),
+            value=torch.stack(cols["value"]), next_value=next_value, next_alive=alive,
+            graph_edges=edges if edges is not None else torch.zeros(0), graph_pairs=pairs,
+            episode_success=succ, episode_length=lens, episode_return=rets,
+            aux_actions=torch.stack(cols["aux"]) if cols["aux"] else None,
+            obs=torch.stack(cols["obs"]) if not grad else None,
+            initial_state=initial_state, rng_state=rng_state, time_env=t_env, time_forward=t_fwd,
+        )
+
+
+def replay(policy: CommPolicy, batch: Batch, tbptt: int):
+    """Re-evaluate a ``grad=False`` batch with gradient: returns (log_prob, entropy, value), each
+    [T, B, N], for the same actions and internal decisions, replaying the policy's random draws.
+
+    The global torch RNG is set to the state it had at collection and restored afterwards.
+    """
+    if batch.obs is None or batch.rng_state is None:
+        raise ValueError("replay: batch was collected with grad=True (no stored observations)")
+    saved = torch.get_rng_state()
+    torch.set_rng_state(batch.rng_state)
+    try:
+        state = batch.initial_state
+        lps, ents, vals = [], [], []
+        for t in range(batch.obs.shape[0]):
+            aux = batch.aux_actions[t] if batch.aux_actions is not None else None
+            res = act(policy, batch.obs[t], state, batch.alive[t], actions=batch.actions[t],
+                      aux_actions=aux)
+            lps.append(res.log_prob)
+            ents.append(res.entropy)
+            vals.append(res.value)
+            state = policy.reset_state(res.state, batch.dones[t])
+            if (t + 1) % tbptt == 0:
+                state = policy.detach_state(state)
+    finally:
+        torch.set_rng_state(saved)
+    return torch.stack(lps), torch.stack(ents), torch.stack(vals)

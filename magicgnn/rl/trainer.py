@@ -1,0 +1,393 @@
+"""The synchronous policy-gradient trainer (MAGIC §4.4, Algorithm 1) over batched environments.
+
+Each update: (1) rollout — every process steps its ``num_envs / W`` environments
+``rollout_steps`` times (:class:`~magicgnn.rl.rollout.Collector`); (2) advantages — Monte-Carlo
+returns (or GAE) per agent within each episode; (3) update — the loss of
+:mod:`magicgnn.rl.losses` summed over alive agent-steps and divided by the update's env steps
+over all processes, gradients summed over processes, one optimiser step (PPO: several).
+
+The trainer only uses the env contract (``magicgnn.envs.base``) and the policy interface
+(``magicgnn.policies.base``). :func:`train_run` builds both by name and is what the command
+line, the examples and ``torchrun`` call.
+
+Resume. A checkpoint holds the model, optimiser, counters, the config, and per process the
+torch / numpy / Python RNG states and the action generator. An env's in-progress episodes are
+not part of the contract, so every checkpoint ends the running episodes: right after saving, the
+envs are reset — with ``env.reset()`` continuing the env's own RNG if the env offers the optional
+pair ``get_rng_state()`` / ``set_rng_state(state)`` (saved in the checkpoint, restored on
+resume), else with ``env.reset(seed)`` for a seed derived from the seed, rank and update count.
+The uninterrupted run and the resumed one do the same at that update, so they match exactly.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import threading
+import time
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from ..policies.base import CommPolicy
+from . import losses as L
+from .checkpoint import from_safe, load_checkpoint, rng_states, save_checkpoint, set_rng_states, to_safe
+from .config import TrainConfig, from_dict
+from .distributed import DistContext
+from .logger import Logger
+from .rollout import Collector, replay
+
+CHECKPOINT = "checkpoint.pt"
+RUN_SPEC = "run.json"
+
+
+def rank_seed(seed: int, rank: int) -> int:
+    return int(seed) + 1000 * int(rank)
+
+
+def restart_seed(seed: int, rank: int, update: int) -> int:
+    """Seed of the env reset after the checkpoint at ``update`` (envs without an RNG API)."""
+    return (rank_seed(seed, rank) * 1_000_003 + 7919 * int(update)) % (2**31 - 1)
+
+
+class Trainer:
+    """Args:
+        env: batched environment of this process (``num_envs / world_size`` copies).
+        policy: the ``CommPolicy`` to train (identical initial parameters on every process).
+        config: :class:`TrainConfig`.
+        run_dir: folder for logs and checkpoints (``None``: neither).
+        dist_ctx: :class:`DistContext` (default: single process).
+        run_spec: JSON-able description of the run, stored in checkpoints.
+    """
+
+    def __init__(self, env, policy: CommPolicy, config: TrainConfig, run_dir: Optional[str] = None,
+                 dist_ctx: Optional[DistContext] = None, run_spec: Optional[dict] = None):
+        self.ctx = dist_ctx or DistContext()
+        if config.num_envs % self.ctx.world_size:
+            raise ValueError(f"num_envs: expected a multiple of the world size "
+                             f"{self.ctx.world_size}, got {config.num_envs}")
+        if env.num_envs != config.num_envs // self.ctx.world_size:
+            raise ValueError(f"env: expected {config.num_envs // self.ctx.world_size} environments "
+                             f"per process (config.num_envs / world size), got {env.num_envs}")
+        self.env, self.policy, self.cfg = env, policy, config
+        self.run_dir = run_dir
+        self.run_spec = run_spec or {}
+        self.device = torch.device(config.device)
+        self.policy.to(self.device)
+        self.ctx.broadcast_module(self.policy)
+        self.seed = rank_seed(config.seed, self.ctx.rank)
+        self.optimizer = self._make_optimizer()
+        self.collector = Collector(env, policy, action_seed=self.seed + 17, device=self.device)
+        self.update = 0
+        self.global_step = 0
+        self.wall_time = 0.0
+        self.episodes = 0
+        self.last_metrics: dict = {}
+        self._stop = False
+        self._signals = 0
+
+    # ------------------------------------------------------------------ set-up / state
+    def _make_optimizer(self):
+        c = self.cfg
+        params = [p for p in self.policy.parameters() if p.requires_grad]
+        if c.optimizer == "rmsprop":
+            return torch.optim.RMSprop(params, lr=c.lr, alpha=c.rmsprop_alpha, eps=c.eps)
+        return torch.optim.Adam(params, lr=c.lr, eps=c.eps)
+
+    def _seed_everything(self):
+        torch.manual_seed(self.seed)
+        np.random.seed(self.seed % (2**32))
+        import random
+
+        random.seed(self.seed)
+        if self.cfg.deterministic:
+            torch.use_deterministic_algorithms(True, warn_only=True)
+        if self.cfg.torch_threads:
+            torch.set_num_threads(self.cfg.torch_threads)
+
+    @property
+    def _env_rng_api(self) -> bool:
+        return callable(getattr(self.env, "get_rng_state", None)) and callable(getattr(self.env, "set_rng_state", None))
+
+    def _rank_state(self) -> dict:
+        s = {"rng": rng_states(), "action_generator": self.collector.generator.get_state()}
+        if self._env_rng_api:
+            s["env_rng"] = to_safe(self.env.get_rng_state())
+        return s
+
+    def _restart_episodes(self):
+        """End the running episodes after a checkpoint (see the module docstring)."""
+        if self._env_rng_api:
+            self.collector.reset(seed=None)
+        else:
+            self.collector.reset(seed=restart_seed(self.cfg.seed, self.ctx.rank, self.update))
+
+    def save(self, path: Optional[str] = None) -> None:
+        ranks = self.ctx.all_gather_object(self._rank_state())
+        if self.ctx.is_main:
+            payload = {
+                "format": 1, "update": self.update, "global_step": self.global_step,
+                "wall_time": self.wall_time, "episodes": self.episodes,
+                "world_size": self.ctx.world_size, "config": self.cfg.to_dict(),
+                "run_spec": json.loads(json.dumps(self.run_spec)),
+                "model": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "ranks": ranks,
+            }
+            save_checkpoint(path or os.path.join(self.run_dir, CHECKPOINT), payload)
+        self.ctx.barrier()
+
+    def load(self, path: str) -> None:
+        ck = load_checkpoint(path)
+        if ck["world_size"] != self.ctx.world_size:
+            raise ValueError(f"resume: the checkpoint was written by {ck['world_size']} processes, "
+                             f"this run has {self.ctx.world_size}")
+        self.policy.load_state_dict(ck["model"])
+        self.optimizer.load_state_dict(ck["optimizer"])
+        self.update, self.global_step = int(ck["update"]), int(ck["global_step"])
+        self.wall_time, self.episodes = float(ck["wall_time"]), int(ck["episodes"])
+        mine = ck["ranks"][self.ctx.rank]
+        set_rng_states(mine["rng"])
+        self.collector.generator.set_state(mine["action_generator"])
+        if "env_rng" in mine and self._env_rng_api:
+            self.env.set_rng_state(from_safe(mine["env_rng"]))
+            self.collector.reset(seed=None)
+        else:
+            self.collector.reset(seed=restart_seed(self.cfg.seed, self.ctx.rank, self.update))
+
+    # ------------------------------------------------------------------ one update
+    def _advantages(self, batch):
+        c = self.cfg
+        with torch.no_grad():
+            values = batch.value.detach()
+            next_value = batch.next_value * batch.next_alive.to(values.dtype)
+            if not c.bootstrap_rollout_end:
+                next_value = torch.zeros_like(next_value)
+            if c.gae_lambda is None:
+                returns = L.discounted_returns(batch.rewards, batch.dones, next_value, c.gamma)
+                if c.team_return:
+                    returns = L.team_mean(returns, batch.alive)
+                adv = returns - values
+            else:
+                adv = L.gae_advantages(batch.rewards, values, batch.dones, batch.alive,
+                                       next_value, batch.next_alive, c.gamma, c.gae_lambda)
+                if c.team_return:
+                    adv = L.team_mean(adv, batch.alive)
+                returns = adv + values
+            if c.normalize_advantage:
+                adv = L.masked_normalize(adv, batch.alive)
+        return adv, returns
+
+    def _normalizer(self, batch) -> float:
+        if self.cfg.loss_normalizer == "env_steps":
+            n = torch.tensor([float(batch.env_steps)])
+        else:
+            n = batch.alive.sum().to(torch.float32).reshape(1).cpu()
+        return max(float(self.ctx.all_reduce_sum(n).item()), 1.0)
+
+    def _step_optimizer(self, loss) -> tuple[float, float, float]:
+        """Backward, all-reduce, clip, step. Returns (backward s, optimizer s, grad norm)."""
+        t0 = time.perf_counter()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        t1 = time.perf_counter()
+        params = [p for p in self.policy.parameters() if p.requires_grad]
+        self.ctx.all_reduce_grads(params)
+        grads = [p.grad for p in params if p.grad is not None]
+        if self.cfg.max_grad_norm is not None:
+            norm = torch.nn.utils.clip_grad_norm_(params, self.cfg.max_grad_norm)
+        else:
+            norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads])) if grads else torch.zeros(())
+        self.optimizer.step()
+        return t1 - t0, time.perf_counter() - t1, float(norm)
+
+    def train_one_update(self) -> dict:
+        c = self.cfg
+        t_start = time.perf_counter()
+        self.policy.train()
+        ppo = c.algo == "ppo"
+        batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not ppo)
+        t_collect = time.perf_counter() - t_start
+        adv, returns = self._advantages(batch)
+        norm = self._normalizer(batch)
+        t_bwd = t_opt = t_fwd_extra = 0.0
+        if not ppo:
+            terms = L.policy_gradient_loss(batch.log_prob, batch.value, batch.entropy, adv, returns,
+                                           batch.alive, norm, c.value_coef, c.entropy_coef)
+            t_bwd, t_opt, gnorm = self._step_optimizer(terms.loss)
+        else:
+            old = batch.log_prob.detach()
+            for _ in range(c.ppo_epochs):
+                t0 = time.perf_counter()
+                lp, ent, val = replay(self.policy, batch, c.tbptt)
+                terms = L.policy_gradient_loss(lp, val, ent, adv, returns, batch.alive, norm,
+                                               c.value_coef, c.entropy_coef, old_log_prob=old,
+                                               clip=c.ppo_clip)
+                t_fwd_extra += time.perf_counter() - t0
+                b, o, gnorm = self._step_optimizer(terms.loss)
+                t_bwd += b
+                t_opt += o
+        del batch.log_prob, batch.value, batch.entropy  # free the autograd graph now
+        dt = time.perf_counter() - t_start
+        steps = c.steps_per_update
+        self.update += 1
+        self.global_step += steps
+        self.wall_time += dt
+
+        # statistics over all processes
+        ep = torch.tensor([len(batch.episode_success), sum(batch.episode_success),
+                           sum(batch.episode_length), sum(batch.episode_return)], dtype=torch.float64)
+        R = batch.graph_edges.numel()
+        comm = torch.cat([batch.graph_edges.cpu().double(), batch.graph_pairs.cpu().double().reshape(1)])
+        stats = torch.cat([ep, comm])
+        self.ctx.all_reduce_sum(stats)
+        n_ep = int(stats[0].item())
+        self.episodes += n_ep
+        nan = math.nan
+        m = {
+            "update": self.update, "global_step": self.global_step, "wall_time": self.wall_time,
+            "charts/episodes": n_ep,
+            "charts/success": stats[1].item() / n_ep if n_ep else nan,
+            "charts/steps_taken": stats[2].item() / n_ep if n_ep else nan,
+            "charts/episodic_return": stats[3].item() / n_ep if n_ep else nan,
+            "losses/policy_loss": float(terms.policy_loss), "losses/value_loss": float(terms.value_loss),
+            "losses/entropy": float(terms.entropy), "losses/loss": float(terms.loss.detach()) ,
+            "losses/grad_norm": gnorm,
+            "perf/env_steps_per_s": steps / dt,
+            "perf/time_env": batch.time_env, "perf/time_forward": batch.time_forward + t_fwd_extra,
+            "perf/time_backward": t_bwd, "perf/time_optimizer": t_opt, "perf/time_update": dt,
+        }
+        if ppo:
+            m["losses/approx_kl"] = float(terms.approx_kl)
+            m["losses/clip_fraction"] = float(terms.clip_fraction)
+        pairs = stats[4 + R].item() if R else 0.0
+        for r in range(R):
+            m[f"comm/density_round{r}"] = stats[4 + r].item() / pairs if pairs else nan
+        self.last_metrics = m
+        return m
+
+    # ------------------------------------------------------------------ the loop
+    def _on_signal(self, signum, frame):
+        self._signals += 1
+        self._stop = True
+        if self._signals > 1:  # a second Ctrl-C: stop now, without saving
+            raise KeyboardInterrupt
+
+    def train(self, resume: bool = False) -> dict:
+        """Run until ``config.total_steps``; returns the last metrics plus ``interrupted``."""
+        c = self.cfg
+        self._seed_everything()
+        ckpt = os.path.join(self.run_dir, CHECKPOINT) if self.run_dir else None
+        if resume:
+            if ckpt is None or not os.path.isfile(ckpt):
+                raise FileNotFoundError(f"resume: no checkpoint in run_dir {self.run_dir!r}")
+            self.load(ckpt)
+        else:
+            self.collector.reset(seed=self.seed)
+        logger = None
+        if self.run_dir and self.ctx.is_main:
+            logger = Logger(self.run_dir, tensorboard=c.tensorboard,
+                            resume_update=self.update if resume else None)
+        old_handlers = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old_handlers[sig] = signal.signal(sig, self._on_signal)
+        bar = None
+        if c.progress and self.ctx.is_main:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=c.num_updates, initial=self.update, unit="upd", dynamic_ncols=True)
+        interrupted = False
+        try:
+            while self.update < c.num_updates:
+                m = self.train_one_update()
+                if logger and (self.update % c.log_every == 0 or self.update == c.num_updates):
+                    logger.log(m)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(success=f"{m['charts/success']:.2f}",
+                                    steps=f"{m['charts/steps_taken']:.1f}",
+                                    sps=f"{m['perf/env_steps_per_s']:.0f}", refresh=False)
+                stop = self.ctx.any(self._stop)
+                last = self.update == c.num_updates
+                if self.run_dir and (stop or last or (c.checkpoint_every and self.update % c.checkpoint_every == 0)):
+                    self.save()
+                    self._restart_episodes()
+                if stop:
+                    interrupted = not last
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+            if logger is not None:
+                logger.close()
+            for sig, h in old_handlers.items():
+                signal.signal(sig, h)
+        return {**self.last_metrics, "interrupted": interrupted}
+
+
+# ---------------------------------------------------------------------- build by name
+def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = None,
+              policy_options: Optional[dict] = None, config: Optional[TrainConfig] = None,
+              run_dir: Optional[str] = None, resume: bool = False,
+              dist_ctx: Optional[DistContext] = None, policy_factory=None,
+              imports: tuple = ()) -> dict:
+    """Build the environment and policy by name and train.
+
+    Args:
+        env: environment name (``magicgnn.envs.make``); env_options: its config overrides.
+        policy: policy name (``magicgnn.policies.make``); policy_options: its keyword options.
+        config: :class:`TrainConfig` (default: the paper's settings).
+        run_dir: logs and checkpoints; the run's description is written to ``RUN_DIR/run.json``.
+        resume: continue from ``RUN_DIR/checkpoint.pt`` (the stored env/policy/config are used;
+            a ``config`` given here may only change ``total_steps``, ``progress``,
+            ``checkpoint_every``).
+        dist_ctx: the process group (default: one process).
+        policy_factory: called as ``factory(name, obs_dim, num_actions, **options)`` instead of
+            ``magicgnn.policies.make``.
+        imports: user modules the run needs (stored in ``run.json`` for ``eval`` / resume).
+    Returns:
+        the trainer's final metrics (see :meth:`Trainer.train`).
+    """
+    from .. import envs as env_registry
+    from .. import policies
+
+    ctx = dist_ctx or DistContext()
+    config = config or TrainConfig()
+    spec = {"env": env, "env_options": dict(env_options or {}), "policy": policy,
+            "policy_options": dict(policy_options or {}), "train": config.to_dict(),
+            "imports": list(imports)}
+    if resume:
+        if run_dir is None:
+            raise ValueError("resume: expected a run_dir")
+        stored = load_run_spec(run_dir)
+        keep = {k: getattr(config, k) for k in ("total_steps", "progress", "checkpoint_every")}
+        spec = {**stored, "train": {**stored["train"], **keep}}
+        config = from_dict(spec["train"])
+    elif run_dir and ctx.is_main:
+        os.makedirs(run_dir, exist_ok=True)
+        with open(os.path.join(run_dir, RUN_SPEC), "w") as f:
+            json.dump(spec, f, indent=2)
+    if config.num_envs % ctx.world_size:
+        raise ValueError(f"num_envs: expected a multiple of the world size {ctx.world_size}, "
+                         f"got {config.num_envs}")
+    e = env_registry.make(spec["env"], num_envs=config.num_envs // ctx.world_size,
+                          seed=rank_seed(config.seed, ctx.rank), **spec["env_options"])
+    torch.manual_seed(config.seed)  # the same initial parameters on every process
+    factory = policy_factory or policies.make
+    p = factory(spec["policy"], e.obs_dim, e.num_actions, **spec["policy_options"])
+    trainer = Trainer(e, p, config, run_dir=run_dir, dist_ctx=ctx, run_spec=spec)
+    try:
+        return trainer.train(resume=resume)
+    finally:
+        e.close()
+
+
+def load_run_spec(run_dir: str) -> dict:
+    path = os.path.join(run_dir, RUN_SPEC)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no {RUN_SPEC} in {run_dir!r} (not a magicgnn run folder?)")
+    with open(path) as f:
+        return json.load(f)

@@ -1,0 +1,156 @@
+"""MAGIC: every published switch, the graphs it reports, and the paper's central claim (the
+policy-gradient loss trains the scheduler through the graph edges)."""
+import pytest
+import torch
+
+from magicgnn.policies import make
+from magicgnn.policies.magic import MAGIC
+
+from .conftest import ACT, OBS, SMALL, build
+
+# The switches of the published runs (benchmarks.md, Model) and a few more.
+VARIANTS = {
+    "pp": dict(),
+    "grf": dict(graphs=("learned", "shared"), heads=(1, 1), gat_hidden_size=8,
+                message_encoder=True, message_decoder=True),
+    "tj": dict(graphs=("complete", "complete"), self_loops="add", message_decoder=True),
+    "no_encoder": dict(scheduler_encoder=False),
+    "undirected": dict(directed=False),
+    "first_complete": dict(graphs=("complete", "learned")),
+    "three_rounds": dict(rounds=3),
+    "one_round": dict(rounds=1),
+    "hidden_scheduler_input": dict(message_encoder=True, scheduler_input="hidden"),
+    "remove_self_loops": dict(self_loops="remove"),
+}
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_variants_run_and_report_their_graphs(variant):
+    opts = VARIANTS[variant]
+    p = build("magic", **opts)
+    B, N = 3, 4
+    alive = torch.tensor([[1, 1, 1, 1], [1, 0, 1, 1], [0, 1, 0, 1]], dtype=torch.bool)
+    out = p(torch.randn(B, N, OBS), p.initial_state(B, N), alive)
+    L = opts.get("rounds", 2)
+    assert out.graphs.shape == (L, B, N, N)
+    assert out.logits.shape == (B, N, ACT)
+    pair = (alive.unsqueeze(2) & alive.unsqueeze(1)).float()
+    assert torch.all(out.graphs * (1 - pair) == 0)
+    kinds = opts.get("graphs", ("learned",) * L)
+    eye = torch.eye(N)
+    for l, kind in enumerate(kinds):
+        if kind == "complete":
+            expected = pair if opts.get("self_loops", "keep") != "remove" else pair * (1 - eye)
+            torch.testing.assert_close(out.graphs[l], expected)
+        if kind == "shared":
+            torch.testing.assert_close(out.graphs[l], out.graphs[l - 1])
+    if opts.get("self_loops") == "remove":
+        assert torch.all(out.graphs.diagonal(dim1=-2, dim2=-1) == 0)
+    if opts.get("directed") is False:
+        torch.testing.assert_close(out.graphs, out.graphs.transpose(-1, -2))
+
+
+def test_options_are_wired():
+    p = build("magic", **VARIANTS["grf"])
+    assert p.message_encoder is not None and p.message_decoder is not None
+    assert p.comm.graph_kinds == ["learned", "shared"] and p.comm.heads == (1, 1)
+    assert p.heads.policy_head.in_features == 2 * p.hidden_size  # heads read [h || m]
+    q = build("magic", scheduler_encoder=False)
+    assert all(s.encoder is None for s in q.comm.schedulers.values())
+    d = make("magic", 10, 5)
+    assert d.hidden_size == 128 and d.comm.heads == (4, 1) and d.comm.convs[0].out_channels == 32
+    assert d.comm.schedulers["0"].encoder.heads == 8
+    # the second learned head shares the first one's encoder (paper: same encoder output)
+    assert d.comm.schedulers["1"].encoder is d.comm.schedulers["0"].encoder
+
+
+@pytest.mark.parametrize("bad,match", [
+    (dict(graphs=("learned", "nope")), "graphs"),
+    (dict(graphs="learned"), "graphs"),
+    (dict(heads=(4, 1, 1)), "heads"),
+    (dict(rounds=0), "rounds"),
+    (dict(self_loops="force"), "self_loops"),
+    (dict(scheduler_input="obs"), "scheduler_input"),
+    (dict(message_encoder="yes"), "message_encoder"),
+])
+def test_bad_options(bad, match):
+    with pytest.raises(ValueError, match=match):
+        make("magic", OBS, ACT, **{**SMALL["magic"], **bad})
+
+
+def test_complete_graph_magic_matches_manual_gat():
+    """With complete graphs the stack is two GAT rounds over all alive agents: the message an
+    agent gets equals a hand-written GAT computation (so ``[h || m]`` feeds the heads)."""
+    p = build("magic", graphs=("complete", "complete"), heads=(1, 1))
+    p.eval()
+    B, N = 1, 3
+    obs = torch.randn(B, N, OBS)
+    out = p(obs, p.initial_state(B, N))
+    h, _ = p.core.step(p.core.encode(obs), *p.initial_state(B, N))
+
+    def gat(conv, x):
+        w = conv.lin(x)  # [B, N, C] (one head)
+        s = torch.nn.functional.leaky_relu((w * conv.att_dst[0]).sum(-1, keepdim=True)
+                                           + (w * conv.att_src[0]).sum(-1).unsqueeze(1), 0.2)
+        return torch.softmax(s, dim=-1) @ w + conv.bias
+
+    m = gat(p.comm.convs[1], torch.nn.functional.elu(gat(p.comm.convs[0], h)))
+    logits = p.heads.policy_head(torch.cat([h, m], -1))
+    torch.testing.assert_close(out.logits, logits, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("variant", ["pp", "no_encoder", "grf", "first_complete", "three_rounds"])
+def test_policy_gradient_reaches_every_scheduler_parameter(variant):
+    """The paper's central claim (§4.3): a policy-gradient loss on *sampled actions* gives a
+    non-zero gradient to every scheduler parameter. The scheduler's output is used only as the
+    graph's edges, so these gradients can only have come through the edges."""
+    p = build("magic", **VARIANTS[variant])
+    p.train()
+    torch.manual_seed(3)
+    B, N = 8, 5
+    out = p(torch.randn(B, N, OBS), p.initial_state(B, N))
+    actions = torch.distributions.Categorical(logits=out.logits.detach()).sample()
+    advantage = torch.randn(B, N)
+    logp = torch.log_softmax(out.logits, -1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    (-(logp * advantage).sum()).backward()
+    sched = [(n, q) for n, q in p.named_parameters() if n.startswith("comm.schedulers.")]
+    assert sched, "no scheduler parameters"
+    missing = [n for n, q in sched if q.grad is None or not torch.any(q.grad != 0)]
+    assert not missing, f"no gradient reached {missing}"
+    # and the graph itself carries the gradient: d loss / d edges is non-zero
+    assert out.graphs.requires_grad
+
+
+def test_graph_edges_change_the_output():
+    """Flipping the scheduler's decision changes the policy (the processor really uses g)."""
+    p = build("magic")
+    p.eval()
+    B, N = 2, 4
+    obs, st = torch.randn(B, N, OBS), p.initial_state(B, N)
+    out = p(obs, st)
+    for s in p.comm.schedulers.values():  # push every edge on
+        with torch.no_grad():
+            s.mlp[-1].bias.copy_(torch.tensor([-50.0, 50.0]))
+    full = p(obs, st)
+    assert torch.all(full.graphs == 1)
+    if not torch.all(out.graphs == 1):
+        assert not torch.allclose(out.logits, full.logits)
+    for s in p.comm.schedulers.values():  # and every edge off
+        with torch.no_grad():
+            s.mlp[-1].bias.copy_(torch.tensor([50.0, -50.0]))
+    empty = p(obs, st)
+    assert torch.all(empty.graphs == 0)
+    assert not torch.allclose(empty.logits, full.logits)
+
+
+def test_blocked_equals_no_message():
+    p = build("magic", message_decoder=True)
+    p.eval()
+    p.comm_blocked = True
+    B, N = 2, 3
+    obs, st = torch.randn(B, N, OBS), p.initial_state(B, N)
+    out = p(obs, st)
+    h, _ = p.core.step(p.core.encode(obs), *st)
+    m = p.message_decoder(torch.zeros_like(h))
+    torch.testing.assert_close(out.logits, p.heads.policy_head(torch.cat([h, m], -1)))
+    assert isinstance(p, MAGIC) and torch.all(out.graphs == 0)

@@ -1,0 +1,67 @@
+import dataclasses
+
+import pytest
+
+from magicgnn.rl.config import ALGORITHMS, TrainConfig, field_docs, from_dict
+from magicgnn.rl import presets
+
+
+def test_defaults_are_the_papers():
+    c = TrainConfig()
+    assert (c.algo, c.gamma, c.gae_lambda, c.lr, c.rmsprop_alpha, c.eps, c.tbptt) == (
+        "paper", 1.0, None, 1e-3, 0.97, 1e-6, 10)
+    assert c.optimizer == "rmsprop" and c.max_grad_norm is None and c.entropy_coef == 0.0
+    assert c.loss_normalizer == "env_steps" and c.steps_per_update == 8000
+
+
+def test_every_field_has_a_docstring():
+    docs = field_docs()
+    assert set(docs) == {f.name for f in dataclasses.fields(TrainConfig)}
+    assert all(len(d) > 10 for d in docs.values())
+
+
+@pytest.mark.parametrize("bad", [dict(algo="sac"), dict(gamma=1.5), dict(num_envs=0),
+                                 dict(rollout_steps=2.5), dict(loss_normalizer="mean"),
+                                 dict(max_grad_norm=-1.0), dict(gae_lambda=2.0)])
+def test_bad_values_name_the_field(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        TrainConfig(**bad)
+
+
+def test_unknown_field_is_rejected():
+    with pytest.raises(ValueError, match="unknown TrainConfig field"):
+        from_dict({"learning_rate": 1e-3})
+
+
+def test_algorithms_only_override_known_fields_and_num_updates_rounds_up():
+    for name in ALGORITHMS:
+        assert TrainConfig.for_algo(name).algo == name
+    assert TrainConfig.for_algo("ppo", lr=1e-4).lr == 1e-4
+    assert TrainConfig(num_envs=10, rollout_steps=10, total_steps=101).num_updates == 2
+
+
+def test_presets_reproduce_the_published_settings():
+    assert set(presets.available()) == {"pp5", "pp10", "tj_easy", "tj_medium", "tj_hard", "soccer",
+                                        "highway_junction"}
+    pp5, pp10 = presets.get("pp5").config(), presets.get("pp10").config()
+    assert pp5.value_coef == 0.015 and pp5.lr == 1e-3 and pp5.total_steps == 40_000_000
+    assert pp10.lr == 3e-4 and pp10.total_steps == 80_000_000
+    assert presets.get("pp10").policy_options["scheduler_encoder_heads"] == 4
+    for name in ("tj_easy", "tj_medium", "tj_hard"):
+        p = presets.get(name)
+        assert p.policy_options["graphs"] == ["complete", "complete"]
+    assert [presets.get(n).config().total_steps for n in ("tj_easy", "tj_medium", "tj_hard")] == [
+        120_000_000, 160_000_000, 240_000_000]
+    for name in presets.available():
+        c = presets.get(name).config()
+        if name != "highway_junction":
+            assert c.algo == "paper" and c.steps_per_update == 8000 and c.gamma == 1.0
+    with pytest.raises(ValueError, match="unknown preset"):
+        presets.get("pp7")
+
+
+def test_preset_env_names_are_registered():
+    from magicgnn import envs
+
+    for name in presets.available():
+        assert presets.get(name).env in envs.PRESETS

@@ -1,0 +1,29 @@
+import os
+import subprocess
+import sys
+
+import torch
+
+from magicgnn.rl.checkpoint import load_checkpoint
+
+HERE = os.path.dirname(__file__)
+
+
+def test_two_process_gloo_training_stays_in_sync(tmp_path):
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+           os.path.join(HERE, "ddp_worker.py"), str(tmp_path)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    r0, r1 = (torch.load(tmp_path / f"rank{r}.pt", weights_only=True) for r in (0, 1))
+    assert r0["world"] == r1["world"] == 2
+    # the ranks step different environments, yet apply the same summed gradient
+    assert torch.equal(r0["grad"], r1["grad"]) and r0["grad"].abs().sum() > 0
+    for k in r0["init"]:
+        assert torch.equal(r0["init"][k], r1["init"][k])
+    changed = [k for k in r0["final"] if not torch.equal(r0["final"][k], r0["init"][k])]
+    assert changed
+    ck = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    assert ck["world_size"] == 2 and len(ck["ranks"]) == 2
+    assert not torch.equal(ck["ranks"][0]["rng"]["torch"], ck["ranks"][1]["rng"]["torch"])
+    assert ck["global_step"] == 8 * 5 * 3

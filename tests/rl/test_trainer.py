@@ -1,0 +1,133 @@
+import csv
+import os
+
+import pytest
+import torch
+
+from magicgnn.rl.checkpoint import load_checkpoint, save_checkpoint
+from magicgnn.rl.config import TrainConfig
+from magicgnn.rl.trainer import Trainer, train_run
+
+from .fakes import FakeEnv, FakeEnvWithRNG, TinyPolicy
+
+torch.set_num_threads(1)
+
+
+def cfg(**kw):
+    base = dict(num_envs=4, rollout_steps=6, tbptt=3, total_steps=4 * 6 * 4, progress=False,
+                tensorboard=False, checkpoint_every=0, lr=1e-2)
+    return TrainConfig.for_algo(kw.pop("algo", "paper"), **{**base, **kw})
+
+
+def trainer(config, run_dir=None, env_cls=FakeEnv):
+    torch.manual_seed(config.seed)
+    env = env_cls(config.num_envs, seed=config.seed)
+    return Trainer(env, TinyPolicy(env.obs_dim, env.num_actions), config, run_dir=run_dir)
+
+
+def params(t):
+    return torch.cat([p.detach().reshape(-1) for p in t.policy.parameters()])
+
+
+def rows(run_dir):
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        return [{k: v for k, v in r.items() if not k.startswith("perf/") and k != "wall_time"}
+                for r in csv.DictReader(f)]
+
+
+@pytest.mark.parametrize("algo", ["paper", "a2c", "ppo"])
+def test_same_seed_same_run_other_seed_other_run(algo):
+    a, b, c = trainer(cfg(algo=algo)), trainer(cfg(algo=algo)), trainer(cfg(algo=algo, seed=1))
+    for t in (a, b, c):
+        out = t.train()
+        assert all(torch.isfinite(torch.tensor(v)) for k, v in out.items() if k.startswith("losses/"))
+    assert torch.equal(params(a), params(b))
+    assert not torch.equal(params(a), params(c))
+
+
+def test_every_update_changes_the_parameters():
+    # regression: the original multi-process trainer silently stopped applying gradients after
+    # the first update on PyTorch >= 2 (stale gradient references after zero_grad(set_to_none))
+    t = trainer(cfg())
+    t._seed_everything()
+    t.collector.reset(seed=t.seed)
+    last = params(t)
+    for _ in range(4):
+        t.train_one_update()
+        now = params(t)
+        assert not torch.equal(now, last)
+        last = now
+
+
+@pytest.mark.parametrize("env_cls", [FakeEnv, FakeEnvWithRNG])
+@pytest.mark.parametrize("algo", ["paper", "ppo"])
+def test_resumed_run_equals_uninterrupted_run(tmp_path, env_cls, algo):
+    straight = trainer(cfg(algo=algo, checkpoint_every=2, total_steps=4 * 6 * 4), str(tmp_path / "a"), env_cls)
+    straight.train()
+    first = trainer(cfg(algo=algo, checkpoint_every=2, total_steps=4 * 6 * 2), str(tmp_path / "b"), env_cls)
+    first.train()
+    resumed = trainer(cfg(algo=algo, checkpoint_every=2, total_steps=4 * 6 * 4), str(tmp_path / "b"), env_cls)
+    resumed.train(resume=True)
+    assert resumed.update == straight.update == 4
+    assert torch.equal(params(resumed), params(straight))
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")  # the log reads like one run
+    if env_cls is FakeEnvWithRNG:
+        assert "env_rng" in load_checkpoint(tmp_path / "b" / "checkpoint.pt")["ranks"][0]
+
+
+def test_resume_on_predator_prey_with_magic(tmp_path):
+    common = dict(env="predator_prey", policy="magic",
+                  env_options=dict(dim=5, n_predators=2, vision=1, max_steps=10),
+                  policy_options=dict(hidden_size=16))
+    c = lambda n: cfg(num_envs=4, rollout_steps=5, total_steps=4 * 5 * n, checkpoint_every=2)
+    train_run(**common, config=c(4), run_dir=str(tmp_path / "a"))
+    train_run(**common, config=c(2), run_dir=str(tmp_path / "b"))
+    train_run(**common, config=c(4), run_dir=str(tmp_path / "b"), resume=True)
+    pa = load_checkpoint(tmp_path / "a" / "checkpoint.pt")
+    pb = load_checkpoint(tmp_path / "b" / "checkpoint.pt")
+    assert pa["update"] == pb["update"] == 4
+    for k in pa["model"]:
+        assert torch.equal(pa["model"][k], pb["model"][k]), k
+    assert pa["global_step"] == 80 and pa["config"]["num_envs"] == 4
+
+
+def test_checkpoint_contents_and_logs(tmp_path):
+    t = trainer(cfg(tensorboard=True), str(tmp_path))
+    t.train()
+    ck = load_checkpoint(tmp_path / "checkpoint.pt")  # weights_only=True
+    assert {"model", "optimizer", "ranks", "config", "update", "global_step"} <= set(ck)
+    assert {"rng", "action_generator"} <= set(ck["ranks"][0])
+    assert ck["config"]["algo"] == "paper" and ck["update"] == 4
+    header = open(tmp_path / "metrics.csv").readline().strip().split(",")
+    for name in ("charts/success", "charts/steps_taken", "charts/episodic_return", "losses/value_loss",
+                 "losses/policy_loss", "losses/entropy", "comm/density_round0", "perf/env_steps_per_s"):
+        assert name in header
+    assert any(f.startswith("events.out.tfevents") for f in os.listdir(tmp_path / "tb"))
+
+
+def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
+    path = tmp_path / "ck.pt"
+    save_checkpoint(path, {"x": torch.ones(3)})
+
+    def torn_save(obj, f):
+        f.write(b"partial garbage")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", torn_save)
+    with pytest.raises(OSError):
+        save_checkpoint(path, {"x": torch.zeros(3)})
+    assert torch.equal(load_checkpoint(path)["x"], torch.ones(3))
+    assert os.listdir(tmp_path) == ["ck.pt"]
+
+
+def test_team_return_and_agent_step_normaliser_run():
+    t = trainer(cfg(team_return=True, loss_normalizer="agent_steps", normalize_advantage=True,
+                    max_grad_norm=0.1))
+    out = t.train()
+    assert out["losses/grad_norm"] > 0 and out["update"] == 4
+
+
+def test_env_batch_must_match_config():
+    env = FakeEnv(3)
+    with pytest.raises(ValueError, match="env"):
+        Trainer(env, TinyPolicy(4, 2), cfg(num_envs=4))
