@@ -61,6 +61,7 @@ import dataclasses
 
 import numpy as np
 
+from .array_pool import ArrayPool
 from .base import MultiAgentVectorEnv, check_actions, configure
 from .grid_render import COLORS, color_array, rgb_grid, text_grid
 
@@ -152,6 +153,7 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         self._table = table.reshape(dim * dim, K * self.vocab)
         self._rng = np.random.default_rng(seed)
         B, N = self.num_envs, self.num_agents
+        self._pool = ArrayPool((B, N, self.obs_dim))  # the per-step obs and final_obs arrays
         self.predator_pos = np.zeros((B, N, 2), dtype=np.int64)
         self.prey_pos = np.zeros((B, 2), dtype=np.int64)
         self.reached = np.zeros((B, N), dtype=bool)
@@ -173,13 +175,15 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         self.t[rows] = 0
         self.episode_return[rows] = 0.0
 
-    def _observe(self, rows: np.ndarray) -> np.ndarray:
-        """Observations [R, N, D] of the environments ``rows`` (an int index array)."""
+    def _observe(self, rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Observations [R, N, D] of the environments ``rows`` (an int index array), written
+        into ``out`` when given."""
         R, N, K, V = rows.size, self.num_agents, self.window ** 2, self.vocab
         side, dim, cells = self._side, self.config.dim, self._side * self._side
         pred = self.predator_pos[rows]  # [R, N, 2]
         prey = self.prey_pos[rows]  # [R, 2]
-        obs = np.take(self._table, pred[..., 0] * dim + pred[..., 1], axis=0)  # [R, N, K*V]
+        # [R, N, K*V]; mode="clip" lets take write straight into out (the indices are valid)
+        obs = np.take(self._table, pred[..., 0] * dim + pred[..., 1], axis=0, out=out, mode="clip")
         # the window's top-left padded cell has the agent's grid coordinates
         win_cell = (pred[..., 0] * side + pred[..., 1])[..., None] + self._win_offset  # [R, N, K]
         v = self.config.vision
@@ -257,10 +261,15 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         terminated = self.reached.all(axis=1)
         truncated = ~terminated & (self.t >= cfg.max_steps)
         done = terminated | truncated
-        obs = self._observe(np.arange(B))
+        # obs and final_obs differ only in the rows that reset below; when none does, they are
+        # one array (no copy of a multi-megabyte array on most steps)
+        obs = final_obs = self._observe(np.arange(B), out=self._pool.empty())
+        if done.any():
+            obs = self._pool.empty()
+            np.copyto(obs, final_obs)
         info = {
             "alive": self._alive.copy(),
-            "final_obs": obs.copy(),
+            "final_obs": final_obs,
             "final_alive": self._alive.copy(),
             "episode_done": done.copy(),
             "episode_success": terminated.copy(),

@@ -227,12 +227,14 @@ class LoopBatch:
             terms.append(te)
             truncs.append(tr)
             alive.append(al)
+        obs = np.stack(obs)
         info = {
-            "final_obs": np.stack(finals),
+            # like the batched envs: no separate final_obs array when no episode finished
+            "final_obs": np.stack(finals) if any(te or tr for te, tr in zip(terms, truncs)) else obs,
             "alive": np.array(alive, dtype=bool),
             "episode_done": np.array(terms) | np.array(truncs),
             "episode_success": np.array(success, dtype=bool),
             "episode_length": np.array(length, dtype=np.int64),
             "episode_return": np.array(ret, dtype=np.float32),
         }
-        return np.stack(obs), np.stack(rews), np.array(terms), np.array(truncs), info
+        return obs, np.stack(rews), np.array(terms), np.array(truncs), info

@@ -12,7 +12,8 @@ goalkeeper stands still at ``(-1, 0)``; it is in the observation because GRF's i
 ``-y``). The goal mouth is ``|y| < 0.044`` at ``x = +1`` under a crossbar at ``z = 0.05``.
 One step is GRF's 0.1 s. Start: ball at ``(0.62, 0)`` at rest and free, attackers at
 ``(0.6, 0)``, ``(0.7, 0.2)``, ``(0.7, -0.2)``, defender at ``(0.75, 0)``, keeper at ``(1, 0)``,
-each jittered by ``N(0, start_jitter)``; the first attacker gains the ball on the first step.
+each jittered by ``N(0, start_jitter)`` (the ball with attacker 0); attacker 0 gains the ball on
+the first step.
 
 **Actions** (``Discrete(19)``): GRF's default action set, same names and the same order, so an
 index means the same thing here and in ``gfootball``:
@@ -148,7 +149,7 @@ class SoccerConfig:
         sprint_speed (float): attacker sprinting speed per step (default: :obj:`0.015`).
         acceleration (float): largest change of a player's velocity per step (default: :obj:`0.004`).
         control_radius (float): reach for receiving, intercepting and tackling the ball
-            (default: :obj:`0.02`).
+            (default: :obj:`0.025`).
         keeper_reach (float): the keeper's reach for saves and claims (default: :obj:`0.015`).
         tackle_radius (float): distance at which the defender tries a tackle (default: :obj:`0.025`).
         ball_deceleration (float): rolling resistance, ground ball speed lost per step
@@ -174,7 +175,7 @@ class SoccerConfig:
     run_speed: float = 0.010
     sprint_speed: float = 0.015
     acceleration: float = 0.004
-    control_radius: float = 0.02
+    control_radius: float = 0.025
     keeper_reach: float = 0.015
     tackle_radius: float = 0.025
     ball_deceleration: float = 0.0012
@@ -299,7 +300,9 @@ class SoccerEnv(MultiAgentVectorEnv):
         self.facing[rows] = np.array([1.0, 0.0], np.float32)
         self.facing[rows, KEEPER] = np.array([-1.0, 0.0], np.float32)
         self.facing[rows, DEFENDER] = np.array([-1.0, 0.0], np.float32)
+        # the ball moves with attacker 0's jitter, so that it always starts at its feet
         self.ball[rows] = START_BALL
+        self.ball[rows, :2] += jitter[:, 1]
         self.ball_vel[rows] = 0.0
         self.owner[rows] = _NO_OWNER
         self.move_dir[rows] = 0
@@ -683,26 +686,47 @@ class SoccerEnv(MultiAgentVectorEnv):
 
     # ------------------------------------------------------------------ observation
     def _observe(self) -> np.ndarray:
-        B, N = self.num_envs, self.num_agents
-        me = self.pos[:, ATTACKERS]                                      # [B, 3, 2]
-        players = (self.pos[:, None, :, :] - me[:, :, None, :]).reshape(B, N, 2 * NUM_PLAYERS)
-        ball = self.ball[:, None, :] - np.concatenate([me, np.zeros((B, N, 1), np.float32)], -1)
-        team = np.where(self.owner < 0, 0, np.where(self.owner <= 3, 1, 2))
-        owner = np.eye(3, dtype=np.float32)[team]                        # [B, 3]
-        mode = np.zeros((B, GAME_MODES), np.float32)
-        mode[:, 0] = 1.0                                                 # normal play
-        parts = [players, ball, np.broadcast_to(owner[:, None], (B, N, 3)),
-                 np.broadcast_to(mode[:, None], (B, N, GAME_MODES))]
-        if self.config.include_velocities:
-            vel = np.concatenate([self.vel.reshape(B, -1), self.ball_vel], -1)
-            parts.append(np.broadcast_to(vel[:, None], (B, N, 15)))
-        if self.config.include_sticky_actions:
-            sticky = np.zeros((B, N, 10), np.float32)
+        cfg = self.config
+        team = np.where(self.owner < 0, -1, np.where(self.owner <= 3, 0, 1))
+        sticky = None
+        if cfg.include_sticky_actions:
+            sticky = np.zeros((self.num_envs, self.num_agents, 10), np.float32)
             sticky[..., :8] = np.eye(9, dtype=np.float32)[self.move_dir][..., 1:]
             sticky[..., 8] = self.sprinting
             sticky[..., 9] = self.dribbling
-            parts.append(sticky)
-        return np.concatenate(parts, -1).astype(np.float32)
+        return encode_observation(
+            self.pos, self.pos[:, ATTACKERS], self.ball, team, np.zeros(self.num_envs, np.int64),
+            player_vel=self.vel if cfg.include_velocities else None,
+            ball_vel=self.ball_vel if cfg.include_velocities else None, sticky=sticky,
+        )
+
+
+def encode_observation(players, agents, ball, owner_team, game_mode, player_vel=None,
+                       ball_vel=None, sticky=None) -> np.ndarray:
+    """The per-agent observation of the module card, shared with the ``gfootball`` adapter.
+
+    Args:
+        players: ``[B, 6, 2]`` positions (left team 4, right team 2, GRF order).
+        agents: ``[B, N, 2]`` positions of the observing agents.
+        ball: ``[B, 3]``; owner_team: ``[B]`` int, GRF's ``ball_owned_team`` (-1, 0, 1);
+        game_mode: ``[B]`` int in ``[0, 7)``.
+        player_vel, ball_vel: ``[B, 6, 2]`` and ``[B, 3]`` (appended when given).
+        sticky: ``[B, N, 10]`` GRF sticky-action flags (appended when given).
+
+    Returns ``[B, N, 25 (+15) (+10)]`` float32."""
+    B, N = agents.shape[:2]
+    rel = (players[:, None, :, :] - agents[:, :, None, :]).reshape(B, N, -1)
+    ball_rel = ball[:, None, :] - np.concatenate([agents, np.zeros((B, N, 1), agents.dtype)], -1)
+    owner = np.eye(3, dtype=np.float32)[np.asarray(owner_team) + 1]     # none, left, right
+    mode = np.eye(GAME_MODES, dtype=np.float32)[np.asarray(game_mode)]
+    parts = [rel, ball_rel, np.broadcast_to(owner[:, None], (B, N, 3)),
+             np.broadcast_to(mode[:, None], (B, N, GAME_MODES))]
+    if player_vel is not None:
+        vel = np.concatenate([player_vel.reshape(B, -1), ball_vel], -1)
+        parts.append(np.broadcast_to(vel[:, None], (B, N, vel.shape[-1])))
+    if sticky is not None:
+        parts.append(sticky)
+    return np.concatenate(parts, -1).astype(np.float32)
 
 
 def make_soccer(num_envs: int = 1, seed: int | None = None, **overrides) -> SoccerEnv:
@@ -710,4 +734,4 @@ def make_soccer(num_envs: int = 1, seed: int | None = None, **overrides) -> Socc
     return SoccerEnv(num_envs=num_envs, seed=seed, config=configure(SoccerConfig, overrides))
 
 
-__all__ = ["SoccerEnv", "SoccerConfig", "make_soccer", "ACTION_NAMES", "DIRECTIONS"]
+__all__ = ["SoccerEnv", "SoccerConfig", "make_soccer", "encode_observation", "ACTION_NAMES", "DIRECTIONS"]

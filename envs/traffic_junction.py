@@ -77,6 +77,7 @@ import dataclasses
 
 import numpy as np
 
+from .array_pool import ArrayPool
 from .base import MultiAgentVectorEnv, check_actions, configure
 from .grid_render import COLORS, color_array, rgb_grid, text_grid
 
@@ -280,20 +281,21 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         # offset from a car's padded cell to each window cell
         self._win_offset = (dy - v) * side + (dx - v)
         # The static part of an observation (location one-hots, off-road flags) depends only on
-        # the car's cell: one table row per road cell, and a last all-zero row for absent cars.
+        # the car's cell: one table row per road cell.
         K = self.window ** 2
         road_padded = (rr + v) * side + cc + v  # [n_road] padded cell of each road cell
         classes = self._cell_class[road_padded[:, None] + self._win_offset]  # [n_road, K]
-        table = np.zeros((rr.size + 1, 2 + K * self.vocab), dtype=np.float32)
-        window = table[:-1, 2:].reshape(rr.size, K, self.vocab)
+        window = np.zeros((rr.size, K, self.vocab), dtype=np.float32)
         np.put_along_axis(window, classes[..., None], 1.0, axis=2)
-        self._table = table
-        self._absent_row = rr.size
+        self._table = np.concatenate([np.zeros((rr.size, 2), np.float32), window.reshape(rr.size, -1)], axis=1)
+        self._car_columns = 2 + np.arange(K) * self.vocab + self.car_index  # car count of each window cell
         road_number = np.full(side * side, -1, dtype=np.int64)
         road_number[road_padded] = np.arange(rr.size)
         self._route_road = road_number[self._route_cell]  # [R, Lmax] road-cell number
         self._rng = np.random.default_rng(seed)
         B, N = self.num_envs, self.num_agents
+        self._pool = ArrayPool((B, N, self.obs_dim))  # the per-step obs and final_obs arrays
+        self._scratch = None  # rows of the cars in the system, reused by _observe
         self.alive = np.zeros((B, N), dtype=bool)
         self.route = np.zeros((B, N), dtype=np.int64)
         self.route_pos = np.zeros((B, N), dtype=np.int64)
@@ -316,22 +318,31 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         """Padded-grid cell of every slot [B, N] (meaningful where alive)."""
         return self._route_cell[self.route, np.minimum(self.route_pos, self.route_len[self.route] - 1)]
 
-    def _observe(self, rows: np.ndarray) -> np.ndarray:
-        """Observations [R, N, D] of the environments ``rows`` (an int index array)."""
+    def _observe(self, rows: np.ndarray, pooled: bool = False) -> np.ndarray:
+        """Observations [R, N, D] of the environments ``rows`` (an int index array); with
+        ``pooled``, in an array of the pool (``rows`` must then be all environments)."""
         R, N, K, V = rows.size, self.num_agents, self.window ** 2, self.vocab
         cells = self._side * self._side
         alive = self.alive[rows]  # [R, N]
-        route, pos = self.route[rows], self.route_pos[rows]
-        road = np.where(alive, self._route_road[route, pos], self._absent_row)  # [R, N]
-        obs = np.take(self._table, road, axis=0)  # [R, N, D], zero rows for absent cars
-        obs[..., 0] = alive * (self.last_act[rows] / (self.num_actions - 1))
-        obs[..., 1] = alive * (route / max(self.num_routes - 1, 1))
-        env_base = np.arange(R)[:, None] * cells
-        car_flat = env_base + self._route_cell[route, pos]  # [R, N] padded cell of each slot
-        count = np.bincount(car_flat[alive], minlength=R * cells)  # cars per padded cell
-        win = car_flat[..., None] + self._win_offset  # [R, N, K]
-        cars_seen = obs[..., 2:].reshape(R, N, K, V)
-        cars_seen[..., self.car_index] = count[win] * alive[..., None]
+        # only the rows of cars in the system are written; the others stay zero
+        if pooled:
+            obs = self._pool.zeroed(alive)
+        else:
+            obs = np.zeros((R, N, self.obs_dim), dtype=np.float32)
+        b, n = np.nonzero(alive)  # the M cars in the system
+        if b.size:
+            route, pos = self.route[rows][b, n], self.route_pos[rows][b, n]  # [M]
+            if self._scratch is None or self._scratch.shape[0] < b.size:
+                self._scratch = np.empty((R * N, self.obs_dim), dtype=np.float32)
+            # the cars' rows, built in a reused buffer (a fresh one per step page-faults)
+            car = np.take(self._table, self._route_road[route, pos], axis=0, out=self._scratch[: b.size], mode="clip")
+            car[:, 0] = self.last_act[rows][b, n] / (self.num_actions - 1)
+            car[:, 1] = route / max(self.num_routes - 1, 1)
+            car_flat = b * cells + self._route_cell[route, pos]  # [M] padded cell of each car
+            count = np.bincount(car_flat, minlength=R * cells)  # cars per padded cell
+            win = car_flat[:, None] + self._win_offset  # [M, K]
+            car[:, self._car_columns] = count[win]
+            obs.reshape(R * N, self.obs_dim)[b * N + n] = car
         return obs
 
     def get_state(self) -> dict:
@@ -428,11 +439,16 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         self.t += 1
         self.episode_return += rewards.sum(axis=1, dtype=np.float64)
 
-        truncated = self.t >= cfg.max_steps
+        truncated = done = self.t >= cfg.max_steps
         terminated = np.zeros(B, dtype=bool)
-        obs = self._observe(np.arange(B))
+        # obs and final_obs differ only in the rows that reset below; when none does, they are
+        # one array (no copy of a multi-megabyte array on most steps)
+        obs = final_obs = self._observe(np.arange(B), pooled=True)
+        if done.any():
+            obs = self._pool.empty()
+            np.copyto(obs, final_obs)
         info = {
-            "final_obs": obs.copy(),
+            "final_obs": final_obs,
             "final_alive": self.alive.copy(),
             "episode_done": truncated.copy(),
             "episode_success": truncated & ~self.failed,

@@ -5,8 +5,9 @@ Two-stage attention after the LSTM step. Hard attention: for each receiver :math
 bidirectional LSTM reads the sequence :math:`([h_i \| h_j])_{j \ne i}` over the other agents and
 a linear layer plus a hard Gumbel-softmax decides each edge. Soft attention: scaled dot product
 over the kept edges. The original builds the pair sequences with Python loops over agents; here
-all receivers of all environments run as one batch of sequences, and absent agents are removed
-from each sequence (packed sequences), so they cannot influence anyone.
+all receivers of all environments run as one batch of sequences (the recurrence steps over the
+N - 1 positions), and each sequence holds only the alive others, so absent agents cannot
+influence anyone.
 """
 from __future__ import annotations
 
@@ -78,7 +79,7 @@ class GAComm(CommPolicy):
         return (z, z.clone())
 
     def _pair_lstm(self, h: Tensor, others: Tensor, valid: Tensor) -> Tensor:
-        """The BiLSTM over each receiver's sequence ``([h_i || h_{others[i, t]}])_t``.
+        r"""The BiLSTM over each receiver's sequence ``([h_i || h_{others[i, t]}])_t``.
 
         Same function and parameters as ``self.hard_lstm`` on those sequences (packed to their
         valid prefix), computed step by step so that the input projection splits into a receiver
@@ -98,17 +99,19 @@ class GAComm(CommPolicy):
             recv = h @ w_ih[:, :H].t() + bias  # [B, N, 4hh]
             send = h @ w_ih[:, H:].t()  # [B, N, 4hh]
             send = send.gather(1, idx.expand(-1, -1, 4 * hh)).view(B, N, T, 4 * hh)
-            pre = (recv.unsqueeze(2) + send).reshape(B * N, T, 4 * hh)  # [B*N, T, 4hh]
+            # time-major, unbound once: indexing per step would make backward allocate a full
+            # [B*N, T, 4hh] gradient per step
+            pre = (recv.unsqueeze(2) + send).reshape(B * N, T, 4 * hh).transpose(0, 1).unbind(0)
             z = h.new_zeros(B * N, hh)
             c = h.new_zeros(B * N, hh)
             out = [None] * T
-            keep = valid.reshape(B * N, T, 1).to(h.dtype)
+            keep = valid.reshape(B * N, T, 1).to(h.dtype).transpose(0, 1)  # [T, B*N, 1]
             for t in steps:  # the recurrence over the sequence (N - 1 steps), batched over pairs
-                gi, gf, gg, go = (pre[:, t] + z @ w_hh.t()).chunk(4, dim=-1)
+                gi, gf, gg, go = torch.addmm(pre[t], z, w_hh.t()).chunk(4, dim=-1)
                 c = torch.sigmoid(gf) * c + torch.sigmoid(gi) * torch.tanh(gg)
                 z = torch.sigmoid(go) * torch.tanh(c)
                 if suffix:  # reverse direction: start afresh at each sequence's last valid entry
-                    c, z = c * keep[:, t], z * keep[:, t]
+                    c, z = c * keep[t], z * keep[t]
                 out[t] = z
             outputs.append(torch.stack(out, dim=1))  # [B*N, T, hh]
         return torch.cat(outputs, dim=-1).view(B, N, T, 2 * hh)

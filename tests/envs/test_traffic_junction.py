@@ -210,3 +210,33 @@ def test_render_text_and_rgb():
     assert "*" in text.splitlines()[3] and "<b>" in text.splitlines()[3]
     img = env.render("rgb_array")
     assert img.shape == (7 * 16, 7 * 16, 3) and img.dtype == np.uint8
+
+
+@pytest.mark.parametrize("name", ["traffic_junction_hard", "predator_prey_5"])
+def test_returned_arrays_are_never_overwritten_while_held(name):
+    """The envs recycle their observation arrays (``envs/array_pool.py``) only once callers drop
+    them: arrays (and views, and torch tensors made from them) kept by a caller stay intact."""
+    env = make(name, num_envs=8, seed=0, max_steps=6)
+    obs, _ = env.reset()
+    rng = np.random.default_rng(0)
+    kept, copies = [], []
+    for step in range(20):
+        obs, _, _, _, info = env.step(rng.integers(0, env.num_actions, (8, env.num_agents)))
+        if step % 3 == 0:
+            kept.append(obs[2:])  # a view keeps the whole array alive
+            kept.append(info["final_obs"])
+            copies += [obs[2:].copy(), info["final_obs"].copy()]
+        else:
+            del obs, info  # dropped: may be recycled
+    for held, copy in zip(kept, copies):
+        np.testing.assert_array_equal(held, copy)
+
+
+def test_final_obs_is_obs_when_no_episode_finished():
+    env = make_traffic_junction(num_envs=3, seed=0, difficulty="easy", max_steps=3)
+    env.reset()
+    obs, _, _, trunc, info = env.step(np.zeros((3, 5), int))
+    assert not trunc.any() and info["final_obs"] is obs  # documented: one array, no copy
+    env.step(np.zeros((3, 5), int))
+    obs, _, _, trunc, info = env.step(np.zeros((3, 5), int))
+    assert trunc.all() and info["final_obs"] is not obs and not obs.any()

@@ -266,3 +266,22 @@ def test_every_parameter_gets_a_gradient(name, extra):
     loss.backward()
     missing = [n for n, q in p.named_parameters() if q.grad is None or not torch.any(q.grad != 0)]
     assert not missing, f"no gradient reached {missing}"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_single_agent_and_empty_envs_stay_finite(name):
+    """N = 1, and an environment where no agent is alive: finite outputs and gradients."""
+    p = build(name)
+    p.train()
+    for B, N, alive in [(2, 1, None), (2, 3, torch.tensor([[0, 0, 0], [1, 0, 0]], dtype=torch.bool))]:
+        p.zero_grad()
+        out = run(p, torch.randn(B, N, OBS), random_state(p, B, N), alive)
+        assert out.graphs.shape == (ROUNDS[name], B, N, N)
+        assert torch.isfinite(out.logits).all() and torch.isfinite(out.value).all()
+        loss = out.logits.sum() + out.value.sum()
+        if out.aux_log_prob is not None:
+            loss = loss + out.aux_log_prob.sum()
+        loss.backward()
+        assert all(torch.isfinite(q.grad).all() for q in p.parameters() if q.grad is not None)
+        if alive is not None:
+            assert torch.all(out.graphs[:, 0] == 0)

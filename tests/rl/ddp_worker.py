@@ -22,6 +22,7 @@ def factory(name, obs_dim, num_actions, **options):
 
     p = policies.make(name, obs_dim, num_actions, **options)
     init.update({k: v.detach().clone() for k, v in p.state_dict().items()})
+    init["_policy"] = p
     return p
 
 
@@ -42,6 +43,8 @@ m = train_run("predator_prey", "magic", env_options=dict(dim=5, n_predators=2, v
 from magicgnn.rl.checkpoint import load_checkpoint
 
 ck = load_checkpoint(os.path.join(out, "run", "checkpoint.pt"))
-torch.save({"init": init, "final": ck["model"], "grad": captured["grad"], "metrics": m,
+policy = init.pop("_policy")
+assert all(torch.equal(ck["model"][k], v) for k, v in policy.state_dict().items()) or ctx.rank != 0
+torch.save({"init": init, "final": {k: v.detach().clone() for k, v in policy.state_dict().items()}, "grad": captured["grad"], "metrics": m,
             "world": ctx.world_size, "rank": ctx.rank}, os.path.join(out, f"rank{ctx.rank}.pt"))
 ctx.close()

@@ -21,6 +21,8 @@ def test_two_process_gloo_training_stays_in_sync(tmp_path):
     assert torch.equal(r0["grad"], r1["grad"]) and r0["grad"].abs().sum() > 0
     for k in r0["init"]:
         assert torch.equal(r0["init"][k], r1["init"][k])
+    for k in r0["final"]:
+        assert torch.equal(r0["final"][k], r1["final"][k]), k
     changed = [k for k in r0["final"] if not torch.equal(r0["final"][k], r0["init"][k])]
     assert changed
     ck = load_checkpoint(tmp_path / "run" / "checkpoint.pt")

@@ -1,0 +1,231 @@
+"""The real Google Research Football (``gfootball``) behind the batched interface of
+``magicgnn.envs`` (preset ``grf_3v2``), for comparing with the stand-in ``soccer_3v2``.
+
+Card
+----
+Needs the ``gfootball`` package (a C++ engine built from source with SDL2, Boost.Python and
+OpenGL; its release needs ``gym <= 0.25``). It is imported only inside :func:`make_grf`, which
+raises ``ImportError`` with install instructions when it is missing.
+
+B copies of ``gfootball.env.create_environment(scenario, representation="raw",
+rewards="scoring", number_of_left_players_agent_controls=3)`` are stepped one after another
+(the engine is not batched), copy ``i`` seeded with ``game_engine_random_seed = seed + i``.
+
+* **Agents**: the three controlled left players; agent ``i`` is the player that GRF reports as
+  ``active`` in its ``i``-th raw observation.
+* **Actions**: ``Discrete(19)``, GRF's default action set, in the same order and with the same
+  names as ``soccer_3v2`` (``envs.soccer.ACTION_NAMES``).
+* **Observation**: exactly ``soccer_3v2``'s layout (:func:`envs.soccer.encode_observation`),
+  built from GRF's raw observation: all players relative to the agent, ball relative, owner
+  team one-hot, game mode one-hot; ``include_velocities`` appends GRF's
+  ``left_team_direction``, ``right_team_direction`` and ``ball_direction``;
+  ``include_sticky_actions`` GRF's ``sticky_actions``. This equals MAGIC's 25 values.
+* **Reward**: GRF's ``scoring`` reward per controlled player (+1 for a goal, -1 for conceding).
+* **Termination**: GRF's own ``done`` (the scenario ends on a goal, out of play, or a change of
+  possession) is ``terminated``; ``max_steps`` (80, MAGIC's cap) truncates. Same-step autoreset
+  and the ``info`` keys of ``envs.base``; ``episode_success`` is "the attackers scored";
+  ``end_reason`` is 1 on a goal, 3 when the right team ends up with the ball, 2 otherwise, 4 at
+  the cap.
+* **Rendering**: the same top view as ``soccer_3v2`` (drawn from the raw positions), not GRF's
+  3-D renderer.
+
+Untested here: ``gfootball`` is not installable in the development environment; the tests use
+a stand-in module with the same ``create_environment`` call and raw-observation format.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import MultiAgentVectorEnv, check_actions, configure
+from .soccer import (ACTION_NAMES, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, TIME_LIMIT,
+                     encode_observation)
+
+INSTALL_HINT = (
+    "grf_3v2 needs Google Research Football: install it with `pip install gfootball` (it builds a "
+    "C++ engine: see https://github.com/google-research/football#installation for the SDL2, "
+    "Boost.Python and OpenGL packages it needs, and note its release requires gym<=0.25), or use "
+    "the numpy stand-in `soccer_3v2`, which needs nothing else."
+)
+
+
+@dataclass(frozen=True)
+class GRFConfig:
+    """Settings of :class:`GRFEnv`.
+
+    Args:
+        scenario (str): GRF scenario name (default: :obj:`"academy_3_vs_1_with_keeper"`).
+        max_steps (int): episode cap, truncation (default: :obj:`80`).
+        include_velocities (bool): append GRF's movement vectors, 15 values (default: :obj:`False`).
+        include_sticky_actions (bool): append GRF's 10 sticky flags (default: :obj:`False`).
+        num_controlled (int): left players controlled by the agents (default: :obj:`3`).
+    """
+
+    scenario: str = "academy_3_vs_1_with_keeper"
+    max_steps: int = 80
+    include_velocities: bool = False
+    include_sticky_actions: bool = False
+    num_controlled: int = 3
+
+    def __post_init__(self):
+        if not isinstance(self.max_steps, (int, np.integer)) or self.max_steps < 1:
+            raise ValueError(f"max_steps: expected a positive int, got {self.max_steps!r}")
+        if not isinstance(self.num_controlled, (int, np.integer)) or self.num_controlled < 1:
+            raise ValueError(f"num_controlled: expected a positive int, got {self.num_controlled!r}")
+
+
+def raw_to_arrays(raws: list[list[dict]]):
+    """Stack GRF raw observations (``raws[b][i]``: env ``b``, controlled player ``i``) into the
+    arrays :func:`encode_observation` takes, plus the ball owner team [B]."""
+    first = [r[0] for r in raws]
+    players = np.stack([np.concatenate([o["left_team"], o["right_team"]], 0) for o in first]).astype(np.float32)
+    agents = np.stack([[o["left_team"][o["active"]] for o in r] for r in raws]).astype(np.float32)
+    ball = np.stack([o["ball"] for o in first]).astype(np.float32)
+    owner = np.array([int(o["ball_owned_team"]) for o in first], np.int64)
+    mode = np.array([int(o["game_mode"]) for o in first], np.int64)
+    vel = np.stack([np.concatenate([o["left_team_direction"], o["right_team_direction"]], 0) for o in first]).astype(np.float32)
+    ball_vel = np.stack([o["ball_direction"] for o in first]).astype(np.float32)
+    sticky = np.stack([[o["sticky_actions"] for o in r] for r in raws]).astype(np.float32)
+    return dict(players=players, agents=agents, ball=ball, owner_team=owner, game_mode=mode,
+                player_vel=vel, ball_vel=ball_vel, sticky=sticky)
+
+
+class GRFEnv(MultiAgentVectorEnv):
+    """B real GRF games behind the batched contract (see the module card).
+
+    Args:
+        envs (list): B ``gfootball`` environments (raw representation, 3 controlled players).
+        config (GRFConfig): settings.
+        seeds (list[int], optional): engine seeds of the copies, re-applied by ``reset(seed)``.
+    """
+
+    name = "grf_3v2"
+    action_names = ACTION_NAMES
+
+    def __init__(self, envs: list, config: GRFConfig, seeds: list[int] | None = None):
+        self._envs = list(envs)
+        self.config = config
+        self.num_envs = len(self._envs)
+        self.num_agents = config.num_controlled
+        self.num_actions = len(ACTION_NAMES)
+        self._seeds = seeds
+        self._raw: list[list[dict]] = [None] * self.num_envs
+        self.t = np.zeros(self.num_envs, np.int64)
+        self.ep_return = np.zeros(self.num_envs, np.float32)
+        # 25 (+15) (+10) for the 3-vs-1 scenario; other scenarios: set by the first observation
+        self.obs_dim = 25 + 15 * config.include_velocities + 10 * config.include_sticky_actions
+
+    def _encode(self, raws) -> np.ndarray:
+        a = raw_to_arrays(raws)
+        cfg = self.config
+        obs = encode_observation(
+            a["players"], a["agents"], a["ball"], a["owner_team"], a["game_mode"],
+            player_vel=a["player_vel"] if cfg.include_velocities else None,
+            ball_vel=a["ball_vel"] if cfg.include_velocities else None,
+            sticky=a["sticky"] if cfg.include_sticky_actions else None,
+        )
+        self.obs_dim = obs.shape[-1]
+        return obs
+
+    def _reset_one(self, b: int):
+        raw = self._envs[b].reset()
+        self._raw[b] = list(raw)
+        self.t[b] = 0
+        self.ep_return[b] = 0.0
+
+    def reset(self, seed: int | None = None):
+        if seed is not None:
+            # best effort (unverified here): GRF reads the engine seed from its config
+            for b, env in enumerate(self._envs):
+                cfg = getattr(getattr(env, "unwrapped", env), "_config", None)
+                if cfg is not None:
+                    cfg.set_scenario_value("game_engine_random_seed", int(seed) + b)
+        for b in range(self.num_envs):
+            self._reset_one(b)
+        return self._encode(self._raw), {"alive": np.ones((self.num_envs, self.num_agents), bool)}
+
+    def step(self, actions):
+        act = check_actions(actions, self.num_envs, self.num_agents, self.num_actions)
+        B, N = self.num_envs, self.num_agents
+        rewards = np.zeros((B, N), np.float32)
+        terminated = np.zeros(B, bool)
+        for b, env in enumerate(self._envs):          # the engine runs one game at a time
+            raw, reward, done, _ = env.step([int(x) for x in act[b]])
+            self._raw[b] = list(raw)
+            rewards[b] = np.asarray(reward, np.float32).reshape(-1)[:N]
+            terminated[b] = bool(done)
+        self.t += 1
+        self.ep_return += rewards.sum(1)
+        truncated = ~terminated & (self.t >= self.config.max_steps)
+        done = terminated | truncated
+        obs = self._encode(self._raw)
+        goal = terminated & (rewards.max(1) > 0)
+        owner = np.array([int(r[0]["ball_owned_team"]) for r in self._raw])
+        reason = np.zeros(B, np.int8)
+        reason[truncated] = TIME_LIMIT
+        reason[terminated] = np.where(owner[terminated] == 1, POSSESSION_CHANGE, OUT_OF_PLAY)
+        reason[goal] = GOAL
+        alive = np.ones((B, N), bool)
+        info = {
+            "alive": alive, "final_obs": obs.copy(), "final_alive": alive.copy(),
+            "episode_done": done, "episode_success": goal,
+            "episode_length": np.where(done, self.t, 0).astype(np.int64),
+            "episode_return": np.where(done, self.ep_return, 0.0).astype(np.float32),
+            "end_reason": reason,
+        }
+        if done.any():
+            for b in np.flatnonzero(done):
+                self._reset_one(int(b))
+            obs = np.where(done[:, None, None], self._encode(self._raw), obs)
+        return obs, rewards, terminated, truncated, info
+
+    def render(self, mode: str = "rgb_array", index: int = 0):
+        if not 0 <= index < self.num_envs:
+            raise ValueError(f"index: expected an int in [0, {self.num_envs}), got {index!r}")
+        from .soccer_render import render_ansi, render_rgb
+
+        o = self._raw[index][0]
+        pos = np.concatenate([o["left_team"], o["right_team"]], 0)[:6]
+        owner = -1 if o["ball_owned_team"] == -1 else int(o["ball_owned_player"]) + 4 * int(o["ball_owned_team"])
+        dirs = np.concatenate([o["left_team_direction"], o["right_team_direction"]], 0)[:6]
+        state = dict(pos=pos, ball=np.asarray(o["ball"]), owner=owner if owner < 6 else -1, t=int(self.t[index]),
+                     facing=dirs / np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-8))
+        if mode == "rgb_array":
+            return render_rgb(state)
+        if mode == "ansi":
+            return render_ansi(state)
+        raise ValueError(f"mode: expected 'rgb_array' or 'ansi', got {mode!r}")
+
+    def close(self) -> None:
+        for env in self._envs:
+            env.close()
+
+
+def make_grf(num_envs: int = 1, seed: int | None = None, **overrides) -> GRFEnv:
+    """Build :class:`GRFEnv` over ``num_envs`` real GRF games; ``overrides`` are
+    :class:`GRFConfig` fields. Raises ``ImportError`` when ``gfootball`` is not installed."""
+    config = configure(GRFConfig, overrides)
+    if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
+    try:
+        import gfootball.env as football_env
+    except ImportError as exc:
+        raise ImportError(INSTALL_HINT) from exc
+    base = 0 if seed is None else int(seed)
+    seeds = [base + b for b in range(num_envs)]
+    envs = []
+    for s in seeds:
+        options = {"game_engine_random_seed": s} if seed is not None else {}
+        envs.append(football_env.create_environment(
+            env_name=config.scenario, representation="raw", rewards="scoring", stacked=False,
+            number_of_left_players_agent_controls=config.num_controlled,
+            write_goal_dumps=False, write_full_episode_dumps=False, render=False,
+            other_config_options=options,
+        ))
+    env = GRFEnv(envs, config, seeds if seed is not None else None)
+    env.reset()
+    return env
+
+
+__all__ = ["GRFEnv", "GRFConfig", "make_grf", "raw_to_arrays", "INSTALL_HINT"]

@@ -1,0 +1,34 @@
+"""Train MAGIC with PPO on the highway-env junction (the ``highway_junction`` preset, shorter) and
+compare the success rate (no crash in an episode) with the untrained policy. Needs highway-env
+(``pip install magicgnn[highway]``); this simulator is much slower than the grid worlds.
+
+    python examples/train_highway_junction.py [--total-steps 20000] [--run-dir runs/example_hj]
+
+The same run from the command line: ``magicgnn train --preset highway_junction --total-steps 2e4``.
+"""
+import argparse
+
+import torch
+
+from magicgnn import envs, policies
+from magicgnn.rl import Trainer, evaluate, presets
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--total-steps", type=float, default=2e4)
+ap.add_argument("--run-dir", default="runs/example_hj")
+ap.add_argument("--seed", type=int, default=0)
+args = ap.parse_args()
+
+torch.set_num_threads(2)
+preset = presets.get("highway_junction")
+cfg = preset.config(total_steps=int(args.total_steps), num_envs=16, rollout_steps=20, seed=args.seed)
+env = envs.make(preset.env, num_envs=cfg.num_envs, seed=args.seed, **preset.env_options)
+torch.manual_seed(args.seed)
+policy = policies.make(preset.policy, env.obs_dim, env.num_actions, **preset.policy_options)
+test_env = envs.make(preset.env, num_envs=8, seed=1234, **preset.env_options)
+
+before = evaluate(policy, test_env, episodes=16, seed=1234)
+Trainer(env, policy, cfg, run_dir=args.run_dir).train()
+after = evaluate(policy, test_env, episodes=16, seed=1234)
+print(f"{preset.env}: before training success {before.success:.2f} return {before.episodic_return:.2f}"
+      f" | after {cfg.total_steps} env steps success {after.success:.2f} return {after.episodic_return:.2f}")

@@ -1,0 +1,94 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from magicgnn import cli
+from magicgnn.rl.checkpoint import load_checkpoint
+
+torch.set_num_threads(1)
+SMALL = ["predator_prey", "--policy", "magic", "--env-opt", "dim=5", "n_predators=2", "max_steps=10",
+         "--policy-opt", "hidden_size=16", "--num-envs", "4", "--rollout-steps", "10", "--no-progress"]
+
+
+def test_train_eval_plot_end_to_end(tmp_path, capsys):
+    runs = []
+    for seed in (0, 1):
+        run = str(tmp_path / f"pp_magic_seed{seed}")
+        assert cli.main(["train", *SMALL, "--total-steps", "120", "--seed", str(seed), "--run-dir", run,
+                         "--set", "tensorboard=false", "entropy_coef=0.01"]) == 0
+        runs.append(run)
+    spec = json.load(open(os.path.join(runs[0], "run.json")))
+    assert spec["env_options"] == {"dim": 5, "n_predators": 2, "max_steps": 10}
+    assert spec["train"]["entropy_coef"] == 0.01 and spec["train"]["num_envs"] == 4
+    assert cli.main(["eval", runs[0], "--episodes", "4", "--num-envs", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "deterministic" in out and "efficiency" in out
+    report = json.load(open(os.path.join(runs[0], "eval.json")))
+    assert report["stochastic"]["episodes"] == 4 and len(report["stochastic"]["density"]) == 2
+    assert {"improvement", "density", "efficiency"} <= set(report["efficiency_stochastic"])
+    for name in ("graphs.png", "episode.gif"):
+        assert os.path.getsize(os.path.join(runs[0], name)) > 100
+    png = str(tmp_path / "curves.png")
+    assert cli.main(["plot", *runs, "--metric", "charts/episodic_return", "--out", png]) == 0
+    assert os.path.getsize(png) > 1000
+
+
+def test_resume_extends_a_finished_run(tmp_path):
+    run = str(tmp_path / "r")
+    cli.main(["train", *SMALL, "--total-steps", "40", "--run-dir", run, "--set", "tensorboard=false"])
+    assert load_checkpoint(os.path.join(run, "checkpoint.pt"))["update"] == 1
+    cli.main(["train", "--run-dir", run, "--resume", "--total-steps", "80", "--no-progress"])
+    assert load_checkpoint(os.path.join(run, "checkpoint.pt"))["update"] == 2
+
+
+def test_bad_options_fail_clearly(tmp_path):
+    with pytest.raises(SystemExit, match="unknown TrainConfig field"):
+        cli.main(["train", *SMALL, "--set", "learning_rate=1", "--run-dir", str(tmp_path / "x")])
+    with pytest.raises(ValueError, match="unknown PredatorPreyConfig field|dimm"):
+        cli.main(["train", *SMALL, "--env-opt", "dimm=3", "--run-dir", str(tmp_path / "y")])
+    with pytest.raises(SystemExit, match="preset"):
+        cli.main(["train", "--policy", "magic"])
+
+
+def test_presets_command_lists_every_preset(capsys):
+    cli.main(["presets"])
+    out = capsys.readouterr().out
+    for name in ("pp5", "pp10", "tj_easy", "tj_medium", "tj_hard", "soccer", "highway_junction"):
+        assert name in out
+
+
+def test_sigterm_saves_a_checkpoint_and_exits_cleanly(tmp_path):
+    run = tmp_path / "sig"
+    cmd = [sys.executable, "-m", "magicgnn", "train", *SMALL, "--total-steps", "1e7", "--run-dir", str(run),
+           "--checkpoint-every", "100000", "--set", "tensorboard=false"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:  # wait until it has trained a few updates
+            p = run / "metrics.csv"
+            if p.exists() and len(p.read_text().splitlines()) >= 4:
+                break
+            if proc.poll() is not None:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.stdout.read()
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert "interrupted; checkpoint saved" in out
+    ck = load_checkpoint(run / "checkpoint.pt")
+    assert 3 <= ck["update"] < 1e7 / 40
+    # and the run continues from there
+    cli.main(["train", "--run-dir", str(run), "--resume", "--total-steps", str((ck["update"] + 1) * 40),
+              "--no-progress"])
+    assert load_checkpoint(run / "checkpoint.pt")["update"] == ck["update"] + 1
