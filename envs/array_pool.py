@@ -6,9 +6,6 @@ again (measured: 4.5 ms of a 4.8 MB Predator-Prey step at B = 256, 0.8 ms withou
 keeps a few arrays and hands one out again only when nothing outside the pool refers to it any
 more (its reference count is back to the pool's own), so an array (or a view of it, or a tensor
 made with ``torch.from_numpy``) that a caller still holds is never overwritten.
-
-For mostly-zero observations (absent agents), ``zeroed(keep)`` also remembers which rows of each
-array were written, so that reusing it clears only the rows written before and not written now.
 """
 from __future__ import annotations
 
@@ -29,7 +26,6 @@ class ArrayPool:
     def __init__(self, shape, dtype=np.float32, max_arrays: int = 6):
         self.shape, self.dtype, self.max_arrays = tuple(shape), np.dtype(dtype), max_arrays
         self._arrays: list[np.ndarray] = []
-        self._written: list[np.ndarray | None] = []  # rows that may be non-zero (None: all)
         probe = [np.empty(0)]
         self._free_refs = sys.getrefcount(probe[0])  # count of an array held only by the list
 
@@ -43,31 +39,8 @@ class ArrayPool:
         """An uninitialised array (contents arbitrary) that no one else references."""
         i = self._free_index()
         if i is not None:
-            self._written[i] = None
             return self._arrays[i]
         out = np.empty(self.shape, dtype=self.dtype)
         if len(self._arrays) < self.max_arrays:
             self._arrays.append(out)
-            self._written.append(None)
-        return out
-
-    def zeroed(self, keep: np.ndarray) -> np.ndarray:
-        """An array no one else references that is zero everywhere except, possibly, under
-        ``keep`` (a bool mask over the leading dimensions), which the caller must overwrite
-        and is the only place the caller may write."""
-        i = self._free_index()
-        if i is None:
-            out = np.zeros(self.shape, dtype=self.dtype)
-            if len(self._arrays) < self.max_arrays:
-                self._arrays.append(out)
-                self._written.append(keep.copy())
-            return out
-        out, written = self._arrays[i], self._written[i]
-        if written is None:
-            out.fill(0)
-        else:
-            stale = written & ~keep
-            if stale.any():
-                out[stale] = 0
-        self._written[i] = keep.copy()
         return out

@@ -34,6 +34,11 @@ giving 936 for 10x10 vision 1, 3636 for 20x20 vision 1 and 104 for 10x10 vision 
 **Termination.** ``terminated`` when every predator is on the prey (``episode_success``);
 ``truncated`` at ``max_steps`` otherwise. Same-step autoreset, see ``magicgnn.envs.base``.
 
+**Arrays returned.** When no environment of the batch finished in a step,
+``info["final_obs"]`` is the ``obs`` array itself (they are equal there by the contract; this
+saves a copy of a multi-megabyte array): copy before writing into either. The observation
+arrays are recycled (``envs/array_pool.py``) only after the caller has dropped every reference.
+
 **Settings** (``PredatorPreyConfig``; presets in ``magicgnn.envs``): ``predator_prey_5`` is
 10x10, 5 predators, vision 1, 40 steps; ``predator_prey_10`` is 20x20, 10 predators, vision 1,
 80 steps; ``predator_prey`` the config's defaults (those of ``predator_prey_5``).
@@ -144,13 +149,21 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         dy, dx = np.divmod(np.arange(self.window ** 2), self.window)
         self._win_offset = dy * side + dx  # [K] offsets from the window's top-left padded cell
         # The static part of every observation (location one-hots and outside flags) depends only
-        # on the agent's cell: one table row per cell, so observing is a row gather plus counts.
+        # on the agent's cell. Small grids keep one table row per cell and observe by a row
+        # gather; on large grids (table beyond ~2 MB, out of cache) scattering the K ones per
+        # agent into a zeroed array is faster (measured 7.0 vs 4.9 ms at 20x20, B = 256).
         K = self.window ** 2
         top_left = (np.arange(dim)[:, None] * side + np.arange(dim)[None, :]).ravel()  # [dim^2]
         classes = cell_class.ravel()[top_left[:, None] + self._win_offset]  # [dim^2, K]
-        table = np.zeros((dim * dim, K, self.vocab), dtype=np.float32)
-        np.put_along_axis(table, classes[..., None], 1.0, axis=2)
-        self._table = table.reshape(dim * dim, K * self.vocab)
+        self._static_columns = np.arange(K) * self.vocab + classes  # [dim^2, K]
+        self._prey_columns = np.arange(K) * self.vocab + self.prey_index  # [K]
+        self._predator_columns = np.arange(K) * self.vocab + self.predator_index  # [K]
+        self.use_table = dim * dim * self.obs_dim * 4 <= 2 ** 21
+        self._table = None
+        if self.use_table:
+            table = np.zeros((dim * dim, K * self.vocab), dtype=np.float32)
+            np.put_along_axis(table, self._static_columns, 1.0, axis=1)
+            self._table = table
         self._rng = np.random.default_rng(seed)
         B, N = self.num_envs, self.num_agents
         self._pool = ArrayPool((B, N, self.obs_dim))  # the per-step obs and final_obs arrays
@@ -178,21 +191,30 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
     def _observe(self, rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Observations [R, N, D] of the environments ``rows`` (an int index array), written
         into ``out`` when given."""
-        R, N, K, V = rows.size, self.num_agents, self.window ** 2, self.vocab
-        side, dim, cells = self._side, self.config.dim, self._side * self._side
-        pred = self.predator_pos[rows]  # [R, N, 2]
+        R, N = rows.size, self.num_agents
+        side, dim, v, cells = self._side, self.config.dim, self.config.vision, self._side * self._side
+        pred = self.predator_pos[rows].reshape(R * N, 2)
         prey = self.prey_pos[rows]  # [R, 2]
-        # [R, N, K*V]; mode="clip" lets take write straight into out (the indices are valid)
-        obs = np.take(self._table, pred[..., 0] * dim + pred[..., 1], axis=0, out=out, mode="clip")
+        cell = pred[:, 0] * dim + pred[:, 1]  # [R*N] grid cell of each agent
+        if self.use_table:  # mode="clip" lets take write straight into out (indices are valid)
+            obs = np.take(self._table, cell.reshape(R, N), axis=0, out=out, mode="clip")
+            flat = obs.reshape(R * N, self.obs_dim)  # a view: obs is contiguous
+            agent = np.arange(R * N)[:, None]  # [R*N, 1]
+        else:
+            obs = np.zeros((R, N, self.obs_dim), dtype=np.float32) if out is None else out
+            if out is not None:
+                obs.fill(0.0)
+            flat = obs.reshape(R * N, self.obs_dim)
+            agent = np.arange(R * N)[:, None]
+            flat[agent, self._static_columns[cell]] = 1.0  # [R*N, K]
         # the window's top-left padded cell has the agent's grid coordinates
-        win_cell = (pred[..., 0] * side + pred[..., 1])[..., None] + self._win_offset  # [R, N, K]
-        v = self.config.vision
-        prey_cell = (prey[:, 0] + v) * side + prey[:, 1] + v  # [R] padded cell of the prey
-        pred_flat = np.arange(R)[:, None] * cells + (pred[..., 0] + v) * side + pred[..., 1] + v  # [R, N]
-        pred_count = np.bincount(pred_flat.ravel(), minlength=R * cells)  # predators per cell
-        cell_obs = obs.reshape(R, N, K, V)
-        cell_obs[..., self.prey_index] = win_cell == prey_cell[:, None, None]
-        cell_obs[..., self.predator_index] = pred_count[np.arange(R)[:, None, None] * cells + win_cell]
+        win_cell = (pred[:, 0] * side + pred[:, 1])[:, None] + self._win_offset  # [R*N, K]
+        prey_cell = np.repeat((prey[:, 0] + v) * side + prey[:, 1] + v, N)  # [R*N] padded cell
+        flat[agent, self._prey_columns] = win_cell == prey_cell[:, None]
+        env_base = np.repeat(np.arange(R) * cells, N)  # [R*N]
+        pred_flat = env_base + (pred[:, 0] + v) * side + pred[:, 1] + v  # [R*N] padded cells
+        pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
+        flat[agent, self._predator_columns] = pred_count[env_base[:, None] + win_cell]
         return obs
 
     def get_state(self) -> dict:

@@ -67,19 +67,26 @@ the keeper saves or claims the ball); ``truncated`` after ``max_steps`` (80, MAG
 ``info["episode_success"]`` is "a goal was scored". ``info["end_reason"]`` (int8 [B]) says why
 an episode ended: 0 running, 1 goal, 2 out of play, 3 possession change, 4 time limit.
 
-**Opponents** (scripted, stochastic, ``difficulty`` in ``[0, 1]``): the defender presses the
-ball carrier from the goal side, heads for a loose ball's landing point, hesitates with
-probability ``0.3 (1 - difficulty)`` per step, and tackles a carrier within ``tackle_radius``
-(wins with probability ``0.15 + 0.45 difficulty``, halved against a dribbler and from behind a
-running carrier, times 1.2 against a sprinter; after a missed tackle it stays down 2 steps); it intercepts a ground ball within reach with probability
-``(0.25 + 0.5 difficulty)`` scaled down for fast balls. The keeper tracks the ball along its
-line, comes out to the carrier when the ball is within ``0.12 + 0.1 difficulty`` of the goal
-(claiming it like a tackle, probability ``0.3 + 0.5 difficulty``), reacts to a shot (with
-probability ``0.5 + 0.5 difficulty`` per step) by diving across to the ball's path at twice its
-speed, and saves a ball passing within ``keeper_reach`` with probability ``0.5 + 0.45
-difficulty``. Speeds per step: attackers run 0.010, sprint 0.015, times 0.9 with the ball and
-0.7 more when dribbling; defender ``0.008 + 0.005 difficulty``; keeper ``0.008 + 0.006
-difficulty``.
+**Opponents** (scripted, stochastic, ``d = difficulty`` in ``[0, 1]``; speeds per step):
+
+* defender (speed ``0.008 + 0.005 d``): presses the carrier from the goal side (0.015 in front
+  of it), runs to where a loose ball will land or roll, hesitates (keeps its velocity) with
+  probability ``0.3 (1 - d)`` per step, steers with heading noise ``N(0, 0.3 (1 - d))``. Within
+  ``tackle_radius`` of the carrier it tackles: wins with probability ``0.15 + 0.45 d``, halved
+  against a dribbler and from behind a running carrier, times 1.2 against a sprinter; after a
+  miss it stays down 2 steps. It intercepts a ground ball passing within ``control_radius``
+  with probability ``(0.25 + 0.5 d) clip(1 - speed / 0.09, 0.1, 1)``.
+* keeper (speed ``0.008 + 0.006 d``): stands on its line level with half the ball's ``y``;
+  when the carrier is within ``0.2 + 0.1 d`` of the goal it comes out along the goal-carrier
+  line (at most 0.04) to narrow the angle, and within half that distance goes for the ball
+  (claiming it, within ``keeper_reach``, with probability ``0.3 + 0.5 d`` per step). On a shot
+  it reacts with probability ``0.3 + 0.4 d`` per step by moving across to the ball's path at
+  ``0.006 + 0.006 d``; a ball passing within ``keeper_reach`` is saved with probability
+  ``p + (1 - p) (1 - gap / keeper_reach)``, ``p = 0.4 + 0.4 d`` (certain straight at it).
+* attackers: run 0.010, sprint 0.015; times 0.9 with the ball, times 0.7 more when dribbling.
+  A free ball passing within ``control_radius`` (below ``z = 0.03``) is received with
+  probability ``clip(1 - max(0, speed - 0.03) / 0.06, 0.3, 1)``; the kicker cannot touch it
+  for 3 steps.
 
 **Differences from GRF**: a 2-D point-mass model (the ball has a height only in lofted passes),
 no player stamina, collisions, fouls, offside, headers or ball spin; the own keeper never moves;
@@ -150,14 +157,14 @@ class SoccerConfig:
         acceleration (float): largest change of a player's velocity per step (default: :obj:`0.004`).
         control_radius (float): reach for receiving, intercepting and tackling the ball
             (default: :obj:`0.025`).
-        keeper_reach (float): the keeper's reach for saves and claims (default: :obj:`0.015`).
+        keeper_reach (float): the keeper's reach for saves and claims (default: :obj:`0.012`).
         tackle_radius (float): distance at which the defender tries a tackle (default: :obj:`0.025`).
         ball_deceleration (float): rolling resistance, ground ball speed lost per step
             (default: :obj:`0.0012`, about 0.6 m/s per second).
         gravity (float): for lofted balls, per step squared (default: :obj:`0.0019`).
         shot_speed (float): ball speed of a shot per step (default: :obj:`0.06`).
         shot_aim (float): ``|y|`` of the aimed point when the shooter faces up or down
-            (default: :obj:`0.03`).
+            (default: :obj:`0.035`).
         noise_base (float): kick angle noise std at zero distance, radians (default: :obj:`0.02`).
         noise_per_distance (float): added std per unit of kick distance (default: :obj:`0.1`).
         noise_pressure (float): added std under full pressure (default: :obj:`0.12`).
@@ -176,12 +183,12 @@ class SoccerConfig:
     sprint_speed: float = 0.015
     acceleration: float = 0.004
     control_radius: float = 0.025
-    keeper_reach: float = 0.015
+    keeper_reach: float = 0.012
     tackle_radius: float = 0.025
     ball_deceleration: float = 0.0012
     gravity: float = 0.0019
     shot_speed: float = 0.06
-    shot_aim: float = 0.03
+    shot_aim: float = 0.035
     noise_base: float = 0.02
     noise_per_distance: float = 0.1
     noise_pressure: float = 0.12
@@ -265,9 +272,14 @@ class SoccerEnv(MultiAgentVectorEnv):
         self.intercept_prob = 0.25 + 0.5 * d
         self.keeper_speed = 0.008 + 0.006 * d
         self.keeper_reaction = 0.3 + 0.4 * d
+        self.keeper_dive_speed = 0.006 + 0.006 * d
         self.keeper_save_prob = 0.4 + 0.4 * d
         self.keeper_claim_prob = 0.3 + 0.5 * d
-        self.keeper_rush_distance = 0.12 + 0.1 * d
+        self.keeper_rush_distance = 0.2 + 0.1 * d
+        # who may touch a free ball (never the own keeper) and from how far
+        self._can_touch = np.array([False, True, True, True, True, True])
+        self._reach = np.array([0.0, 1, 1, 1, 0, 1], np.float32) * self.config.control_radius
+        self._reach[KEEPER] = self.config.keeper_reach
 
     def _allocate(self):
         B, P = self.num_envs, NUM_PLAYERS
@@ -560,8 +572,14 @@ class SoccerEnv(MultiAgentVectorEnv):
         # ---- keeper: on its line level with the ball; out to a close carrier; dive at shots
         kp = self.pos[:, KEEPER]
         line = np.stack([np.full(B, PITCH_X - 0.01, np.float32), np.clip(0.5 * ball[:, 1], -0.035, 0.035)], -1)
-        rush = owned & (_norm(carrier_pos - goal) < self.keeper_rush_distance)
-        target = np.where(rush[:, None], carrier_pos, line)
+        # a close carrier: come off the line on the goal-carrier line to narrow the angle, and
+        # go for the ball itself once the carrier is within half the rush distance
+        to_carrier = carrier_pos - goal
+        d_carrier = _norm(to_carrier)
+        narrow = goal + _unit(to_carrier) * np.minimum(0.04, 0.5 * d_carrier)[:, None]
+        out = np.where((d_carrier < 0.5 * self.keeper_rush_distance)[:, None], carrier_pos, narrow)
+        rush = owned & (d_carrier < self.keeper_rush_distance)
+        target = np.where(rush[:, None], out, line)
         speed = np.full(B, self.keeper_speed, np.float32)
         # a shot on its way: move to where the ball's path crosses the keeper's x
         bvx = self.ball_vel[:, 0]
@@ -569,7 +587,7 @@ class SoccerEnv(MultiAgentVectorEnv):
         y_cross = ball[:, 1] + self.ball_vel[:, 1] * (kp[:, 0] - ball[:, 0]) / np.where(bvx > 1e-4, bvx, 1.0)
         dive = np.stack([kp[:, 0], np.clip(y_cross, -0.07, 0.07)], -1)
         target = np.where(incoming[:, None], dive, target)
-        speed = np.where(incoming, 1.5 * self.keeper_speed, speed)
+        speed = np.where(incoming, self.keeper_dive_speed, speed)
         to_target = target - kp
         want = _unit(to_target) * np.minimum(speed, _norm(to_target))[:, None]
         v = np.where(incoming[:, None], want, _steer(self.vel[:, KEEPER], want, cfg.acceleration))
@@ -618,16 +636,17 @@ class SoccerEnv(MultiAgentVectorEnv):
         gap = _norm(rel - s[..., None] * seg[:, None, :])
         z_at = b0[:, None, 2] + s * (b1[:, None, 2] - b0[:, None, 2])
         speed = _norm(v[:, :2])
-        reach = np.array([0.0, 1, 1, 1, 0, 1], np.float32) * cfg.control_radius
-        reach[KEEPER] = cfg.keeper_reach
+        reach = self._reach
         p_touch = np.empty((B, NUM_PLAYERS), np.float32)
         p_touch[:, OWN_KEEPER] = 0.0
         p_touch[:, ATTACKERS] = np.clip(1.0 - np.maximum(speed - 0.03, 0.0) / 0.06, 0.3, 1.0)[:, None]
-        p_touch[:, KEEPER] = self.keeper_save_prob
+        # a ball straight at the keeper is held; at the edge of its reach, keeper_save_prob
+        centred = np.clip(1.0 - gap[:, KEEPER] / cfg.keeper_reach, 0.0, 1.0)
+        p_touch[:, KEEPER] = self.keeper_save_prob + (1.0 - self.keeper_save_prob) * centred
         p_touch[:, DEFENDER] = self.intercept_prob * np.clip(1.0 - speed / 0.09, 0.1, 1.0)
         # one draw per player: uniform columns 2..7
         can = (gap < reach) & (z_at < 0.03) & (self.kick_cooldown == 0) & (unif[:, 2:8] < p_touch)
-        can &= np.array([False, True, True, True, True, True])
+        can &= self._can_touch
         can[:, DEFENDER] &= self.stun[:, DEFENDER] == 0
         can &= free[:, None]
         s_touch = np.where(can, s, np.inf)

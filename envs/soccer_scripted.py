@@ -6,7 +6,7 @@ Reference points for tests, benchmarks and sanity checks of learning curves:
 * :func:`run_and_shoot_policy`: the carrier runs at the goal (sprinting when the observation
   carries the sticky flags, ``include_sticky_actions=True``) and shoots once within
   ``shoot_distance`` of it, facing the post away from the keeper; the others run at a free
-  ball and otherwise stand still.
+  ball and otherwise send ``idle`` (so they keep any sticky run direction).
 
 The agent's absolute position is read from the observation: the own keeper never moves from
 ``(-1, 0)``, so ``own = (-1, 0) - obs[0:2]`` (true in ``soccer_3v2``; only approximately so
@@ -32,7 +32,7 @@ def _direction_action(v: np.ndarray) -> np.ndarray:
     return cos.argmax(-1) + 1
 
 
-def run_and_shoot_policy(obs: np.ndarray, shoot_distance: float = 0.22) -> np.ndarray:
+def run_and_shoot_policy(obs: np.ndarray, shoot_distance: float = 0.14) -> np.ndarray:
     """Run at goal with the ball and shoot when close. ``obs`` [B, N, >=25] -> actions [B, N].
 
     The observation layout is the soccer_3v2/GRF one: ``obs[..., 12:14]`` the ball relative to

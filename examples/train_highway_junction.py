@@ -17,6 +17,7 @@ ap = argparse.ArgumentParser()
 ap.add_argument("--total-steps", type=float, default=2e4)
 ap.add_argument("--run-dir", default="runs/example_hj")
 ap.add_argument("--seed", type=int, default=0)
+ap.add_argument("--eval-episodes", type=int, default=16)
 args = ap.parse_args()
 
 torch.set_num_threads(2)
@@ -25,10 +26,10 @@ cfg = preset.config(total_steps=int(args.total_steps), num_envs=16, rollout_step
 env = envs.make(preset.env, num_envs=cfg.num_envs, seed=args.seed, **preset.env_options)
 torch.manual_seed(args.seed)
 policy = policies.make(preset.policy, env.obs_dim, env.num_actions, **preset.policy_options)
-test_env = envs.make(preset.env, num_envs=8, seed=1234, **preset.env_options)
+test_env = envs.make(preset.env, num_envs=min(8, args.eval_episodes), seed=1234, **preset.env_options)
 
-before = evaluate(policy, test_env, episodes=16, seed=1234)
+before = evaluate(policy, test_env, episodes=args.eval_episodes, seed=1234)
 Trainer(env, policy, cfg, run_dir=args.run_dir).train()
-after = evaluate(policy, test_env, episodes=16, seed=1234)
+after = evaluate(policy, test_env, episodes=args.eval_episodes, seed=1234)
 print(f"{preset.env}: before training success {before.success:.2f} return {before.episodic_return:.2f}"
       f" | after {cfg.total_steps} env steps success {after.success:.2f} return {after.episodic_return:.2f}")

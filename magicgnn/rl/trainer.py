@@ -60,7 +60,9 @@ class Trainer:
         config: :class:`TrainConfig`.
         run_dir: folder for logs and checkpoints (``None``: neither).
         dist_ctx: :class:`DistContext` (default: single process).
-        run_spec: JSON-able description of the run, stored in checkpoints.
+        run_spec: JSON-able description of the run (``env``, ``env_options``, ``policy``,
+            ``policy_options``, optional ``imports``), written to ``RUN_DIR/run.json`` so that
+            ``magicgnn eval`` and ``--resume`` can rebuild it, and stored in checkpoints.
     """
 
     def __init__(self, env, policy: CommPolicy, config: TrainConfig, run_dir: Optional[str] = None,
@@ -286,6 +288,10 @@ class Trainer:
             self.load(ckpt)
         else:
             self.collector.reset(seed=self.seed)
+            if self.run_dir and self.ctx.is_main and self.run_spec:
+                os.makedirs(self.run_dir, exist_ok=True)
+                with open(os.path.join(self.run_dir, RUN_SPEC), "w") as f:
+                    json.dump({**self.run_spec, "train": self.cfg.to_dict()}, f, indent=2)
         logger = None
         if self.run_dir and self.ctx.is_main:
             logger = Logger(self.run_dir, tensorboard=c.tensorboard,
@@ -366,10 +372,6 @@ def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = Non
         keep = {k: getattr(config, k) for k in ("total_steps", "progress", "checkpoint_every")}
         spec = {**stored, "train": {**stored["train"], **keep}}
         config = from_dict(spec["train"])
-    elif run_dir and ctx.is_main:
-        os.makedirs(run_dir, exist_ok=True)
-        with open(os.path.join(run_dir, RUN_SPEC), "w") as f:
-            json.dump(spec, f, indent=2)
     if config.num_envs % ctx.world_size:
         raise ValueError(f"num_envs: expected a multiple of the world size {ctx.world_size}, "
                          f"got {config.num_envs}")

@@ -25,6 +25,7 @@ def test_presets_use_paper_settings():
         env = make(name)
         cfg = env.config
         assert (cfg.dim, cfg.n_predators, cfg.vision, cfg.max_steps, cfg.mode) == (dim, n, 1, steps, "mixed")
+    assert make("predator_prey_5").use_table and not make("predator_prey_10").use_table
 
 
 def test_window_at_the_border_and_counts():
@@ -134,11 +135,17 @@ def test_bad_config_and_actions():
             env.step(bad)
 
 
-@pytest.mark.parametrize("mode", ["mixed", "cooperative", "competitive"])
-def test_matches_the_loop_reference(mode):
-    """Same state and actions -> the same step as the plain per-agent loop implementation."""
+@pytest.mark.parametrize("mode,use_table,vision", [
+    ("mixed", True, 1), ("mixed", False, 1), ("cooperative", True, 1), ("competitive", False, 1),
+    ("mixed", True, 0), ("mixed", False, 2),
+])
+def test_matches_the_loop_reference(mode, use_table, vision):
+    """Same state and actions -> the same step as the plain per-agent loop implementation, for
+    both ways of building observations (table gather on small grids, scatter on large ones)."""
     B = 6
-    env = make_predator_prey(num_envs=B, seed=1, dim=6, n_predators=3, vision=1, max_steps=15, mode=mode)
+    env = make_predator_prey(num_envs=B, seed=1, dim=6, n_predators=3, vision=vision, max_steps=15, mode=mode)
+    assert env.use_table
+    env.use_table = use_table
     ref = LoopBatch([LoopPredatorPrey(env.config) for _ in range(B)])
     obs, _ = env.reset()
     ref.reset()

@@ -324,3 +324,17 @@ def test_set_state_validates():
         env.set_state(owner=3)
     with pytest.raises(ValueError, match="move_dir"):
         env.set_state(move_dir=[9, 0, 0])
+
+
+def test_long_pass_flies_over_the_defender_a_short_pass_does_not():
+    B = 512
+    lost = {}
+    for kick in (SHORT_PASS, 9):                       # short_pass, long_pass
+        env = make_soccer(num_envs=B, seed=0)
+        env.reset()
+        # the defender stands on the line from the passer to the only teammate ahead
+        env.set_state(player_pos=_players((0.3, 0.0), att1=(0.6, 0.0), att2=(-0.5, 0.3), defender=(0.42, 0.0)),
+                      owner=0, facing=[(1, 0)] * 3)
+        reason, _, _ = _first_ending(env, lambda t: np.tile([kick if t == 0 else 0, 0, 0], (B, 1)), max_steps=25)
+        lost[kick] = (reason == POSSESSION_CHANGE).mean()
+    assert lost[SHORT_PASS] > 0.5 and lost[9] < lost[SHORT_PASS] - 0.3, lost

@@ -174,11 +174,11 @@ class _Recorder:
         return out
 
 
-@pytest.mark.parametrize("level", ["easy", "medium", "hard"])
-def test_matches_the_loop_reference(level):
+@pytest.mark.parametrize("level,vision", [("easy", 1), ("medium", 1), ("hard", 1), ("medium", 0), ("hard", 2)])
+def test_matches_the_loop_reference(level, vision):
     """Same draws and actions -> the same trajectory as the plain per-car loop implementation."""
     B = 4
-    env = make_traffic_junction(num_envs=B, seed=0, difficulty=level, p_arrive=0.4, max_steps=25)
+    env = make_traffic_junction(num_envs=B, seed=0, difficulty=level, p_arrive=0.4, max_steps=25, vision=vision)
     ref = LoopBatch([LoopTrafficJunction(env.config) for _ in range(B)])
     env.reset()
     ref.reset()
@@ -210,26 +210,6 @@ def test_render_text_and_rgb():
     assert "*" in text.splitlines()[3] and "<b>" in text.splitlines()[3]
     img = env.render("rgb_array")
     assert img.shape == (7 * 16, 7 * 16, 3) and img.dtype == np.uint8
-
-
-@pytest.mark.parametrize("name", ["traffic_junction_hard", "predator_prey_5"])
-def test_returned_arrays_are_never_overwritten_while_held(name):
-    """The envs recycle their observation arrays (``envs/array_pool.py``) only once callers drop
-    them: arrays (and views, and torch tensors made from them) kept by a caller stay intact."""
-    env = make(name, num_envs=8, seed=0, max_steps=6)
-    obs, _ = env.reset()
-    rng = np.random.default_rng(0)
-    kept, copies = [], []
-    for step in range(20):
-        obs, _, _, _, info = env.step(rng.integers(0, env.num_actions, (8, env.num_agents)))
-        if step % 3 == 0:
-            kept.append(obs[2:])  # a view keeps the whole array alive
-            kept.append(info["final_obs"])
-            copies += [obs[2:].copy(), info["final_obs"].copy()]
-        else:
-            del obs, info  # dropped: may be recycled
-    for held, copy in zip(kept, copies):
-        np.testing.assert_array_equal(held, copy)
 
 
 def test_final_obs_is_obs_when_no_episode_finished():

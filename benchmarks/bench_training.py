@@ -1,0 +1,103 @@
+"""Training throughput of MAGIC on ``predator_prey_5``: env steps per second of whole updates
+(collection + update), with 1 and 2 processes, and where the time goes.
+
+    python benchmarks/bench_training.py                       # the default table
+    python benchmarks/bench_training.py --num-envs 128 --procs 1 2 --updates 5
+
+Each configuration runs in a fresh process (``torchrun --standalone`` for 2 processes, gloo),
+one torch thread per process, the paper's algorithm and the pp5 preset's model. One warm-up
+update, then ``--updates`` measured ones; the table shows medians over those. Columns: env,
+forward (policy during collection, incl. the bootstrap value), backward, optimizer (gradient
+all-reduce, norm and RMSprop step), all in seconds per update on process 0; peak RSS is the
+largest resident set of the processes (``getrusage``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+
+
+def worker(args):
+    import torch
+
+    torch.set_num_threads(1)
+    from magicgnn import envs, policies
+    from magicgnn.rl import distributed, presets
+    from magicgnn.rl.trainer import Trainer
+
+    ctx = distributed.init()
+    preset = presets.get("pp5")
+    B = args.num_envs * ctx.world_size
+    cfg = preset.config(num_envs=B, rollout_steps=args.rollout_steps, progress=False,
+                        total_steps=B * args.rollout_steps * (args.updates + 1))
+    env = envs.make(preset.env, num_envs=args.num_envs, seed=ctx.rank, **preset.env_options)
+    torch.manual_seed(0)
+    policy = policies.make(preset.policy, env.obs_dim, env.num_actions, **preset.policy_options)
+    trainer = Trainer(env, policy, cfg, dist_ctx=ctx)
+    trainer._seed_everything()
+    trainer.collector.reset(seed=trainer.seed)
+    rows = [trainer.train_one_update() for _ in range(args.updates + 1)][1:]
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MB (Linux: KiB)
+    peaks = ctx.all_gather_object(peak)
+    if ctx.is_main:
+        med = lambda k: statistics.median(r[k] for r in rows)
+        out = {k: med(k) for k in ("perf/env_steps_per_s", "perf/time_env", "perf/time_forward",
+                                   "perf/time_backward", "perf/time_optimizer", "perf/time_update")}
+        out["peak_rss_mb"] = max(peaks)
+        with open(args.out, "w") as f:
+            json.dump(out, f)
+    ctx.close()
+
+
+def run_config(procs, num_envs, rollout_steps, updates):
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "r.json")
+        script = [os.path.abspath(__file__), "--worker", "--num-envs", str(num_envs),
+                  "--rollout-steps", str(rollout_steps), "--updates", str(updates), "--out", out]
+        if procs == 1:
+            cmd = [sys.executable] + script
+        else:
+            cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone",
+                   f"--nproc_per_node={procs}"] + script
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
+        with open(out) as f:
+            return json.load(f)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--worker", action="store_true")
+    ap.add_argument("--out")
+    ap.add_argument("--num-envs", type=int, nargs="+", default=[64, 128, 256],
+                    help="environments per process")
+    ap.add_argument("--rollout-steps", type=int, default=20)
+    ap.add_argument("--updates", type=int, default=4)
+    ap.add_argument("--procs", type=int, nargs="+", default=[1, 2])
+    args = ap.parse_args()
+    if args.worker:
+        args.num_envs = args.num_envs[0]
+        return worker(args)
+    print("MAGIC (pp5 preset) on predator_prey_5, paper algorithm, 1 torch thread per process; "
+          f"T = {args.rollout_steps} steps per update, medians of {args.updates} updates")
+    head = (f"{'procs':>5} {'B/proc':>6} {'steps/upd':>9} {'env steps/s':>11} {'env s':>7} "
+            f"{'fwd s':>7} {'bwd s':>7} {'opt s':>7} {'peak RSS MB':>11}")
+    print(head)
+    print("-" * len(head))
+    for procs in args.procs:
+        for B in args.num_envs:
+            r = run_config(procs, B, args.rollout_steps, args.updates)
+            print(f"{procs:>5} {B:>6} {procs * B * args.rollout_steps:>9} "
+                  f"{r['perf/env_steps_per_s']:>11.0f} {r['perf/time_env']:>7.3f} "
+                  f"{r['perf/time_forward']:>7.3f} {r['perf/time_backward']:>7.3f} "
+                  f"{r['perf/time_optimizer']:>7.3f} {r['peak_rss_mb']:>11.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+"""Train MAGIC on Predator-Prey and print how much better it hunts than before training.
+
+    python examples/train_predator_prey.py [--total-steps 200000] [--paper-grid]
+        [--run-dir runs/example_pp] [--seed 0]
+
+By default a small grid (5x5, 3 predators, vision 1, 20 steps), so that a CPU shows a clear
+improvement within a couple of minutes; ``--paper-grid`` trains on the paper's
+``predator_prey_5`` (10x10, 5 predators, 40 steps) instead, which needs tens of millions of steps
+to reach the paper's numbers (``magicgnn train --preset pp5``). The script prints success rate
+and mean steps taken (lower is better) of the untrained and the trained policy on the same
+evaluation episodes. Logs and a checkpoint go to ``--run-dir`` (``magicgnn eval RUN_DIR`` works
+on it; the policy there is MAGIC with ``hidden_size=32``).
+"""
+import argparse
+import time
+
+import torch
+
+from magicgnn import envs, policies
+from magicgnn.rl import Trainer, TrainConfig, evaluate
+
+ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+ap.add_argument("--total-steps", type=float, default=2e5, help="env steps of training")
+ap.add_argument("--paper-grid", action="store_true", help="10x10 with 5 predators (predator_prey_5)")
+ap.add_argument("--run-dir", default="runs/example_pp")
+ap.add_argument("--seed", type=int, default=0)
+ap.add_argument("--eval-episodes", type=int, default=200)
+ap.add_argument("--threads", type=int, default=2, help="torch threads")
+args = ap.parse_args()
+
+torch.set_num_threads(args.threads)
+if args.paper_grid:
+    env_name, env_options, hidden = "predator_prey_5", {}, 128
+else:
+    env_name, env_options, hidden = "predator_prey", dict(dim=5, n_predators=3, vision=1, max_steps=20), 32
+# the paper's algorithm (REINFORCE with a value baseline, gamma 1, RMSprop alpha 0.97), with a
+# larger learning rate and smaller batches than the paper's so that a short run moves
+config = TrainConfig(num_envs=64, rollout_steps=20, lr=5e-3, total_steps=int(args.total_steps),
+                     seed=args.seed, checkpoint_every=0)
+
+env = envs.make(env_name, num_envs=config.num_envs, seed=args.seed, **env_options)
+torch.manual_seed(args.seed)
+policy = policies.make("magic", env.obs_dim, env.num_actions, hidden_size=hidden)
+test_env = envs.make(env_name, num_envs=min(50, args.eval_episodes), seed=10_000 + args.seed, **env_options)
+
+before = evaluate(policy, test_env, episodes=args.eval_episodes, seed=10_000 + args.seed)
+print(f"{env_name} {env_options or ''}: untrained MAGIC  success {before.success:.2f}  "
+      f"steps taken {before.steps_taken:.2f}", flush=True)
+t0 = time.time()
+spec = {"env": env_name, "env_options": env_options, "policy": "magic",
+        "policy_options": {"hidden_size": hidden}, "train": config.to_dict()}
+Trainer(env, policy, config, run_dir=args.run_dir, run_spec=spec).train()
+after = evaluate(policy, test_env, episodes=args.eval_episodes, seed=10_000 + args.seed)
+print(f"before: success {before.success:.2f}, steps taken {before.steps_taken:.2f} | "
+      f"after {config.total_steps:,} env steps ({time.time() - t0:.0f} s): "
+      f"success {after.success:.2f}, steps taken {after.steps_taken:.2f}", flush=True)

@@ -1,0 +1,219 @@
+"""Tables and figures of docs/results.md from the run folders of experiments/reproduce.py.
+
+    python experiments/build_results.py                # every experiment found under $MAGICGNN_RUNS
+    python experiments/build_results.py pp5 table4     # some of them
+
+For each experiment it writes
+
+* ``docs/results/<exp>_runs.csv``: one row per run (method, variant, seed, env steps, trainer wall
+  time, summed session time, the training curve's final value, and the ``magicgnn eval`` results:
+  stochastic and deterministic success and steps, comm-blocked steps, density, efficiency);
+* ``docs/figures/<exp>_curves.png``: the training metric against env steps and against wall time,
+  mean and standard error over seeds per method;
+
+and prints Markdown tables (per run, and mean +- standard error over seeds per method) that
+docs/results.md quotes. "final (train)" is the mean of the last 10% of the logged training rows
+(at least 5 rows): the behaviour policy, sampled, as the paper's curves.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import re
+import sys
+from collections import defaultdict
+
+import numpy as np
+
+RUNS = os.environ.get("MAGICGNN_RUNS", "/work/runs")
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DOCS = os.path.join(REPO, "docs")
+NAME = re.compile(r"^(?P<method>.+)_(?P<variant>paper|fast|a2c|ppo)_seed(?P<seed>\d+)$")
+# what the paper reports per environment
+METRIC = {"predator_prey": "charts/steps_taken", "traffic_junction": "charts/success",
+          "soccer": "charts/success"}
+
+
+def _metric(env: str) -> str:
+    for k, v in METRIC.items():
+        if env.startswith(k):
+            return v
+    return "charts/success"
+
+
+def read_csv(path: str) -> dict:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]} if rows else {}
+
+
+def final_value(y: np.ndarray) -> float:
+    y = y[np.isfinite(y)]
+    if not y.size:
+        return math.nan
+    k = max(5, len(y) // 10)
+    return float(y[-k:].mean())
+
+
+def collect(exp: str) -> list:
+    root = os.path.join(RUNS, exp)
+    out = []
+    for name in sorted(os.listdir(root)):
+        m = NAME.match(name)
+        path = os.path.join(root, name)
+        if not m or not os.path.isfile(os.path.join(path, "metrics.csv")):
+            continue
+        spec = json.load(open(os.path.join(path, "run.json")))
+        metrics = read_csv(os.path.join(path, "metrics.csv"))
+        if not metrics:
+            continue
+        metric = _metric(spec["env"])
+        sessions = []
+        if os.path.isfile(os.path.join(path, "sessions.jsonl")):
+            sessions = [json.loads(l) for l in open(os.path.join(path, "sessions.jsonl")) if l.strip()]
+        row = {"run": name, "method": m["method"], "variant": m["variant"], "seed": int(m["seed"]),
+               "env": spec["env"], "metric": metric, "path": path,
+               "env_steps": int(metrics["global_step"][-1]), "updates": int(metrics["update"][-1]),
+               "train_wall_s": float(metrics["wall_time"][-1]),
+               "session_s": sum(s["elapsed_s"] for s in sessions) if sessions else math.nan,
+               "sessions": len(sessions),
+               "steps_per_s": float(metrics["global_step"][-1] / max(metrics["wall_time"][-1], 1e-9)),
+               "final_train": final_value(metrics[metric]),
+               "final_train_success": final_value(metrics["charts/success"]),
+               "final_train_steps": final_value(metrics["charts/steps_taken"]),
+               "_metrics": metrics}
+        ev_path = os.path.join(path, "eval.json")
+        if os.path.isfile(ev_path):
+            ev = json.load(open(ev_path))
+            for mode in ("stochastic", "deterministic"):
+                r = ev.get(mode, {})
+                row[f"{mode}_success"] = r.get("success", math.nan)
+                row[f"{mode}_steps"] = r.get("steps_taken", math.nan)
+                row[f"{mode}_steps_se"] = r.get("steps_taken_stderr", math.nan)
+                row[f"{mode}_episodes"] = r.get("episodes", 0)
+                d = r.get("density") or []
+                row[f"{mode}_density"] = float(np.mean(d)) if d else math.nan
+                e = ev.get(f"efficiency_{mode}") or {}
+                row[f"{mode}_blocked_steps"] = e.get("blocked_steps", math.nan)
+                row[f"{mode}_blocked_success"] = e.get("blocked_success", math.nan)
+                row[f"{mode}_improvement"] = e.get("improvement", math.nan)
+                row[f"{mode}_efficiency"] = e.get("efficiency", math.nan)
+        out.append(row)
+    return out
+
+
+def mean_se(xs) -> str:
+    xs = np.array([x for x in xs if x is not None and np.isfinite(x)], dtype=float)
+    if not xs.size:
+        return "-"
+    if xs.size == 1:
+        return f"{xs[0]:.3g}" if abs(xs[0]) >= 100 else f"{xs[0]:.2f}"
+    return f"{xs.mean():.2f} ± {xs.std(ddof=1) / math.sqrt(xs.size):.2f} (n={xs.size})"
+
+
+def _f(x, nd=2):
+    return "-" if x is None or not np.isfinite(x) else f"{x:.{nd}f}"
+
+
+def write_csv(exp: str, rows: list) -> str:
+    os.makedirs(os.path.join(DOCS, "results"), exist_ok=True)
+    path = os.path.join(DOCS, "results", f"{exp}_runs.csv")
+    keys = [k for k in rows[0] if not k.startswith("_") and k != "path"]
+    for r in rows[1:]:
+        keys += [k for k in r if k not in keys and not k.startswith("_") and k != "path"]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items() if k in keys})
+    return path
+
+
+def plot(exp: str, rows: list) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metric = rows[0]["metric"]
+    groups = defaultdict(list)
+    for r in rows:
+        groups[f"{r['method']} ({r['variant']})"].append(r["_metrics"])
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.3))
+    for ax, x, xlabel in ((axes[0], "global_step", "env steps"), (axes[1], "wall_time", "trainer wall time [min]")):
+        for label, runs in sorted(groups.items()):
+            curves = []
+            for m in runs:
+                ok = np.isfinite(m[metric])
+                xs, ys = m[x][ok], m[metric][ok]
+                w = max(1, len(ys) // 60)  # moving average over ~1/60 of the run
+                ys = np.convolve(ys, np.ones(w) / w, mode="valid")
+                curves.append((xs[w - 1:], ys))
+            hi = min(c[0][-1] for c in curves)
+            grid = np.linspace(max(c[0][0] for c in curves), hi, 200)
+            ys = np.stack([np.interp(grid, cx, cy) for cx, cy in curves])
+            mean = ys.mean(0)
+            gx = grid / 60 if x == "wall_time" else grid
+            line, = ax.plot(gx, mean, label=f"{label} n={len(curves)}", lw=1.3)
+            if len(curves) > 1:
+                se = ys.std(0, ddof=1) / math.sqrt(len(curves))
+                ax.fill_between(gx, mean - se, mean + se, color=line.get_color(), alpha=0.25, lw=0)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(metric.split("/")[-1].replace("_", " ") + " (training)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{exp}: {rows[0]['env']}", fontsize=9)
+    fig.tight_layout()
+    os.makedirs(os.path.join(DOCS, "figures"), exist_ok=True)
+    path = os.path.join(DOCS, "figures", f"{exp}_curves.png")
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def tables(exp: str, rows: list) -> str:
+    steps_env = rows[0]["metric"] == "charts/steps_taken"
+    lines = [f"### {exp} ({rows[0]['env']})", "",
+             "| run | env steps | updates | trainer wall time | final (train) success / steps | "
+             "eval stoch. success / steps | eval det. success / steps | blocked (stoch.) steps | density | efficiency |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['run']} | {r['env_steps']:,} | {r['updates']} | {r['train_wall_s'] / 60:.1f} min | "
+            f"{_f(r['final_train_success'])} / {_f(r['final_train_steps'])} | "
+            f"{_f(r.get('stochastic_success'))} / {_f(r.get('stochastic_steps'))} | "
+            f"{_f(r.get('deterministic_success'))} / {_f(r.get('deterministic_steps'))} | "
+            f"{_f(r.get('stochastic_blocked_steps'))} | {_f(r.get('stochastic_density'), 3)} | "
+            f"{_f(r.get('stochastic_efficiency'), 3)} |")
+    lines += ["", "| method (variant) | seeds | eval stoch. " + ("steps" if steps_env else "success") +
+              " | eval det. " + ("steps" if steps_env else "success") + " | final (train) | env steps |",
+              "|---|---|---|---|---|---|"]
+    groups = defaultdict(list)
+    for r in rows:
+        groups[(r["method"], r["variant"])].append(r)
+    key = "steps" if steps_env else "success"
+    for (m, v), rs in sorted(groups.items()):
+        lines.append(f"| {m} ({v}) | {len(rs)} | {mean_se(r.get('stochastic_' + key) for r in rs)} | "
+                     f"{mean_se(r.get('deterministic_' + key) for r in rs)} | "
+                     f"{mean_se(r['final_train'] for r in rs)} | {mean_se(r['env_steps'] for r in rs)} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    exps = (argv if argv is not None else sys.argv[1:]) or sorted(
+        d for d in os.listdir(RUNS) if os.path.isdir(os.path.join(RUNS, d)) and d != "pilot")
+    for exp in exps:
+        rows = collect(exp)
+        if not rows:
+            print(f"{exp}: no runs", file=sys.stderr)
+            continue
+        print(tables(exp, rows))
+        print(f"wrote {write_csv(exp, rows)}", file=sys.stderr)
+        print(f"wrote {plot(exp, rows)}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

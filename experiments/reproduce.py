@@ -1,0 +1,309 @@
+"""Reproduce the MAGIC paper's experiments with magicgnn: one subcommand per experiment.
+
+Every run is ``python -m magicgnn train ...`` under a **wall-time budget** (the trainer's own
+``wall_time``, i.e. seconds spent in updates, summed over sessions), and is resumable: running
+the same command again continues each unfinished run from its checkpoint (``--resume``) until
+its budget is spent, and skips finished ones. So a long experiment can be split across sittings::
+
+    python experiments/reproduce.py list
+    python experiments/reproduce.py pp5                       # MAGIC, CommNet, IC3Net, 3 seeds
+    python experiments/reproduce.py pp5 --methods magic --seeds 0 --jobs 1
+    python experiments/reproduce.py pp5 --variant paper       # the paper's algorithm unchanged
+    python experiments/reproduce.py table4 --jobs 2
+    python experiments/reproduce.py eval pp5                  # magicgnn eval on every finished run
+    python experiments/reproduce.py pp5 --dry-run             # print the commands only
+
+Run folders: ``$MAGICGNN_RUNS`` (default ``/work/runs``) ``/<experiment>/<method>_<variant>_seed<S>``.
+Each holds the trainer's ``run.json``, ``metrics.csv``, ``checkpoint.pt`` and ``sessions.jsonl``
+(one line per session: command, start and end time, elapsed seconds, exit status), and after
+``eval`` the evaluator's ``eval.json``. ``experiments/build_results.py`` turns them into the
+tables and figures of ``docs/results.md``.
+
+Variants (training settings; both use the same models and environments):
+
+* ``paper`` — the preset's paper algorithm unchanged (MAGIC §4.4: REINFORCE with a value
+  baseline, Monte-Carlo returns with gamma 1, RMSprop lr 1e-3, 8000 env steps per update).
+* ``fast`` — the same loss (algo ``paper``: per-agent Monte-Carlo returns, gamma 1, RMSprop,
+  no entropy), but 128 environments x 20 steps per update (2560 env steps) and lr 3e-3: about
+  three times as many updates per env step, chosen by short pilot runs because the paper's
+  batch needs far more samples than a 2-core machine gives in 30 minutes
+  (see docs/results.md, "Choosing the settings").
+* ``a2c`` — the library's ``algo=a2c`` (GAE 0.95, gamma 0.99, advantage normalisation,
+  entropy 0.01, Adam 7e-4, gradient clipping), 128 x 20; the pilot that rejected it is reported.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime as dt
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional
+
+RUNS = os.environ.get("MAGICGNN_RUNS", "/work/runs")
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PYTHON = sys.executable
+STARTUP_S = 25  # allowance for imports and env construction before the first update
+MAX_SESSIONS = 6  # per invocation and run: a run that keeps stopping short is reported, not looped on
+
+VARIANTS: Dict[str, List[str]] = {
+    "paper": [],
+    "fast": ["--algo", "paper", "--num-envs", "128", "--rollout-steps", "20", "--lr", "3e-3"],
+    "a2c": ["--algo", "a2c", "--num-envs", "128", "--rollout-steps", "20"],
+}
+
+
+@dataclass(frozen=True)
+class Method:
+    policy: str
+    policy_opts: Dict[str, object] = field(default_factory=dict)  # on top of the preset's
+
+
+@dataclass(frozen=True)
+class Experiment:
+    env: str
+    budget_s: float  # trainer wall time per run
+    methods: Dict[str, Method]
+    preset: Optional[str] = None  # training settings (and MAGIC's policy options) of the paper run
+    env_opts: Dict[str, object] = field(default_factory=dict)
+    seeds: tuple = (0, 1, 2)
+    variant: str = "fast"
+    max_steps: float = 1e9  # env-step cap; the wall-time budget normally binds first
+    eval_episodes: int = 500
+    note: str = ""
+
+
+_BASELINES = {
+    "commnet": Method("commnet"),
+    "ic3net": Method("ic3net"),
+    "tarmac_ic3net": Method("tarmac_ic3net"),
+    "gacomm": Method("gacomm"),
+}
+# Table 4: one round of communication for every method (the paper's §6.4).
+_MAGIC_1ROUND = Method("magic", dict(rounds=1, heads=[1], graphs=["learned"], scheduler_encoder=True,
+                                     scheduler_encoder_heads=8, directed=True, self_loops="keep"))
+
+EXPERIMENTS: Dict[str, Experiment] = {
+    "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), **{
+        k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
+        preset="pp5", note="Table 1, 10x10, 5 predators; target <= 13.0 steps in 30 min"),
+    "tj_easy": Experiment("traffic_junction_easy", 1800, {"magic": Method("magic"), **{
+        k: _BASELINES[k] for k in ("commnet", "ic3net")}}, preset="tj_easy",
+        eval_episodes=1000, note="Table 2, easy; target >= 99% success in 30 min"),
+    "tj_medium": Experiment("traffic_junction_medium", 7200, {"magic": Method("magic")},
+                            preset="tj_medium", seeds=(0,), note="Table 2, medium; 2-hour run"),
+    "pp10": Experiment("predator_prey_10", 7200, {"magic": Method("magic")}, preset="pp10",
+                       seeds=(0,), note="Table 1, 20x20, 10 predators; 2-hour run"),
+    "soccer": Experiment("soccer_3v2", 7200, {"magic": Method("magic")}, preset="soccer",
+                         seeds=(0,), note="Table 3 on our simulator; 2-hour run"),
+    "table4": Experiment("predator_prey", 300, {"magic": _MAGIC_1ROUND, **{
+        k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
+        env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20), seeds=(0,),
+        note="Table 4: 5x5, 3 predators, vision 0, 20 steps, one round"),
+}
+
+
+# ---------------------------------------------------------------------------- run folders
+def run_name(method: str, variant: str, seed: int) -> str:
+    return f"{method}_{variant}_seed{seed}"
+
+
+def run_dir(exp: str, method: str, variant: str, seed: int) -> str:
+    return os.path.join(RUNS, exp, run_name(method, variant, seed))
+
+
+def trained_wall_time(path: str) -> float:
+    """The trainer's wall time of a run so far (last row of metrics.csv), 0 if none."""
+    f = os.path.join(path, "metrics.csv")
+    if not os.path.isfile(f):
+        return 0.0
+    with open(f, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return float(rows[-1]["wall_time"]) if rows else 0.0
+
+
+def _kv(items: Dict[str, object]) -> List[str]:
+    return [f"{k}={json.dumps(v, separators=(',', ':'))}" for k, v in items.items()]
+
+
+def train_command(e: Experiment, method: str, variant: str, seed: int, path: str) -> List[str]:
+    """The ``magicgnn train`` command of a new run, or of its continuation."""
+    base = [PYTHON, "-m", "magicgnn", "train"]
+    if os.path.isfile(os.path.join(path, "checkpoint.pt")):
+        return base + ["--run-dir", path, "--resume", "--no-progress"]
+    m = e.methods[method]
+    cmd = base + [e.env, "--policy", m.policy]
+    if e.preset:
+        cmd += ["--preset", e.preset]
+    cmd += ["--seed", str(seed), "--run-dir", path, "--threads", "1", "--no-progress",
+            "--total-steps", f"{e.max_steps:.0f}"]
+    cmd += VARIANTS[variant]
+    if e.env_opts:
+        cmd += ["--env-opt"] + _kv(e.env_opts)
+    if m.policy_opts:
+        cmd += ["--policy-opt"] + _kv(m.policy_opts)
+    return cmd
+
+
+# ---------------------------------------------------------------------------- training
+class Job:
+    """One run driven to its budget: a session, then resumed sessions while time is left."""
+
+    def __init__(self, exp: str, e: Experiment, method: str, variant: str, seed: int, budget_s: float):
+        self.exp, self.e, self.method, self.variant, self.seed = exp, e, method, variant, seed
+        self.path = run_dir(exp, method, variant, seed)
+        self.budget_s = budget_s
+        self.proc: Optional[subprocess.Popen] = None
+        self.sessions = 0
+        self.started = 0.0
+        self.cmd: List[str] = []
+        self.log = None
+
+    def remaining(self) -> float:
+        return self.budget_s - trained_wall_time(self.path)
+
+    def done(self) -> bool:
+        return self.remaining() < 15 or self.sessions >= MAX_SESSIONS
+
+    def start(self) -> None:
+        os.makedirs(self.path, exist_ok=True)
+        self.cmd = train_command(self.e, self.method, self.variant, self.seed, self.path)
+        limit = int(self.remaining() + STARTUP_S)
+        self.log = open(os.path.join(self.path, "train.log"), "a")
+        self.log.write(f"# {dt.datetime.now().isoformat(timespec='seconds')} timeout {limit}s: "
+                       f"{shlex.join(self.cmd)}\n")
+        self.log.flush()
+        # SIGTERM at the limit: the trainer finishes its update, saves a checkpoint and exits
+        self.proc = subprocess.Popen(["timeout", "-s", "TERM", "-k", "120", str(limit)] + self.cmd,
+                                     cwd=REPO, stdout=self.log, stderr=subprocess.STDOUT)
+        self.started = time.time()
+        self.sessions += 1
+        print(f"[{_now()}] start {self.exp}/{run_name(self.method, self.variant, self.seed)} "
+              f"(session {self.sessions}, limit {limit}s)", flush=True)
+
+    def poll(self) -> bool:
+        """True when the current session has ended (and was recorded)."""
+        if self.proc is None or self.proc.poll() is None:
+            return False
+        end = time.time()
+        rec = {"start": _iso(self.started), "end": _iso(end), "elapsed_s": round(end - self.started, 1),
+               "rc": self.proc.returncode, "cmd": shlex.join(self.cmd),
+               "trainer_wall_time_s": round(trained_wall_time(self.path), 1),
+               "machine": "2-core CPU VM, shared with other work during the run"}
+        with open(os.path.join(self.path, "sessions.jsonl"), "a") as f:
+            f.write(json.dumps(rec) + "\n")
+        self.log.close()
+        print(f"[{_now()}] end   {self.exp}/{run_name(self.method, self.variant, self.seed)} rc "
+              f"{self.proc.returncode}, trained {rec['trainer_wall_time_s']}s of {self.budget_s:.0f}s",
+              flush=True)
+        if self.proc.returncode not in (0, 124, -15, 143):
+            self.sessions = MAX_SESSIONS  # a crash: do not retry, the log says why
+        self.proc = None
+        return True
+
+
+def _iso(t: float) -> str:
+    return dt.datetime.fromtimestamp(t).isoformat(timespec="seconds")
+
+
+def _now() -> str:
+    return dt.datetime.now().strftime("%H:%M:%S")
+
+
+def cmd_train(args) -> int:
+    e = EXPERIMENTS[args.experiment]
+    variant = args.variant or e.variant
+    methods = args.methods or list(e.methods)
+    seeds = args.seeds if args.seeds is not None else list(e.seeds)
+    budget = args.budget_min * 60 if args.budget_min else e.budget_s
+    for m in methods:
+        if m not in e.methods:
+            raise SystemExit(f"--methods: {m!r} is not a method of {args.experiment} ({sorted(e.methods)})")
+    # seed-major order: every method's first seed before any second seed
+    jobs = [Job(args.experiment, e, m, variant, s, budget) for s in seeds for m in methods]
+    if args.dry_run:
+        for j in jobs:
+            print(shlex.join(train_command(e, j.method, variant, j.seed, j.path)),
+                  f"  # budget {budget:.0f}s, trained {trained_wall_time(j.path):.0f}s")
+        return 0
+    pending = [j for j in jobs if not j.done()]
+    running: List[Job] = []
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            j = pending.pop(0)
+            j.start()
+            running.append(j)
+        time.sleep(2)
+        for j in list(running):
+            if j.poll():
+                running.remove(j)
+                if not j.done():
+                    pending.insert(0, j)
+    return 0
+
+
+# ---------------------------------------------------------------------------- evaluation
+def cmd_eval(args) -> int:
+    e = EXPERIMENTS[args.experiment]
+    root = os.path.join(RUNS, args.experiment)
+    if not os.path.isdir(root):
+        raise SystemExit(f"eval: no runs in {root}")
+    media_done = False
+    for name in sorted(os.listdir(root)):
+        path = os.path.join(root, name)
+        if not os.path.isfile(os.path.join(path, "checkpoint.pt")):
+            continue
+        if os.path.isfile(os.path.join(path, "eval.json")) and not args.force:
+            continue
+        # the heatmap and GIF of one MAGIC run per experiment (the first seed found)
+        media = name.startswith("magic_") and not media_done
+        cmd = [PYTHON, "-m", "magicgnn", "eval", path, "--episodes", str(args.episodes or e.eval_episodes),
+               "--num-envs", "100"] + ([] if media else ["--no-media"])
+        t0 = time.time()
+        with open(os.path.join(path, "eval.log"), "w") as log:
+            log.write(f"# {shlex.join(cmd)}\n")
+            log.flush()
+            rc = subprocess.call(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+                                 env={**os.environ, "OMP_NUM_THREADS": "1"})
+        media_done = media_done or (media and rc == 0)
+        print(f"[{_now()}] eval {args.experiment}/{name}: rc {rc}, {time.time() - t0:.0f}s", flush=True)
+    return 0
+
+
+def cmd_list(args) -> int:
+    for name, e in EXPERIMENTS.items():
+        print(f"{name:<10}{e.env:<25}{e.budget_s / 60:>5.0f} min  seeds {list(e.seeds)}  "
+              f"methods {', '.join(e.methods)}  ({e.note})")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    for name in EXPERIMENTS:
+        p = sub.add_parser(name, help=EXPERIMENTS[name].note)
+        p.add_argument("--methods", nargs="+")
+        p.add_argument("--seeds", nargs="+", type=int)
+        p.add_argument("--variant", choices=sorted(VARIANTS))
+        p.add_argument("--budget-min", type=float, help="trainer wall time per run (default: the experiment's)")
+        p.add_argument("--jobs", type=int, default=1, help="concurrent training processes (1 thread each)")
+        p.add_argument("--dry-run", action="store_true")
+        p.set_defaults(func=cmd_train, experiment=name)
+    p = sub.add_parser("eval", help="magicgnn eval on every run of an experiment without eval.json")
+    p.add_argument("experiment", choices=sorted(EXPERIMENTS))
+    p.add_argument("--episodes", type=int)
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=cmd_eval)
+    p = sub.add_parser("list", help="the experiments")
+    p.set_defaults(func=cmd_list)
+    args = ap.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,48 @@
+"""Smoke test: every script in examples/ runs end to end with a tiny budget.
+
+All scripts run in one subprocess (one import of torch / torch_geometric instead of five), each
+as ``__main__`` with its own ``sys.argv``."""
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPTS = {
+    "train_predator_prey.py": ["--total-steps", "1", "--eval-episodes", "4", "--threads", "1"],
+    "train_traffic_junction.py": ["--total-steps", "1", "--eval-episodes", "2"],
+    "train_soccer.py": ["--total-steps", "1", "--eval-episodes", "2"],
+    "train_highway_junction.py": ["--total-steps", "1", "--eval-episodes", "1"],
+    "custom_policy.py": ["--total-steps", "1"],
+}
+
+
+def test_every_example_is_listed():
+    found = {f for f in os.listdir(os.path.join(ROOT, "examples")) if f.endswith(".py")}
+    assert found == set(SCRIPTS)
+
+
+def test_examples_run_with_a_tiny_budget(tmp_path):
+    pytest.importorskip("highway_env")
+    runner = textwrap.dedent(f"""
+        import runpy, sys, os, torch
+        torch.set_num_threads(1)
+        for name, argv in {SCRIPTS!r}.items():
+            sys.argv = [name] + argv + ["--run-dir", os.path.join({str(tmp_path)!r}, name)]
+            print("=== " + name, flush=True)
+            try:
+                runpy.run_path(os.path.join({ROOT!r}, "examples", name), run_name="__main__")
+            except SystemExit as e:
+                if e.code not in (0, None):
+                    raise
+    """)
+    proc = subprocess.run([sys.executable, "-c", runner], capture_output=True, text=True, timeout=300,
+                          cwd=str(tmp_path), env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    out = proc.stdout
+    for name in SCRIPTS:
+        assert f"=== {name}" in out
+        assert os.path.isfile(tmp_path / name / "checkpoint.pt"), name
+    assert out.count("before") >= 4  # every training script prints its before/after line
