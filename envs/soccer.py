@@ -500,7 +500,9 @@ class SoccerEnv(MultiAgentVectorEnv):
         # lead the receiver by its velocity over the ball's rough travel time
         # ground pass: rolls to the receiver arriving at about 0.018 per step
         short_speed = np.minimum(np.sqrt(0.018 ** 2 + 2.0 * cfg.ball_deceleration * dist), 0.055)
-        long_speed = np.clip(0.015 + 0.05 * dist, 0.025, 0.05) * np.where(a == HIGH_PASS, 0.75, 1.0)
+        # lofted: slower over the ground so that the flight is long enough to clear a player
+        # (peak height gravity * T^2 / 8 for a flight of T steps)
+        long_speed = np.clip(0.012 + 0.03 * dist, 0.02, 0.045) * np.where(a == HIGH_PASS, 0.75, 1.0)
         speed = np.where(lofted, long_speed, short_speed)
         lead = self.vel[rows, mate] * (dist / speed)[:, None]
         target = np.where(is_shot[:, None], to_goal, to_mate + lead)
