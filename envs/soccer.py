@@ -41,7 +41,8 @@ aligned with the passer's facing direction** (largest cosine between the facing 
 to the teammate; the facing is the last run direction, initially ``right``), led by the
 receiver's velocity. Every kick's direction gets Gaussian angle noise with standard deviation
 ``noise_base + noise_per_distance * distance + noise_pressure * pressure`` where ``pressure =
-max(0, 1 - d_nearest_opponent / pressure_radius)``; lofted passes also get range noise.
+max(0, 1 - d_nearest_opponent / pressure_radius)``, times 1.2 for ``long_pass`` and 1.5 for
+``high_pass``, which also get range noise (std 12 % and 15 % of the flight).
 
 **Observation** per attacker, float32, GRF/MAGIC ``multiagent`` layout (25 values):
 
@@ -71,7 +72,9 @@ an episode ended: 0 running, 1 goal, 2 out of play, 3 possession change, 4 time 
 
 * defender (speed ``0.008 + 0.005 d``): presses the carrier from the goal side (0.015 in front
   of it), runs to where a loose ball will land or roll, hesitates (keeps its velocity) with
-  probability ``0.3 (1 - d)`` per step, steers with heading noise ``N(0, 0.3 (1 - d))``. Within
+  probability ``0.3 (1 - d)`` per step, steers with heading noise ``N(0, 0.3 (1 - d))``, and
+  reacts to a pass or shot only ``round(1 + 2 (1 - d))`` steps after the kick (it was committed
+  to the carrier). Within
   ``tackle_radius`` of the carrier it tackles: wins with probability ``0.15 + 0.45 d``, halved
   against a dribbler and from behind a running carrier, times 1.2 against a sprinter; after a
   miss it stays down 2 steps. It intercepts a ground ball passing within ``control_radius``
@@ -268,6 +271,7 @@ class SoccerEnv(MultiAgentVectorEnv):
         d = float(self.config.difficulty)
         self.defender_speed = 0.008 + 0.005 * d
         self.defender_hesitation = 0.3 * (1.0 - d)
+        self.defender_delay = int(round(1 + 2 * (1.0 - d)))
         self.tackle_prob = 0.15 + 0.45 * d
         self.intercept_prob = 0.25 + 0.5 * d
         self.keeper_speed = 0.008 + 0.006 * d
@@ -297,6 +301,7 @@ class SoccerEnv(MultiAgentVectorEnv):
         self.kick_cooldown = np.zeros((B, P), np.int64)  # steps before a kicker may touch again
         self.stun = np.zeros((B, P), np.int64)           # opponents down after a missed tackle
         self.shot_live = np.zeros(B, bool)               # a shot is travelling to goal
+        self.defender_react = np.zeros(B, np.int64)      # steps until the defender reacts to a kick
         self.t = np.zeros(B, np.int64)
         self.ep_return = np.zeros(B, f32)
 
@@ -324,6 +329,7 @@ class SoccerEnv(MultiAgentVectorEnv):
         self.kick_cooldown[rows] = 0
         self.stun[rows] = 0
         self.shot_live[rows] = False
+        self.defender_react[rows] = 0
         self.t[rows] = 0
         self.ep_return[rows] = 0.0
 
@@ -520,6 +526,8 @@ class SoccerEnv(MultiAgentVectorEnv):
         self.ball_vel = np.where(kick[:, None], vel, self.ball_vel)
         self.kick_cooldown[rows[kick], slot[kick]] = 3
         self.shot_live = np.where(kick, is_shot, self.shot_live)
+        # the defender was committed to the carrier: it reacts to the kick only after a delay
+        self.defender_react = np.where(kick, self.defender_delay, self.defender_react)
         self.owner = np.where(kick, _NO_OWNER, self.owner)
 
     def _move_attackers(self):
@@ -564,7 +572,8 @@ class SoccerEnv(MultiAgentVectorEnv):
         dist = _norm(to_target)
         heading = _rotate(_unit(to_target), 0.3 * (1.0 - cfg.difficulty) * heading_noise)
         want = heading * np.minimum(self.defender_speed, dist)[:, None]
-        hesitate = unif[:, 0] < self.defender_hesitation
+        hesitate = (unif[:, 0] < self.defender_hesitation) | (self.defender_react > 0)
+        self.defender_react = np.maximum(self.defender_react - 1, 0)
         want = np.where(hesitate[:, None], self.vel[:, DEFENDER], want)
         want = np.where((self.stun[:, DEFENDER] > 0)[:, None], 0.0, want)
         v = _steer(self.vel[:, DEFENDER], want, cfg.acceleration)

@@ -62,7 +62,10 @@ def run_and_shoot_policy(obs: np.ndarray, shoot_distance: float = 0.14) -> np.nd
     # the carrier: sprint first (sticky), then run; turn to the post one step before shooting
     close = dist_goal < shoot_distance
     carrier_act = np.where(close, SHOT, run)
-    turn = (dist_goal < shoot_distance + 0.02) & ~close
+    # one step before shooting, turn to face the far post unless running diagonally at it
+    # already (a diagonal run faces a post: the shot goes there)
+    central = np.abs(me[..., 1]) < 0.05
+    turn = (dist_goal < shoot_distance + 0.015) & ~close & central
     carrier_act = np.where(turn, face_post, carrier_act)
     actions = np.where(carrier, carrier_act, actions)
     # sprint is sticky and only visible with include_sticky_actions (obs_dim 35 or 50, flags

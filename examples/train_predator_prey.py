@@ -24,6 +24,7 @@ ap.add_argument("--total-steps", type=float, default=2e5, help="env steps of tra
 ap.add_argument("--paper-grid", action="store_true", help="10x10 with 5 predators (predator_prey_5)")
 ap.add_argument("--run-dir", default="runs/example_pp")
 ap.add_argument("--seed", type=int, default=0)
+ap.add_argument("--num-envs", type=int, default=64, help="environments stepped together")
 ap.add_argument("--eval-episodes", type=int, default=200)
 ap.add_argument("--threads", type=int, default=2, help="torch threads")
 args = ap.parse_args()
@@ -35,7 +36,7 @@ else:
     env_name, env_options, hidden = "predator_prey", dict(dim=5, n_predators=3, vision=1, max_steps=20), 32
 # the paper's algorithm (REINFORCE with a value baseline, gamma 1, RMSprop alpha 0.97), with a
 # larger learning rate and smaller batches than the paper's so that a short run moves
-config = TrainConfig(num_envs=64, rollout_steps=20, lr=5e-3, total_steps=int(args.total_steps),
+config = TrainConfig(num_envs=args.num_envs, rollout_steps=20, lr=5e-3, total_steps=int(args.total_steps),
                      seed=args.seed, checkpoint_every=0)
 
 env = envs.make(env_name, num_envs=config.num_envs, seed=args.seed, **env_options)
@@ -49,8 +50,9 @@ print(f"{env_name} {env_options or ''}: untrained MAGIC  success {before.success
 t0 = time.time()
 spec = {"env": env_name, "env_options": env_options, "policy": "magic",
         "policy_options": {"hidden_size": hidden}, "train": config.to_dict()}
-Trainer(env, policy, config, run_dir=args.run_dir, run_spec=spec).train()
+trainer = Trainer(env, policy, config, run_dir=args.run_dir, run_spec=spec)
+trainer.train()
 after = evaluate(policy, test_env, episodes=args.eval_episodes, seed=10_000 + args.seed)
 print(f"before: success {before.success:.2f}, steps taken {before.steps_taken:.2f} | "
-      f"after {config.total_steps:,} env steps ({time.time() - t0:.0f} s): "
+      f"after {trainer.global_step:,} env steps ({time.time() - t0:.0f} s): "
       f"success {after.success:.2f}, steps taken {after.steps_taken:.2f}", flush=True)

@@ -11,11 +11,12 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = {
-    "train_predator_prey.py": ["--total-steps", "1", "--eval-episodes", "4", "--threads", "1"],
-    "train_traffic_junction.py": ["--total-steps", "1", "--eval-episodes", "2"],
-    "train_soccer.py": ["--total-steps", "1", "--eval-episodes", "2"],
-    "train_highway_junction.py": ["--total-steps", "1", "--eval-episodes", "1"],
-    "custom_policy.py": ["--total-steps", "1"],
+    "train_predator_prey.py": ["--total-steps", "1", "--eval-episodes", "4", "--threads", "1",
+                               "--num-envs", "4"],
+    "train_traffic_junction.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4"],
+    "train_soccer.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4"],
+    "train_highway_junction.py": ["--total-steps", "1", "--eval-episodes", "1", "--num-envs", "2"],
+    "custom_policy.py": ["--total-steps", "1", "--num-envs", "4"],
 }
 
 

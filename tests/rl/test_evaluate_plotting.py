@@ -1,0 +1,72 @@
+import csv
+import math
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from magicgnn.rl.evaluate import (communication_efficiency, evaluate, plot_graph_heatmaps,
+                                  record_episode, save_gif)
+from magicgnn.rl.plotting import curves, group_label, plot_learning_curves
+
+from .fakes import FakeEnv, TinyPolicy
+
+
+def policy():
+    torch.manual_seed(0)
+    return TinyPolicy(4, 2)
+
+
+def test_every_env_contributes_the_same_number_of_episodes():
+    env = FakeEnv(4, seed=0)
+    r = evaluate(policy(), env, episodes=10, seed=1)
+    assert r.episodes == 12  # ceil(10 / 4) = 3 per env
+    assert 3 <= r.steps_taken <= 7 and 0 <= r.success <= 1 and len(r.density) == 1
+    assert 0 < r.density[0] < 1
+    again = evaluate(policy(), FakeEnv(4, seed=0), episodes=10, seed=1)
+    assert again == r  # seeded
+
+
+def test_blocked_eval_has_no_edges_and_efficiency_follows_its_formula():
+    p = policy()
+    blocked = evaluate(p, FakeEnv(4), episodes=8, comm_blocked=True, seed=2)
+    assert blocked.density == [0.0] and p.comm_blocked is False  # restored
+    e = communication_efficiency(p, FakeEnv(4), episodes=8, seed=2)
+    assert e["improvement"] == pytest.approx(e["blocked_steps"] - e["steps"])
+    assert e["efficiency"] == pytest.approx(e["improvement"] / e["density"])
+
+
+def test_record_episode_heatmap_and_gif(tmp_path):
+    ep = record_episode(policy(), FakeEnv(1), seed=0, frames=True)
+    T = ep["length"]
+    assert ep["graphs"].shape == (T, 1, 3, 3) and len(ep["frames"]) == T
+    png = plot_graph_heatmaps(ep["graphs"], str(tmp_path / "g.png"))
+    gif = save_gif(ep["frames"], str(tmp_path / "e.gif"))
+    assert os.path.getsize(png) > 500 and os.path.getsize(gif) > 50
+    with pytest.raises(ValueError, match="graphs"):
+        plot_graph_heatmaps(np.zeros((3, 0, 3, 3)), str(tmp_path / "x.png"))
+
+
+def write_run(path, xs, ys):
+    os.makedirs(path)
+    with open(os.path.join(path, "metrics.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["update", "global_step", "wall_time", "charts/success"])
+        for i, (x, y) in enumerate(zip(xs, ys)):
+            w.writerow([i + 1, x, 0.5 * x, y])
+
+
+def test_curves_mean_and_standard_error_over_seeds(tmp_path):
+    a, b = str(tmp_path / "magic_seed0"), str(tmp_path / "magic_seed1")
+    write_run(a, [0, 10, 20], [0.0, 0.5, 1.0])
+    write_run(b, [0, 10, 20], [0.2, 0.3, 0.4])
+    assert group_label(a) == group_label(b) == "magic"
+    c = curves([a, b], "charts/success", points=3)["magic"]
+    assert c["n"] == 2 and np.allclose(c["x"], [0, 10, 20])
+    assert np.allclose(c["mean"], [0.1, 0.4, 0.7])
+    assert np.allclose(c["stderr"], np.std([[0, .5, 1], [.2, .3, .4]], axis=0, ddof=1) / math.sqrt(2))
+    out = plot_learning_curves([a, b], str(tmp_path / "c.png"), metric="charts/success", x="wall_time")
+    assert os.path.getsize(out) > 1000
+    with pytest.raises(ValueError, match="metric"):
+        curves([a], "charts/nope")
