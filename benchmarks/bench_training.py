@@ -2,10 +2,11 @@
 (collection + update), with 1 and 2 processes, and where the time goes.
 
     python benchmarks/bench_training.py                       # the default table
-    python benchmarks/bench_training.py --num-envs 128 --procs 1 2 --updates 5
+    python benchmarks/bench_training.py --num-envs 128 --setups 1x1 2x1 --updates 5
 
 Each configuration runs in a fresh process (``torchrun --standalone`` for 2 processes, gloo),
-one torch thread per process, the paper's algorithm and the pp5 preset's model. One warm-up
+``PROCESSESxTHREADS`` (torch threads per process), the paper's algorithm and the pp5 preset's
+model; ``B/proc`` environments per process, so an update has ``procs * B * T`` env steps. One warm-up
 update, then ``--updates`` measured ones; the table shows medians over those. Columns: env,
 forward (policy during collection, incl. the bootstrap value), backward, optimizer (gradient
 all-reduce, norm and RMSprop step), all in seconds per update on process 0; peak RSS is the
@@ -26,7 +27,7 @@ import tempfile
 def worker(args):
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     from magicgnn import envs, policies
     from magicgnn.rl import distributed, presets
     from magicgnn.rl.trainer import Trainer
@@ -55,17 +56,18 @@ def worker(args):
     ctx.close()
 
 
-def run_config(procs, num_envs, rollout_steps, updates):
+def run_config(procs, threads, num_envs, rollout_steps, updates):
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "r.json")
         script = [os.path.abspath(__file__), "--worker", "--num-envs", str(num_envs),
-                  "--rollout-steps", str(rollout_steps), "--updates", str(updates), "--out", out]
+                  "--rollout-steps", str(rollout_steps), "--updates", str(updates), "--out", out,
+                  "--threads", str(threads)]
         if procs == 1:
             cmd = [sys.executable] + script
         else:
             cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone",
                    f"--nproc_per_node={procs}"] + script
-        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
         subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
         with open(out) as f:
             return json.load(f)
@@ -79,21 +81,24 @@ def main():
                     help="environments per process")
     ap.add_argument("--rollout-steps", type=int, default=20)
     ap.add_argument("--updates", type=int, default=4)
-    ap.add_argument("--procs", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--setups", nargs="+", default=["1x1", "1x2", "2x1"],
+                    help="PROCESSESxTHREADS per process")
+    ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         args.num_envs = args.num_envs[0]
         return worker(args)
-    print("MAGIC (pp5 preset) on predator_prey_5, paper algorithm, 1 torch thread per process; "
+    print("MAGIC (pp5 preset) on predator_prey_5, paper algorithm; "
           f"T = {args.rollout_steps} steps per update, medians of {args.updates} updates")
-    head = (f"{'procs':>5} {'B/proc':>6} {'steps/upd':>9} {'env steps/s':>11} {'env s':>7} "
+    head = (f"{'procs':>5} {'thr':>3} {'B/proc':>6} {'steps/upd':>9} {'env steps/s':>11} {'env s':>7} "
             f"{'fwd s':>7} {'bwd s':>7} {'opt s':>7} {'peak RSS MB':>11}")
     print(head)
     print("-" * len(head))
-    for procs in args.procs:
+    for setup in args.setups:
+        procs, threads = (int(v) for v in setup.split("x"))
         for B in args.num_envs:
-            r = run_config(procs, B, args.rollout_steps, args.updates)
-            print(f"{procs:>5} {B:>6} {procs * B * args.rollout_steps:>9} "
+            r = run_config(procs, threads, B, args.rollout_steps, args.updates)
+            print(f"{procs:>5} {threads:>3} {B:>6} {procs * B * args.rollout_steps:>9} "
                   f"{r['perf/env_steps_per_s']:>11.0f} {r['perf/time_env']:>7.3f} "
                   f"{r['perf/time_forward']:>7.3f} {r['perf/time_backward']:>7.3f} "
                   f"{r['perf/time_optimizer']:>7.3f} {r['peak_rss_mb']:>11.0f}", flush=True)

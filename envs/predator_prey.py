@@ -149,9 +149,10 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         dy, dx = np.divmod(np.arange(self.window ** 2), self.window)
         self._win_offset = dy * side + dx  # [K] offsets from the window's top-left padded cell
         # The static part of every observation (location one-hots and outside flags) depends only
-        # on the agent's cell. Small grids keep one table row per cell and observe by a row
-        # gather; on large grids (table beyond ~2 MB, out of cache) scattering the K ones per
-        # agent into a zeroed array is faster (measured 7.0 vs 4.9 ms at 20x20, B = 256).
+        # on the agent's cell: K column indices per cell (_static_columns). step() scatters them
+        # into a recycled array cleared only where it was written (see step). reset() and
+        # set_state() build a fresh array: small grids by a row gather from a dense table of one
+        # row per cell (use_table), large grids (table beyond ~2 MB) by the same scatter.
         K = self.window ** 2
         top_left = (np.arange(dim)[:, None] * side + np.arange(dim)[None, :]).ravel()  # [dim^2]
         classes = cell_class.ravel()[top_left[:, None] + self._win_offset]  # [dim^2, K]
@@ -188,25 +189,20 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         self.t[rows] = 0
         self.episode_return[rows] = 0.0
 
-    def _observe(self, rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Observations [R, N, D] of the environments ``rows`` (an int index array), written
-        into ``out`` when given."""
+    def _observe(self, rows: np.ndarray) -> np.ndarray:
+        """Observations [R, N, D] of the environments ``rows`` (an int index array), new array."""
         R, N = rows.size, self.num_agents
-        side, dim, v, cells = self._side, self.config.dim, self.config.vision, self._side * self._side
+        if not self.use_table:
+            obs = np.zeros((R, N, self.obs_dim), dtype=np.float32)
+            self._write_obs(obs.reshape(-1), rows, np.arange(R))
+            return obs
+        side, v, cells = self._side, self.config.vision, self._side * self._side
         pred = self.predator_pos[rows].reshape(R * N, 2)
         prey = self.prey_pos[rows]  # [R, 2]
-        cell = pred[:, 0] * dim + pred[:, 1]  # [R*N] grid cell of each agent
-        if self.use_table:  # mode="clip" lets take write straight into out (indices are valid)
-            obs = np.take(self._table, cell.reshape(R, N), axis=0, out=out, mode="clip")
-            flat = obs.reshape(R * N, self.obs_dim)  # a view: obs is contiguous
-            agent = np.arange(R * N)[:, None]  # [R*N, 1]
-        else:
-            obs = np.zeros((R, N, self.obs_dim), dtype=np.float32) if out is None else out
-            if out is not None:
-                obs.fill(0.0)
-            flat = obs.reshape(R * N, self.obs_dim)
-            agent = np.arange(R * N)[:, None]
-            flat[agent, self._static_columns[cell]] = 1.0  # [R*N, K]
+        cell = pred[:, 0] * self.config.dim + pred[:, 1]  # [R*N] grid cell of each agent
+        obs = np.take(self._table, cell.reshape(R, N), axis=0)
+        flat = obs.reshape(R * N, self.obs_dim)  # a view: obs is contiguous
+        agent = np.arange(R * N)[:, None]  # [R*N, 1]
         # the window's top-left padded cell has the agent's grid coordinates
         win_cell = (pred[:, 0] * side + pred[:, 1])[:, None] + self._win_offset  # [R*N, K]
         prey_cell = np.repeat((prey[:, 0] + v) * side + prey[:, 1] + v, N)  # [R*N] padded cell
@@ -216,6 +212,38 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
         flat[agent, self._predator_columns] = pred_count[env_base[:, None] + win_cell]
         return obs
+
+    def _write_obs(self, flat: np.ndarray, rows: np.ndarray, slots: np.ndarray) -> list[np.ndarray]:
+        """Scatter path: write the observations of the environments ``rows`` into ``flat`` (a
+        zeroed [*, N, D] array, flattened) at the environment positions ``slots``; return the
+        flat indices written (for :meth:`ArrayPool.record`: a row has a few dozen nonzeros, so
+        clearing only those beats zeroing the array when it comes back)."""
+        R, N, D = rows.size, self.num_agents, self.obs_dim
+        side, v, cells = self._side, self.config.vision, self._side * self._side
+        pred = self.predator_pos[rows].reshape(R * N, 2)
+        prey = self.prey_pos[rows]  # [R, 2]
+        cell = pred[:, 0] * self.config.dim + pred[:, 1]  # [R*N] grid cell of each agent
+        row = ((slots[:, None] * N + np.arange(N)).reshape(-1) * D)[:, None]  # [R*N, 1] row offsets
+        static = (row + np.take(self._static_columns, cell, axis=0)).reshape(-1)
+        flat[static] = 1.0
+        # the window's top-left padded cell has the agent's grid coordinates
+        win_cell = (pred[:, 0] * side + pred[:, 1])[:, None] + self._win_offset  # [R*N, K]
+        # the prey is in at most one window cell: its offset from the window's top-left cell
+        dr = (np.repeat(prey[:, 0], N) + v - pred[:, 0])  # [R*N]
+        dc = (np.repeat(prey[:, 1], N) + v - pred[:, 1])
+        seen = (dr >= 0) & (dr < self.window) & (dc >= 0) & (dc < self.window)
+        prey_index = row[seen, 0] + self._prey_columns[dr[seen] * self.window + dc[seen]]
+        flat[prey_index] = 1.0
+        env_base = np.repeat(np.arange(R) * cells, N)  # [R*N]
+        pred_flat = env_base + (pred[:, 0] + v) * side + pred[:, 1] + v  # [R*N] padded cells
+        pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
+        # most window cells hold no predator: write (and later clear) only the nonzero counts
+        near = pred_count.take((env_base[:, None] + win_cell).reshape(-1))  # [R*N*K]
+        hit = np.flatnonzero(near)
+        K = self.window ** 2
+        pred_index = row[hit // K, 0] + self._predator_columns[hit % K]
+        flat[pred_index] = near[hit]
+        return [static, prey_index, pred_index]
 
     def get_state(self) -> dict:
         """Copies of the state arrays (``predator_pos`` [B, N, 2], ``prey_pos`` [B, 2],
@@ -263,18 +291,21 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
             raise RuntimeError("call reset() before step()")
         cfg, B = self.config, self.num_envs
         act = check_actions(actions, B, self.num_agents, self.num_actions)
-        move = _MOVES[act]  # [B, N, 2]
+        move = np.take(_MOVES, act, axis=0)  # [B, N, 2] (take: much faster than fancy indexing)
         move[self.reached] = 0  # arrived predators stay on the prey
-        np.clip(self.predator_pos + move, 0, cfg.dim - 1, out=self.predator_pos)
+        pos = self.predator_pos
+        pos += move
+        np.maximum(pos, 0, out=pos)  # clip in place (np.clip's overhead is larger here)
+        np.minimum(pos, cfg.dim - 1, out=pos)
 
-        on_prey = np.all(self.predator_pos == self.prey_pos[:, None, :], axis=-1)  # [B, N]
-        n_on = on_prey.sum(axis=1, keepdims=True)  # [B, 1]
+        # (comparing both coordinates apart beats np.all over an axis of length 2)
+        on_prey = (pos[..., 0] == self.prey_pos[:, None, 0]) & (pos[..., 1] == self.prey_pos[:, None, 1])
         if cfg.mode == "mixed":
-            on_value = np.zeros((B, 1))
+            on_value = 0.0
         elif cfg.mode == "cooperative":
-            on_value = cfg.prey_reward * n_on
+            on_value = cfg.prey_reward * on_prey.sum(axis=1, keepdims=True)
         else:
-            on_value = cfg.prey_reward / np.maximum(n_on, 1)
+            on_value = cfg.prey_reward / np.maximum(on_prey.sum(axis=1, keepdims=True), 1)
         rewards = np.where(on_prey, on_value, cfg.time_penalty).astype(np.float32)  # [B, N]
         self.reached |= on_prey
         self.t += 1
@@ -285,10 +316,22 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         done = terminated | truncated
         # obs and final_obs differ only in the rows that reset below; when none does, they are
         # one array (no copy of a multi-megabyte array on most steps)
-        obs = final_obs = self._observe(np.arange(B), out=self._pool.empty())
+        # Steps always scatter into a recycled array that is cleared only where the previous use
+        # wrote (ArrayPool.zeros): ~20 nonzeros per row of 936 or more, measured 0.34 ms per step
+        # against 0.46 ms with the table gather (predator_prey_5, B = 256).
+        everyone = np.arange(B)
+        obs = final_obs = self._pool.zeros()
+        written = self._write_obs(obs.reshape(-1), everyone, everyone)
+        for index in written:
+            self._pool.record(obs, index)
         if done.any():
-            obs = self._pool.empty()
-            np.copyto(obs, final_obs)
+            obs = self._pool.zeros()
+            # copy the written entries of the environments that go on (the others reset below)
+            src, dst, row_size = final_obs.reshape(-1), obs.reshape(-1), self.num_agents * self.obs_dim
+            for index in written:
+                index = index[~done[index // row_size]]
+                dst[index] = src[index]
+                self._pool.record(obs, index)
         info = {
             "alive": self._alive.copy(),
             "final_obs": final_obs,
@@ -301,7 +344,8 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         if done.any():
             rows = np.flatnonzero(done)
             self._draw_starts(rows)
-            obs[rows] = self._observe(rows)
+            for index in self._write_obs(obs.reshape(-1), rows, rows):
+                self._pool.record(obs, index)
         return obs, rewards, terminated, truncated, info
 
     # ----------------------------------------------------------------------- rendering

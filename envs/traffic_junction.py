@@ -322,31 +322,44 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
 
     def _car_cells(self) -> np.ndarray:
         """Padded-grid cell of every slot [B, N] (meaningful where alive)."""
-        return self._route_cell[self.route, np.minimum(self.route_pos, self.route_len[self.route] - 1)]
+        pos = np.minimum(self.route_pos, self.route_len.take(self.route) - 1)
+        return self._route_cell.take(self.route * self._route_cell.shape[1] + pos)  # flat take: fast
 
-    def _observe(self, rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Observations [R, N, D] of the environments ``rows`` (an int index array), written
-        into ``out`` when given."""
-        R, N = rows.size, self.num_agents
-        cells = self._side * self._side
-        if out is None:
-            obs = np.zeros((R, N, self.obs_dim), dtype=np.float32)
-        else:
-            obs = out
-            obs.fill(0.0)
-        b, n = np.nonzero(self.alive[rows])  # the M cars in the system
-        if b.size:
-            # one flat index per written value (1-D fancy indexing is the fast path)
-            flat = obs.reshape(-1)  # a view: obs is contiguous
-            row = (b * N + n) * self.obs_dim  # [M] offset of each car's row
-            route, pos = self.route[rows][b, n], self.route_pos[rows][b, n]  # [M]
-            flat[row] = self.last_act[rows][b, n] / (self.num_actions - 1)
-            flat[row + 1] = route / max(self.num_routes - 1, 1)
-            flat[(row[:, None] + self._static_columns[self._route_road[route, pos]]).ravel()] = 1.0
-            car_flat = b * cells + self._route_cell[route, pos]  # [M] padded cell of each car
-            count = np.bincount(car_flat, minlength=R * cells)  # cars per padded cell
-            flat[(row[:, None] + self._car_columns).ravel()] = count[car_flat[:, None] + self._win_offset].ravel()
+    def _observe(self, rows: np.ndarray) -> np.ndarray:
+        """Observations [R, N, D] of the environments ``rows`` (an int index array), new array."""
+        obs = np.zeros((rows.size, self.num_agents, self.obs_dim), dtype=np.float32)
+        self._write_obs(obs.reshape(-1), rows, np.arange(rows.size))
         return obs
+
+    def _write_obs(self, flat: np.ndarray, rows: np.ndarray, slots: np.ndarray) -> list[np.ndarray]:
+        """Write the observations of the environments ``rows`` into ``flat`` (a zeroed
+        [*, N, D] array, flattened) at the environment positions ``slots``; return the flat
+        indices written (for :meth:`ArrayPool.record`: cars outside the system stay zero, so
+        only these entries need clearing when the array comes back)."""
+        N, D, K = self.num_agents, self.obs_dim, self.window ** 2
+        cells = self._side * self._side
+        car_id = np.flatnonzero(self.alive[rows])  # [M] local b * N + n of the cars in the system
+        if not car_id.size:
+            return []
+        b = car_id // N
+        # one flat index per written value (1-D take / fancy indexing is the fast path)
+        row = (slots[b] * N + car_id % N) * D  # [M] offset of each car's row
+        route = self.route[rows].reshape(-1).take(car_id)  # [M]
+        # [M] flat index of (route, route_pos) into the [routes, Lmax] tables
+        at = route * self._route_cell.shape[1] + self.route_pos[rows].reshape(-1).take(car_id)
+        head = np.concatenate((row, row + 1))  # last action, route id
+        flat[head] = np.concatenate((self.last_act[rows].reshape(-1).take(car_id) / (self.num_actions - 1),
+                                     route / max(self.num_routes - 1, 1)))
+        static = (row[:, None] + self._static_columns.take(self._route_road.take(at), axis=0)).reshape(-1)
+        flat[static] = 1.0
+        car_flat = b * cells + self._route_cell.take(at)  # [M] padded cell of each car
+        count = np.bincount(car_flat, minlength=rows.size * cells)  # cars per padded cell
+        # most window cells hold no car: write (and later clear) only the nonzero counts
+        near = count.take((car_flat[:, None] + self._win_offset).reshape(-1))  # [M * K]
+        hit = np.flatnonzero(near)
+        car = row[hit // K] + self._car_columns[hit % K]
+        flat[car] = near[hit]
+        return [head, static, car]
 
     def get_state(self) -> dict:
         """Copies of the state arrays: ``alive``, ``route``, ``route_pos``, ``wait``, ``last_act``
@@ -405,9 +418,11 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         dead = ~self.alive
         dead_rank = np.cumsum(dead, axis=1) - 1  # rank of each free slot [B, N]
         gets = dead & (dead_rank < n_new[:, None])  # slots that receive a car
-        arrival = np.take_along_axis(order, np.clip(dead_rank, 0, P - 1), axis=1)  # [B, N]
+        # flat take instead of take_along_axis (a few times faster on these small arrays)
+        base = np.arange(B)[:, None] * P
+        arrival = order.take(base + np.maximum(np.minimum(dead_rank, P - 1), 0))  # [B, N]
         choice = np.minimum((u_route * self._routes_per_arrival).astype(np.int64), self._routes_per_arrival - 1)
-        new_route = self._arrival_first[arrival] + np.take_along_axis(choice, arrival, axis=1)
+        new_route = self._arrival_first.take(arrival) + choice.take(base + arrival)
         self.alive |= gets
         self.route = np.where(gets, new_route, self.route)
         self.route_pos[gets] = 0
@@ -424,7 +439,7 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         self.last_act = np.where(alive, act, self.last_act)
         gas = alive & (act == 0)
         advanced = self.route_pos + gas
-        leaving = advanced >= self.route_len[self.route]  # drove past the route's last cell
+        leaving = advanced >= self.route_len.take(self.route)  # drove past the route's last cell
         self.route_pos = np.where(leaving, self.route_pos, advanced)
         self.alive = alive & ~leaving
         self.wait[leaving] = 0
@@ -434,7 +449,7 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         cells = self._side * self._side
         car_flat = np.arange(B)[:, None] * cells + self._car_cells()  # [B, N]
         count = np.bincount(car_flat[self.alive], minlength=B * cells)
-        collided = self.alive & (count[car_flat] > 1)
+        collided = self.alive & (count.take(car_flat) > 1)
         rewards = np.where(
             self.alive, cfg.time_penalty * self.wait + cfg.collision_penalty * collided, 0.0
         ).astype(np.float32)
@@ -446,10 +461,19 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         terminated = np.zeros(B, dtype=bool)
         # obs and final_obs differ only in the rows that reset below; when none does, they are
         # one array (no copy of a multi-megabyte array on most steps)
-        obs = final_obs = self._observe(np.arange(B), out=self._pool.empty())
+        everyone = np.arange(B)
+        obs = final_obs = self._pool.zeros()
+        written = self._write_obs(obs.reshape(-1), everyone, everyone)
+        for index in written:
+            self._pool.record(obs, index)
         if done.any():
-            obs = self._pool.empty()
-            np.copyto(obs, final_obs)
+            obs = self._pool.zeros()
+            # copy the written entries of the environments that go on (the others reset below)
+            src, dst, row_size = final_obs.reshape(-1), obs.reshape(-1), self.num_agents * self.obs_dim
+            for index in written:
+                index = index[~done[index // row_size]]
+                dst[index] = src[index]
+                self._pool.record(obs, index)
         info = {
             "final_obs": final_obs,
             "final_alive": self.alive.copy(),
@@ -462,7 +486,8 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         if truncated.any():
             rows = np.flatnonzero(truncated)
             self._clear(rows)
-            obs[rows] = self._observe(rows)
+            for index in self._write_obs(obs.reshape(-1), rows, rows):
+                self._pool.record(obs, index)
         info["alive"] = self.alive.copy()
         return obs, rewards, terminated, truncated, info
 

@@ -26,7 +26,7 @@ ap.add_argument("--run-dir", default="runs/example_pp")
 ap.add_argument("--seed", type=int, default=0)
 ap.add_argument("--num-envs", type=int, default=64, help="environments stepped together")
 ap.add_argument("--eval-episodes", type=int, default=200)
-ap.add_argument("--threads", type=int, default=2, help="torch threads")
+ap.add_argument("--threads", type=int, default=1, help="torch threads")
 args = ap.parse_args()
 
 torch.set_num_threads(args.threads)

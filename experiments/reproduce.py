@@ -28,6 +28,7 @@ Variants (training settings; both use the same models and environments):
   three times as many updates per env step, chosen by short pilot runs because the paper's
   batch needs far more samples than a 2-core machine gives in 30 minutes
   (see docs/results.md, "Choosing the settings").
+* ``small`` — the ``fast`` settings with 64 environments and lr 3e-3 (Table 4's small task).
 * ``a2c`` — the library's ``algo=a2c`` (GAE 0.95, gamma 0.99, advantage normalisation,
   entropy 0.01, Adam 7e-4, gradient clipping), 128 x 20; the pilot that rejected it is reported.
 """
@@ -55,6 +56,7 @@ VARIANTS: Dict[str, List[str]] = {
     "paper": [],
     "fast": ["--algo", "paper", "--num-envs", "128", "--rollout-steps", "20", "--lr", "3e-3"],
     "a2c": ["--algo", "a2c", "--num-envs", "128", "--rollout-steps", "20"],
+    "small": ["--algo", "paper", "--num-envs", "64", "--rollout-steps", "20", "--lr", "3e-3"],
 }
 
 
@@ -101,9 +103,9 @@ EXPERIMENTS: Dict[str, Experiment] = {
                        seeds=(0,), note="Table 1, 20x20, 10 predators; 2-hour run"),
     "soccer": Experiment("soccer_3v2", 7200, {"magic": Method("magic")}, preset="soccer",
                          seeds=(0,), note="Table 3 on our simulator; 2-hour run"),
-    "table4": Experiment("predator_prey", 300, {"magic": _MAGIC_1ROUND, **{
+    "table4": Experiment("predator_prey", 210, {"magic": _MAGIC_1ROUND, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
-        env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20), seeds=(0,),
+        env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20), seeds=(0,), variant="a2c",
         note="Table 4: 5x5, 3 predators, vision 0, 20 steps, one round"),
 }
 

@@ -93,6 +93,8 @@ def cmd_train(args) -> int:
                         checkpoint_every=stored["train"]["checkpoint_every"])
             if args.total_steps is not None:
                 keep["total_steps"] = int(float(args.total_steps))
+            if args.time_limit is not None:
+                keep["time_limit_s"] = args.time_limit
             cfg = TrainConfig(**{**stored["train"], **keep})
             result = train_run(stored["env"], stored["policy"], config=cfg, run_dir=args.run_dir,
                                resume=True, dist_ctx=ctx)
@@ -111,7 +113,7 @@ def cmd_train(args) -> int:
         for name, value in (("algo", args.algo), ("seed", args.seed), ("num_envs", args.num_envs),
                             ("rollout_steps", args.rollout_steps), ("lr", args.lr),
                             ("checkpoint_every", args.checkpoint_every),
-                            ("torch_threads", args.threads)):
+                            ("torch_threads", args.threads), ("time_limit_s", args.time_limit)):
             if value is not None:
                 overrides[name] = value
         if args.total_steps is not None:
@@ -141,7 +143,8 @@ def cmd_train(args) -> int:
 
 def _report(result: dict, run_dir: str, ctx) -> int:
     if ctx.is_main:
-        state = "interrupted; checkpoint saved (continue with --resume)" if result.get("interrupted") else "done"
+        state = {"signal": "interrupted; checkpoint saved (continue with --resume)",
+                 "time_limit": "time limit reached; checkpoint saved"}.get(result.get("stopped_by"), "done")
         print(f"{state}: update {result.get('update')}, env steps {result.get('global_step')}, "
               f"success {result.get('charts/success', math.nan):.3f}, "
               f"steps taken {result.get('charts/steps_taken', math.nan):.2f}  [{run_dir}]", flush=True)
@@ -257,7 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--rollout-steps", type=int, help="steps per environment and update")
     t.add_argument("--lr", type=float)
     t.add_argument("--checkpoint-every", type=int, help="updates between checkpoints")
-    t.add_argument("--threads", type=int, help="torch threads per process")
+    t.add_argument("--threads", type=int, help="torch threads per process (default 1)")
+    t.add_argument("--time-limit", type=float, help="stop with a checkpoint after this many seconds of training")
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--set", nargs="*", metavar="FIELD=VALUE", help="any TrainConfig field")
     t.add_argument("--env-opt", nargs="*", metavar="KEY=VALUE", help="environment overrides")

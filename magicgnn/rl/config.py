@@ -71,13 +71,19 @@ class TrainConfig:
     total_steps: int = 2_000_000
     """Environment steps of the whole run (over all processes); rounded up to whole updates."""
 
+    time_limit_s: Optional[float] = None
+    """Stop (with a checkpoint) once ``wall_time`` (seconds spent in updates, summed over resumed
+    sessions) reaches this; ``None``: no limit. A resumed run past its limit stops at once."""
+
     # ---- run -------------------------------------------------------------------------------
     seed: int = 0
     """Seed of torch, numpy and the environments (process r uses ``seed + 1000 * r``)."""
     deterministic: bool = True
     """``torch.use_deterministic_algorithms(True, warn_only=True)`` for the run."""
-    torch_threads: Optional[int] = None
-    """``torch.set_num_threads`` per process (``None``: leave torch's default)."""
+    torch_threads: Optional[int] = 1
+    """``torch.set_num_threads`` per process (``None``: leave torch's default). One thread: the
+    per-step matrices are small, and on a busy 2-core machine two intra-op threads per process
+    measured 5-8x slower (benchmarks/bench_training.py); use more processes for more cores."""
     device: str = "cpu"
     """Torch device of the policy."""
     checkpoint_every: int = 50
@@ -114,6 +120,8 @@ class TrainConfig:
                 bad(name, "a positive int")
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             bad("checkpoint_every", "an int >= 0")
+        if self.time_limit_s is not None and not self.time_limit_s > 0:
+            bad("time_limit_s", "None or a positive number of seconds")
         if self.value_coef < 0 or self.entropy_coef < 0:
             bad("value_coef" if self.value_coef < 0 else "entropy_coef", "a float >= 0")
 

@@ -20,14 +20,13 @@ The uninterrupted run and the resumed one do the same at that update, so they ma
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
 import signal
 import threading
 import time
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 import torch
@@ -255,7 +254,7 @@ class Trainer:
             "charts/steps_taken": stats[2].item() / n_ep if n_ep else nan,
             "charts/episodic_return": stats[3].item() / n_ep if n_ep else nan,
             "losses/policy_loss": float(terms.policy_loss), "losses/value_loss": float(terms.value_loss),
-            "losses/entropy": float(terms.entropy), "losses/loss": float(terms.loss.detach()) ,
+            "losses/entropy": float(terms.entropy), "losses/loss": float(terms.loss.detach()),
             "losses/grad_norm": gnorm,
             "perf/env_steps_per_s": steps / dt,
             "perf/time_env": batch.time_env, "perf/time_forward": batch.time_forward + t_fwd_extra,
@@ -278,7 +277,9 @@ class Trainer:
             raise KeyboardInterrupt
 
     def train(self, resume: bool = False) -> dict:
-        """Run until ``config.total_steps``; returns the last metrics plus ``interrupted``."""
+        """Run until ``config.total_steps`` (or ``time_limit_s``, or a signal); returns the last
+        metrics plus ``interrupted`` (stopped by SIGINT / SIGTERM) and ``stopped_by``
+        (``"signal"``, ``"time_limit"`` or ``None`` for a finished run)."""
         c = self.cfg
         self._seed_everything()
         ckpt = os.path.join(self.run_dir, CHECKPOINT) if self.run_dir else None
@@ -306,8 +307,13 @@ class Trainer:
 
             bar = tqdm(total=c.num_updates, initial=self.update, unit="upd", dynamic_ncols=True)
         interrupted = False
+        stopped_by = None
+        over_time = lambda: c.time_limit_s is not None and self.wall_time >= c.time_limit_s
         try:
             while self.update < c.num_updates:
+                if self.ctx.any(over_time()):
+                    stopped_by = "time_limit"
+                    break
                 m = self.train_one_update()
                 if logger and (self.update % c.log_every == 0 or self.update == c.num_updates):
                     logger.log(m)
@@ -317,12 +323,17 @@ class Trainer:
                                     steps=f"{m['charts/steps_taken']:.1f}",
                                     sps=f"{m['perf/env_steps_per_s']:.0f}", refresh=False)
                 stop = self.ctx.any(self._stop)
+                timeout = self.ctx.any(over_time())
                 last = self.update == c.num_updates
-                if self.run_dir and (stop or last or (c.checkpoint_every and self.update % c.checkpoint_every == 0)):
+                if self.run_dir and (stop or timeout or last or (c.checkpoint_every and self.update % c.checkpoint_every == 0)):
                     self.save()
                     self._restart_episodes()
                 if stop:
                     interrupted = not last
+                    stopped_by = "signal"
+                    break
+                if timeout:
+                    stopped_by = "time_limit" if not last else None
                     break
         finally:
             if bar is not None:
@@ -331,7 +342,7 @@ class Trainer:
                 logger.close()
             for sig, h in old_handlers.items():
                 signal.signal(sig, h)
-        return {**self.last_metrics, "interrupted": interrupted}
+        return {**self.last_metrics, "interrupted": interrupted, "stopped_by": stopped_by}
 
 
 # ---------------------------------------------------------------------- build by name
@@ -349,7 +360,7 @@ def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = Non
         run_dir: logs and checkpoints; the run's description is written to ``RUN_DIR/run.json``.
         resume: continue from ``RUN_DIR/checkpoint.pt`` (the stored env/policy/config are used;
             a ``config`` given here may only change ``total_steps``, ``progress``,
-            ``checkpoint_every``).
+            ``checkpoint_every``, ``time_limit_s``).
         dist_ctx: the process group (default: one process).
         policy_factory: called as ``factory(name, obs_dim, num_actions, **options)`` instead of
             ``magicgnn.policies.make``.
@@ -369,7 +380,8 @@ def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = Non
         if run_dir is None:
             raise ValueError("resume: expected a run_dir")
         stored = load_run_spec(run_dir)
-        keep = {k: getattr(config, k) for k in ("total_steps", "progress", "checkpoint_every")}
+        keep = {k: getattr(config, k) for k in ("total_steps", "progress", "checkpoint_every",
+                                                "time_limit_s")}
         spec = {**stored, "train": {**stored["train"], **keep}}
         config = from_dict(spec["train"])
     if config.num_envs % ctx.world_size:

@@ -1,4 +1,3 @@
-import numpy as np
 import torch
 
 from magicgnn.rl.rollout import Collector, replay
@@ -68,3 +67,18 @@ def test_collection_is_deterministic_for_a_seed():
         outs.append((b.actions, b.rewards, b.value))
     for a, b in zip(*outs):
         assert torch.equal(a, b)
+
+
+def test_replay_is_exact_for_every_registered_policy_on_traffic_junction():
+    from magicgnn import envs, policies
+
+    for name in policies.available():
+        env = envs.make("traffic_junction_easy", num_envs=3, seed=0)
+        torch.manual_seed(0)
+        pol = policies.make(name, env.obs_dim, env.num_actions, hidden_size=16)
+        col = Collector(env, pol, action_seed=0)
+        col.reset(seed=0)
+        batch = col.collect(8, tbptt=3, grad=False)
+        lp, _, val = replay(pol, batch, tbptt=3)
+        assert torch.equal(lp.detach(), batch.log_prob), name
+        assert torch.equal(val.detach(), batch.value), name

@@ -131,3 +131,15 @@ def test_env_batch_must_match_config():
     env = FakeEnv(3)
     with pytest.raises(ValueError, match="env"):
         Trainer(env, TinyPolicy(4, 2), cfg(num_envs=4))
+
+
+def test_time_limit_stops_with_a_checkpoint_and_a_resumed_run_past_it_stops_at_once(tmp_path):
+    t = trainer(cfg(time_limit_s=1e-9), str(tmp_path))
+    out = t.train()
+    assert out["stopped_by"] == "time_limit" and not out["interrupted"] and t.update == 1
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["update"] == 1
+    again = trainer(cfg(time_limit_s=1e-9), str(tmp_path))
+    again.train(resume=True)
+    assert again.update == 1
+    longer = trainer(cfg(), str(tmp_path))
+    assert longer.train(resume=True)["stopped_by"] is None and longer.update == 4
