@@ -3,9 +3,12 @@
 For each preset and batch size B, both forms run the same step (same settings, random actions,
 same-step autoreset, observations built in full): the batched env of ``magicgnn.envs`` and
 ``magicgnn.envs.reference_loop`` (per-agent Python loops, one env after another, the way the
-original code is written). Env steps/s counts B environment steps per batched step. Each cell is
+original code is written). Env steps/s counts B environment steps per batched step. Each rate is
 the median of ``--repeats`` timed runs of about ``--seconds`` each, all in this one process,
-pinned to one CPU core.
+pinned to one CPU core and one thread. Time is this thread's CPU time (``time.thread_time``), so
+the time slices other processes take on a shared machine do not count (their cache pollution
+still does). The two forms run alternately; the speed-up is the median of the ratios of adjacent
+runs, which cancels most of the remaining drift of the machine's load.
 
     python benchmarks/bench_envs.py                      # all five presets, B in 1, 16, 256
     python benchmarks/bench_envs.py --presets predator_prey_5 --batch-sizes 256 --seconds 0.5
@@ -36,17 +39,19 @@ def loop_env(name: str, num_envs: int, seed: int) -> LoopBatch:
 
 
 def timed_rate(step, actions: np.ndarray, num_envs: int, seconds: float) -> float:
-    """Env steps/s of ``step`` run for about ``seconds`` (at least 3 calls)."""
-    n, start = 0, time.perf_counter()
+    """Env steps per CPU second of ``step`` run for about ``seconds`` of CPU time (at least 3
+    calls)."""
+    n, start = 0, time.thread_time()
     while True:
         step(actions[n % len(actions)])
         n += 1
-        elapsed = time.perf_counter() - start
+        elapsed = time.thread_time() - start
         if elapsed >= seconds and n >= 3:
             return n * num_envs / elapsed
 
 
-def bench(name: str, num_envs: int, seconds: float, repeats: int, seed: int = 0) -> tuple[float, float]:
+def bench(name: str, num_envs: int, seconds: float, repeats: int, seed: int = 0) -> tuple[float, float, float]:
+    """Median batched and loop env steps/s, and the median ratio of adjacent runs."""
     batched = make(name, num_envs=num_envs, seed=seed)
     batched.reset()
     ref = loop_env(name, num_envs, seed)
@@ -57,15 +62,16 @@ def bench(name: str, num_envs: int, seconds: float, repeats: int, seed: int = 0)
     for _ in range(repeats):  # interleaved, so that both see the same machine load
         rates["batched"].append(timed_rate(batched.step, actions, num_envs, seconds))
         rates["loop"].append(timed_rate(ref.step, actions, num_envs, seconds))
-    return float(np.median(rates["batched"])), float(np.median(rates["loop"]))
+    ratios = np.array(rates["batched"]) / np.array(rates["loop"])
+    return float(np.median(rates["batched"])), float(np.median(rates["loop"])), float(np.median(ratios))
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=list(PRESETS))
     parser.add_argument("--batch-sizes", nargs="+", type=int, default=[1, 16, 256])
-    parser.add_argument("--seconds", type=float, default=0.25, help="length of one timed run [s]")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seconds", type=float, default=0.2, help="length of one timed run [s]")
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--core", type=int, default=None, help="CPU core to pin to (default: the first allowed)")
     args = parser.parse_args(argv)
     if hasattr(os, "sched_setaffinity"):
@@ -74,13 +80,13 @@ def main(argv=None) -> None:
         where = f"pinned to core {core}"
     else:
         where = "not pinned"
-    print(f"numpy {np.__version__}, {where}, median of {args.repeats} runs of ~{args.seconds}s\n")
-    print("| preset | B | batched steps/s | loop steps/s | speed-up |")
+    print(f"numpy {np.__version__}, {where}, median of {args.repeats} runs of ~{args.seconds} CPU s\n")
+    print("| preset | B | batched steps/CPU s | loop steps/CPU s | speed-up |")
     print("|---|---:|---:|---:|---:|")
     for name in args.presets:
         for b in args.batch_sizes:
-            fast, slow = bench(name, b, args.seconds, args.repeats)
-            print(f"| {name} | {b} | {fast:,.0f} | {slow:,.0f} | {fast / slow:.1f}x |", flush=True)
+            fast, slow, ratio = bench(name, b, args.seconds, args.repeats)
+            print(f"| {name} | {b} | {fast:,.0f} | {slow:,.0f} | {ratio:.1f}x |", flush=True)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,9 @@ giving 936 for 10x10 vision 1, 3636 for 20x20 vision 1 and 104 for 10x10 vision 
 **Arrays returned.** When no environment of the batch finished in a step,
 ``info["final_obs"]`` is the ``obs`` array itself (they are equal there by the contract; this
 saves a copy of a multi-megabyte array): copy before writing into either. The observation
-arrays are recycled (``envs/array_pool.py``) only after the caller has dropped every reference.
+arrays are recycled (``envs/array_pool.py``) only after the caller has dropped every reference,
+and a recycled array is cleared only at the entries the env wrote (rows are ~98% zeros): an
+array written into by a caller must not be dropped back to the env, so copy before writing.
 
 **Settings** (``PredatorPreyConfig``; presets in ``magicgnn.envs``): ``predator_prey_5`` is
 10x10, 5 predators, vision 1, 40 steps; ``predator_prey_10`` is 20x20, 10 predators, vision 1,
@@ -220,8 +222,9 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         clearing only those beats zeroing the array when it comes back)."""
         R, N, D = rows.size, self.num_agents, self.obs_dim
         side, v, cells = self._side, self.config.vision, self._side * self._side
-        pred = self.predator_pos[rows].reshape(R * N, 2)
-        prey = self.prey_pos[rows]  # [R, 2]
+        every = R == self.num_envs  # rows (sorted, distinct) is arange(B): no row gathers
+        pred = (self.predator_pos if every else self.predator_pos[rows]).reshape(R * N, 2)
+        prey = self.prey_pos if every else self.prey_pos[rows]  # [R, 2]
         cell = pred[:, 0] * self.config.dim + pred[:, 1]  # [R*N] grid cell of each agent
         row = ((slots[:, None] * N + np.arange(N)).reshape(-1) * D)[:, None]  # [R*N, 1] row offsets
         static = (row + np.take(self._static_columns, cell, axis=0)).reshape(-1)
@@ -239,7 +242,7 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
         # most window cells hold no predator: write (and later clear) only the nonzero counts
         near = pred_count.take((env_base[:, None] + win_cell).reshape(-1))  # [R*N*K]
-        hit = np.flatnonzero(near)
+        hit = (near > 0).nonzero()[0]  # (on a bool mask: 3x faster than on the ints)
         K = self.window ** 2
         pred_index = row[hit // K, 0] + self._predator_columns[hit % K]
         flat[pred_index] = near[hit]
@@ -324,7 +327,8 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         written = self._write_obs(obs.reshape(-1), everyone, everyone)
         for index in written:
             self._pool.record(obs, index)
-        if done.any():
+        any_done = bool(done.any())  # (once: reductions cost ~5 us each here)
+        if any_done:
             obs = self._pool.zeros()
             # copy the written entries of the environments that go on (the others reset below)
             src, dst, row_size = final_obs.reshape(-1), obs.reshape(-1), self.num_agents * self.obs_dim
@@ -341,7 +345,7 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
             "episode_length": np.where(done, self.t, 0),
             "episode_return": np.where(done, self.episode_return, 0.0).astype(np.float32),
         }
-        if done.any():
+        if any_done:
             rows = np.flatnonzero(done)
             self._draw_starts(rows)
             for index in self._write_obs(obs.reshape(-1), rows, rows):

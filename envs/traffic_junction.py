@@ -41,7 +41,9 @@ no collision happened in the whole episode. Besides the contract's keys, ``info[
 **Arrays returned.** When no environment of the batch finished in a step,
 ``info["final_obs"]`` is the ``obs`` array itself (equal there by the contract; no copy): copy
 before writing into either. Observation arrays are recycled (``envs/array_pool.py``) only after
-the caller has dropped every reference.
+the caller has dropped every reference, and a recycled array is cleared only at the entries the
+env wrote (a car row is ~99% zeros): an array written into by a caller must not be dropped back
+to the env, so copy before writing.
 
 **Levels** (``difficulty`` picks the defaults of the other fields; any can be overridden):
 
@@ -332,23 +334,28 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         return obs
 
     def _write_obs(self, flat: np.ndarray, rows: np.ndarray, slots: np.ndarray) -> list[np.ndarray]:
-        """Write the observations of the environments ``rows`` into ``flat`` (a zeroed
-        [*, N, D] array, flattened) at the environment positions ``slots``; return the flat
-        indices written (for :meth:`ArrayPool.record`: cars outside the system stay zero, so
-        only these entries need clearing when the array comes back)."""
+        """Write the observations of the environments ``rows`` (sorted, distinct) into ``flat``
+        (a zeroed [*, N, D] array, flattened) at the environment positions ``slots``; return the
+        flat indices written (for :meth:`ArrayPool.record`: cars outside the system stay zero,
+        so only these entries need clearing when the array comes back)."""
         N, D, K = self.num_agents, self.obs_dim, self.window ** 2
         cells = self._side * self._side
-        car_id = np.flatnonzero(self.alive[rows])  # [M] local b * N + n of the cars in the system
+        every = rows.size == self.num_envs  # rows is arange(B): no row gathers needed
+
+        def of(state):  # [R * N] the state of the cars of rows
+            return state.reshape(-1) if every else state[rows].reshape(-1)
+
+        car_id = np.flatnonzero(of(self.alive))  # [M] local b * N + n of the cars in the system
         if not car_id.size:
             return []
         b = car_id // N
         # one flat index per written value (1-D take / fancy indexing is the fast path)
         row = (slots[b] * N + car_id % N) * D  # [M] offset of each car's row
-        route = self.route[rows].reshape(-1).take(car_id)  # [M]
+        route = of(self.route).take(car_id)  # [M]
         # [M] flat index of (route, route_pos) into the [routes, Lmax] tables
-        at = route * self._route_cell.shape[1] + self.route_pos[rows].reshape(-1).take(car_id)
+        at = route * self._route_cell.shape[1] + of(self.route_pos).take(car_id)
         head = np.concatenate((row, row + 1))  # last action, route id
-        flat[head] = np.concatenate((self.last_act[rows].reshape(-1).take(car_id) / (self.num_actions - 1),
+        flat[head] = np.concatenate((of(self.last_act).take(car_id) / (self.num_actions - 1),
                                      route / max(self.num_routes - 1, 1)))
         static = (row[:, None] + self._static_columns.take(self._route_road.take(at), axis=0)).reshape(-1)
         flat[static] = 1.0
@@ -356,7 +363,7 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         count = np.bincount(car_flat, minlength=rows.size * cells)  # cars per padded cell
         # most window cells hold no car: write (and later clear) only the nonzero counts
         near = count.take((car_flat[:, None] + self._win_offset).reshape(-1))  # [M * K]
-        hit = np.flatnonzero(near)
+        hit = (near > 0).nonzero()[0]  # (on a bool mask: 3x faster than on the ints)
         car = row[hit // K] + self._car_columns[hit % K]
         flat[car] = near[hit]
         return [head, static, car]
@@ -411,23 +418,21 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         free = N - self.alive.sum(axis=1)  # [B]
         accepted = want & (np.cumsum(want, axis=1) <= free[:, None])  # [B, P]
         n_new = accepted.sum(axis=1)  # [B]
-        if not n_new.any():
+        # Env-major flat positions of the accepted arrivals and of the slots that receive a car
+        # pair up one to one: env b has n_new[b] of each, both in ascending order (arrival-point
+        # order, lowest free slot first). No sort or take_along_axis needed.
+        arrivals = np.flatnonzero(accepted)  # [A] b * P + p
+        if not arrivals.size:
             return
-        # accepted arrival points first, in order: arrival of the k-th new car
-        order = np.argsort(~accepted, axis=1, kind="stable")  # [B, P]
         dead = ~self.alive
-        dead_rank = np.cumsum(dead, axis=1) - 1  # rank of each free slot [B, N]
-        gets = dead & (dead_rank < n_new[:, None])  # slots that receive a car
-        # flat take instead of take_along_axis (a few times faster on these small arrays)
-        base = np.arange(B)[:, None] * P
-        arrival = order.take(base + np.maximum(np.minimum(dead_rank, P - 1), 0))  # [B, N]
-        choice = np.minimum((u_route * self._routes_per_arrival).astype(np.int64), self._routes_per_arrival - 1)
-        new_route = self._arrival_first.take(arrival) + choice.take(base + arrival)
+        gets = dead & (np.cumsum(dead, axis=1) <= n_new[:, None])  # [B, N]
+        slots = np.flatnonzero(gets)  # [A] b * N + n
+        choice = np.minimum((u_route.reshape(-1).take(arrivals) * self._routes_per_arrival).astype(np.int64),
+                            self._routes_per_arrival - 1)
         self.alive |= gets
-        self.route = np.where(gets, new_route, self.route)
-        self.route_pos[gets] = 0
-        self.wait[gets] = 0
-        self.last_act[gets] = 0
+        self.route.reshape(-1)[slots] = self._arrival_first.take(arrivals % P) + choice  # views: contiguous
+        for state in (self.route_pos, self.wait, self.last_act):
+            state.reshape(-1)[slots] = 0
 
     def step(self, actions):
         if not self._started:
@@ -436,13 +441,14 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         act = check_actions(actions, B, self.num_agents, self.num_actions)
         alive = self.alive
         self.wait += alive
-        self.last_act = np.where(alive, act, self.last_act)
+        np.copyto(self.last_act, act, where=alive)  # in place: no temporaries
         gas = alive & (act == 0)
-        advanced = self.route_pos + gas
-        leaving = advanced >= self.route_len.take(self.route)  # drove past the route's last cell
-        self.route_pos = np.where(leaving, self.route_pos, advanced)
-        self.alive = alive & ~leaving
-        self.wait[leaving] = 0
+        # drove past the route's last cell
+        leaving = self.route_pos + gas >= self.route_len.take(self.route)
+        staying = ~leaving
+        self.route_pos += gas & staying
+        self.alive = alive & staying
+        self.wait *= staying
         self._add_cars()
 
         # collisions: cars sharing a cell after the moves and arrivals, counted for each car
@@ -466,7 +472,8 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         written = self._write_obs(obs.reshape(-1), everyone, everyone)
         for index in written:
             self._pool.record(obs, index)
-        if done.any():
+        any_done = bool(done.any())  # (once: reductions cost ~5 us each here)
+        if any_done:
             obs = self._pool.zeros()
             # copy the written entries of the environments that go on (the others reset below)
             src, dst, row_size = final_obs.reshape(-1), obs.reshape(-1), self.num_agents * self.obs_dim
@@ -483,7 +490,7 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
             "episode_return": np.where(truncated, self.episode_return, 0.0).astype(np.float32),
             "collisions": collided,
         }
-        if truncated.any():
+        if any_done:
             rows = np.flatnonzero(truncated)
             self._clear(rows)
             for index in self._write_obs(obs.reshape(-1), rows, rows):

@@ -30,7 +30,7 @@ import numpy as np
 RUNS = os.environ.get("MAGICGNN_RUNS", "/work/runs")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCS = os.path.join(REPO, "docs")
-NAME = re.compile(r"^(?P<method>.+)_(?P<variant>paper|fast|small|a2c|ppo)_seed(?P<seed>\d+)$")
+NAME = re.compile(r"^(?P<method>.+)_(?P<variant>paper|a2c|ppo)_seed(?P<seed>\d+)$")
 # what the paper reports per environment
 METRIC = {"predator_prey": "charts/steps_taken", "traffic_junction": "charts/success",
           "soccer": "charts/success"}

@@ -23,14 +23,12 @@ Variants (training settings; both use the same models and environments):
 
 * ``paper`` — the preset's paper algorithm unchanged (MAGIC §4.4: REINFORCE with a value
   baseline, Monte-Carlo returns with gamma 1, RMSprop lr 1e-3, 8000 env steps per update).
-* ``fast`` — the same loss (algo ``paper``: per-agent Monte-Carlo returns, gamma 1, RMSprop,
-  no entropy), but 128 environments x 20 steps per update (2560 env steps) and lr 3e-3: about
-  three times as many updates per env step, chosen by short pilot runs because the paper's
-  batch needs far more samples than a 2-core machine gives in 30 minutes
-  (see docs/results.md, "Choosing the settings").
-* ``small`` — the ``fast`` settings with 64 environments and lr 3e-3 (Table 4's small task).
 * ``a2c`` — the library's ``algo=a2c`` (GAE 0.95, gamma 0.99, advantage normalisation,
-  entropy 0.01, Adam 7e-4, gradient clipping), 128 x 20; the pilot that rejected it is reported.
+  entropy 0.01, value coefficient 0.5, Adam 7e-4, gradient clipping 0.5) with 128 environments
+  x 20 steps per update (2560 env steps): about three times as many updates per env step as
+  the paper's 8000-step batch. Used where the paper's algorithm needs more samples than
+  30 minutes on a 2-core machine give (docs/results.md, "Choosing the settings").
+* ``ppo`` — ``algo=ppo`` (clipped surrogate, 4 epochs, Adam 3e-4), 128 x 20.
 """
 from __future__ import annotations
 
@@ -54,9 +52,13 @@ MAX_SESSIONS = 6  # per invocation and run: a run that keeps stopping short is r
 
 VARIANTS: Dict[str, List[str]] = {
     "paper": [],
-    "fast": ["--algo", "paper", "--num-envs", "128", "--rollout-steps", "20", "--lr", "3e-3"],
-    "a2c": ["--algo", "a2c", "--num-envs", "128", "--rollout-steps", "20"],
-    "small": ["--algo", "paper", "--num-envs", "64", "--rollout-steps", "20", "--lr", "3e-3"],
+    # The a2c / ppo values are spelled out: with --preset, the preset's paper values (gamma 1,
+    # lr 1e-3, value_coef 0.01 / 0.015) would otherwise override the algorithm's (see
+    # docs/results.md, "Bugs found").
+    "a2c": ["--algo", "a2c", "--num-envs", "128", "--rollout-steps", "20", "--lr", "7e-4",
+            "--set", "gamma=0.99", "value_coef=0.5"],
+    "ppo": ["--algo", "ppo", "--num-envs", "128", "--rollout-steps", "20", "--lr", "3e-4",
+            "--set", "gamma=0.99", "value_coef=0.5"],
 }
 
 
@@ -74,7 +76,7 @@ class Experiment:
     preset: Optional[str] = None  # training settings (and MAGIC's policy options) of the paper run
     env_opts: Dict[str, object] = field(default_factory=dict)
     seeds: tuple = (0, 1, 2)
-    variant: str = "fast"
+    variant: str = "a2c"
     max_steps: float = 1e9  # env-step cap; the wall-time budget normally binds first
     eval_episodes: int = 500
     note: str = ""
@@ -105,7 +107,7 @@ EXPERIMENTS: Dict[str, Experiment] = {
                          seeds=(0,), note="Table 3 on our simulator; 2-hour run"),
     "table4": Experiment("predator_prey", 210, {"magic": _MAGIC_1ROUND, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
-        env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20), seeds=(0,), variant="a2c",
+        env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20), seeds=(0,),
         note="Table 4: 5x5, 3 predators, vision 0, 20 steps, one round"),
 }
 
@@ -133,17 +135,19 @@ def _kv(items: Dict[str, object]) -> List[str]:
     return [f"{k}={json.dumps(v, separators=(',', ':'))}" for k, v in items.items()]
 
 
-def train_command(e: Experiment, method: str, variant: str, seed: int, path: str) -> List[str]:
-    """The ``magicgnn train`` command of a new run, or of its continuation."""
+def train_command(e: Experiment, method: str, variant: str, seed: int, path: str,
+                  budget_s: float) -> List[str]:
+    """The ``magicgnn train`` command of a new run, or of its continuation; the trainer itself
+    stops with a checkpoint when its wall time reaches ``budget_s`` (``--time-limit``)."""
     base = [PYTHON, "-m", "magicgnn", "train"]
     if os.path.isfile(os.path.join(path, "checkpoint.pt")):
-        return base + ["--run-dir", path, "--resume", "--no-progress"]
+        return base + ["--run-dir", path, "--resume", "--no-progress", "--time-limit", f"{budget_s:.0f}"]
     m = e.methods[method]
     cmd = base + [e.env, "--policy", m.policy]
     if e.preset:
         cmd += ["--preset", e.preset]
     cmd += ["--seed", str(seed), "--run-dir", path, "--threads", "1", "--no-progress",
-            "--total-steps", f"{e.max_steps:.0f}"]
+            "--total-steps", f"{e.max_steps:.0f}", "--time-limit", f"{budget_s:.0f}"]
     cmd += VARIANTS[variant]
     if e.env_opts:
         cmd += ["--env-opt"] + _kv(e.env_opts)
@@ -172,15 +176,24 @@ class Job:
     def done(self) -> bool:
         return self.remaining() < 15 or self.sessions >= MAX_SESSIONS
 
+    def cap_to(self, deadline: Optional[float]) -> None:
+        """Shorten the budget so that this session ends (with its checkpoint) before ``deadline``
+        (a time.time() value); a run cut this way is reported as cut, with its wall time."""
+        if deadline is not None:
+            left = deadline - time.time() - STARTUP_S - 30
+            self.budget_s = min(self.budget_s, trained_wall_time(self.path) + max(0.0, left))
+
     def start(self) -> None:
         os.makedirs(self.path, exist_ok=True)
-        self.cmd = train_command(self.e, self.method, self.variant, self.seed, self.path)
-        limit = int(self.remaining() + STARTUP_S)
+        self.cmd = train_command(self.e, self.method, self.variant, self.seed, self.path, self.budget_s)
+        # a safety net only: the trainer stops itself at its --time-limit
+        limit = int(self.remaining() + STARTUP_S + 90)
         self.log = open(os.path.join(self.path, "train.log"), "a")
         self.log.write(f"# {dt.datetime.now().isoformat(timespec='seconds')} timeout {limit}s: "
                        f"{shlex.join(self.cmd)}\n")
         self.log.flush()
         # SIGTERM at the limit: the trainer finishes its update, saves a checkpoint and exits
+        self.code = _code_version()
         self.proc = subprocess.Popen(["timeout", "-s", "TERM", "-k", "120", str(limit)] + self.cmd,
                                      cwd=REPO, stdout=self.log, stderr=subprocess.STDOUT)
         self.started = time.time()
@@ -196,7 +209,8 @@ class Job:
         rec = {"start": _iso(self.started), "end": _iso(end), "elapsed_s": round(end - self.started, 1),
                "rc": self.proc.returncode, "cmd": shlex.join(self.cmd),
                "trainer_wall_time_s": round(trained_wall_time(self.path), 1),
-               "machine": "2-core CPU VM, shared with other work during the run"}
+               "machine": "2-core CPU VM, shared with other work during the run",
+               "code": self.code}
         with open(os.path.join(self.path, "sessions.jsonl"), "a") as f:
             f.write(json.dumps(rec) + "\n")
         self.log.close()
@@ -207,6 +221,18 @@ class Job:
             self.sessions = MAX_SESSIONS  # a crash: do not retry, the log says why
         self.proc = None
         return True
+
+
+def _code_version() -> str:
+    """``git HEAD`` of the repository plus the number of files changed since (the library was
+    still being edited while these runs were made)."""
+    try:
+        head = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, text=True).strip()
+        dirty = subprocess.check_output(["git", "status", "--porcelain", "--untracked-files=no"],
+                                        cwd=REPO, text=True).splitlines()
+        return f"{head}+{len(dirty)} modified files"
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
 
 
 def _iso(t: float) -> str:
@@ -230,14 +256,24 @@ def cmd_train(args) -> int:
     jobs = [Job(args.experiment, e, m, variant, s, budget) for s in seeds for m in methods]
     if args.dry_run:
         for j in jobs:
-            print(shlex.join(train_command(e, j.method, variant, j.seed, j.path)),
+            print(shlex.join(train_command(e, j.method, variant, j.seed, j.path, budget)),
                   f"  # budget {budget:.0f}s, trained {trained_wall_time(j.path):.0f}s")
         return 0
+    deadline = None
+    if args.deadline:
+        hh, mm = (int(x) for x in args.deadline.split(":"))
+        now = dt.datetime.now()
+        deadline = now.replace(hour=hh, minute=mm, second=0, microsecond=0).timestamp()
     pending = [j for j in jobs if not j.done()]
     running: List[Job] = []
     while pending or running:
         while pending and len(running) < args.jobs:
             j = pending.pop(0)
+            j.cap_to(deadline)
+            if j.done():
+                print(f"[{_now()}] skip  {j.exp}/{run_name(j.method, j.variant, j.seed)}: no time "
+                      f"left before --deadline {args.deadline}", flush=True)
+                continue
             j.start()
             running.append(j)
         time.sleep(2)
@@ -259,6 +295,8 @@ def cmd_eval(args) -> int:
     for name in sorted(os.listdir(root)):
         path = os.path.join(root, name)
         if not os.path.isfile(os.path.join(path, "checkpoint.pt")):
+            continue
+        if args.runs and name not in args.runs:
             continue
         if os.path.isfile(os.path.join(path, "eval.json")) and not args.force:
             continue
@@ -294,12 +332,15 @@ def main(argv=None) -> int:
         p.add_argument("--variant", choices=sorted(VARIANTS))
         p.add_argument("--budget-min", type=float, help="trainer wall time per run (default: the experiment's)")
         p.add_argument("--jobs", type=int, default=1, help="concurrent training processes (1 thread each)")
+        p.add_argument("--deadline", metavar="HH:MM", help="cut budgets so that every session "
+                       "ends before this wall-clock time (today)")
         p.add_argument("--dry-run", action="store_true")
         p.set_defaults(func=cmd_train, experiment=name)
     p = sub.add_parser("eval", help="magicgnn eval on every run of an experiment without eval.json")
     p.add_argument("experiment", choices=sorted(EXPERIMENTS))
     p.add_argument("--episodes", type=int)
     p.add_argument("--force", action="store_true")
+    p.add_argument("--runs", nargs="+", metavar="NAME", help="only these run folders (e.g. magic_a2c_seed0)")
     p.set_defaults(func=cmd_eval)
     p = sub.add_parser("list", help="the experiments")
     p.set_defaults(func=cmd_list)

@@ -41,12 +41,18 @@ class EvalResult:
 
 
 @contextlib.contextmanager
-def _mode(policy, deterministic: bool, comm_blocked: bool):
+def _mode(policy, deterministic: bool, comm_blocked: bool, seed: Optional[int] = None):
+    """Set the policy's mode and, for ``seed``, seed the global torch RNG (the policy's own
+    random draws) inside a fork, so each evaluation is reproducible and the caller's RNG
+    stream is untouched."""
     was_training, was_blocked = policy.training, policy.comm_blocked
     policy.train(not deterministic)
     policy.comm_blocked = comm_blocked
     try:
-        yield
+        with torch.random.fork_rng(devices=[]):
+            if seed is not None:
+                torch.manual_seed(int(seed))
+            yield
     finally:
         policy.train(was_training)
         policy.comm_blocked = was_blocked
@@ -64,7 +70,8 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
         episodes: number of episodes (rounded up to a multiple of ``env.num_envs``).
         deterministic: greedy actions and ``policy.eval()``. (default: :obj:`False`)
         comm_blocked: switch communication off. (default: :obj:`False`)
-        seed: seed of the env reset and of the action sampling. (default: :obj:`0`)
+        seed: seed of the env reset, the action sampling and the policy's random draws (the
+            global torch RNG, forked: the caller's stream is unchanged). (default: :obj:`0`)
         max_steps: safety cap on batch steps.
     """
     if not isinstance(episodes, int) or episodes < 1:
@@ -80,7 +87,7 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
     done_count = np.zeros(B, dtype=np.int64)
     succ, lens, rets = [], [], []
     edges, pairs = None, 0.0
-    with _mode(policy, deterministic, comm_blocked):
+    with _mode(policy, deterministic, comm_blocked, seed):
         for _ in range(max_steps):
             if (done_count >= quota).all():
                 break
@@ -143,7 +150,7 @@ def record_episode(policy, env, seed: int = 0, deterministic: bool = True, frame
     alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
     state = tuple(s.to(device) for s in policy.initial_state(B, N))
     out = {"graphs": [], "alive": [], "actions": [], "frames": []}
-    with _mode(policy, deterministic, False):
+    with _mode(policy, deterministic, False, seed):
         for _ in range(100_000):
             if frames:
                 out["frames"].append(np.asarray(env.render("rgb_array", index=0)))

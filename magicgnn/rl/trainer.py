@@ -318,10 +318,10 @@ class Trainer:
                 if logger and (self.update % c.log_every == 0 or self.update == c.num_updates):
                     logger.log(m)
                 if bar is not None:
-                    bar.update(1)
                     bar.set_postfix(success=f"{m['charts/success']:.2f}",
                                     steps=f"{m['charts/steps_taken']:.1f}",
                                     sps=f"{m['perf/env_steps_per_s']:.0f}", refresh=False)
+                    bar.update(1)
                 stop = self.ctx.any(self._stop)
                 timeout = self.ctx.any(over_time())
                 last = self.update == c.num_updates

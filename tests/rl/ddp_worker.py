@@ -37,9 +37,10 @@ def spy(self, params):  # record the summed gradients of the last update
 
 
 distributed.DistContext.all_reduce_grads = spy
-m = train_run("predator_prey", "magic", env_options=dict(dim=5, n_predators=2, vision=1, max_steps=10),
-              policy_options=dict(hidden_size=16), config=cfg, run_dir=os.path.join(out, "run"),
-              dist_ctx=ctx, policy_factory=factory)
+for run in ("run_again", "run"):  # twice with one seed: the same result (determinism)
+    m = train_run("predator_prey", "magic", env_options=dict(dim=5, n_predators=2, vision=1, max_steps=10),
+                  policy_options=dict(hidden_size=16), config=cfg, run_dir=os.path.join(out, run),
+                  dist_ctx=ctx, policy_factory=factory)
 from magicgnn.rl.checkpoint import load_checkpoint
 
 ck = load_checkpoint(os.path.join(out, "run", "checkpoint.pt"))

@@ -25,6 +25,9 @@ def test_two_process_gloo_training_stays_in_sync(tmp_path):
         assert torch.equal(r0["final"][k], r1["final"][k]), k
     changed = [k for k in r0["final"] if not torch.equal(r0["final"][k], r0["init"][k])]
     assert changed
+    again = load_checkpoint(tmp_path / "run_again" / "checkpoint.pt")["model"]
+    for k in again:  # same seed and world size: the same parameters
+        assert torch.equal(again[k], r0["final"][k]), k
     ck = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
     assert ck["world_size"] == 2 and len(ck["ranks"]) == 2
     assert not torch.equal(ck["ranks"][0]["rng"]["torch"], ck["ranks"][1]["rng"]["torch"])

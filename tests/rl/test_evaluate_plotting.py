@@ -70,3 +70,12 @@ def test_curves_mean_and_standard_error_over_seeds(tmp_path):
     assert os.path.getsize(out) > 1000
     with pytest.raises(ValueError, match="metric"):
         curves([a], "charts/nope")
+
+
+def test_evaluation_is_reproducible_and_leaves_the_global_rng_alone():
+    p = policy()
+    state = torch.get_rng_state()
+    a = evaluate(p, FakeEnv(3), episodes=6, seed=5)
+    assert torch.equal(torch.get_rng_state(), state)
+    torch.rand(10)  # the caller's stream moves on; the evaluation does not depend on it
+    assert evaluate(p, FakeEnv(3), episodes=6, seed=5) == a
