@@ -170,6 +170,9 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         self._rng = np.random.default_rng(seed)
         B, N = self.num_envs, self.num_agents
         self._pool = ArrayPool((B, N, self.obs_dim))  # the per-step obs and final_obs arrays
+        # row offsets of all agents [B*N, 1] and the first padded cell of each agent's env [B*N]
+        self._all_rows = (np.arange(B * N) * self.obs_dim)[:, None]
+        self._all_env_base = np.repeat(np.arange(B) * side * side, N)
         self.predator_pos = np.zeros((B, N, 2), dtype=np.int64)
         self.prey_pos = np.zeros((B, 2), dtype=np.int64)
         self.reached = np.zeros((B, N), dtype=bool)
@@ -226,7 +229,11 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         pred = (self.predator_pos if every else self.predator_pos[rows]).reshape(R * N, 2)
         prey = self.prey_pos if every else self.prey_pos[rows]  # [R, 2]
         cell = pred[:, 0] * self.config.dim + pred[:, 1]  # [R*N] grid cell of each agent
-        row = ((slots[:, None] * N + np.arange(N)).reshape(-1) * D)[:, None]  # [R*N, 1] row offsets
+        if every:  # the step's case: precomputed
+            row, env_base = self._all_rows, self._all_env_base
+        else:
+            row = ((slots[:, None] * N + np.arange(N)).reshape(-1) * D)[:, None]  # [R*N, 1] row offsets
+            env_base = np.repeat(np.arange(R) * cells, N)  # [R*N] first padded cell of its env
         static = (row + np.take(self._static_columns, cell, axis=0)).reshape(-1)
         flat[static] = 1.0
         # the window's top-left padded cell has the agent's grid coordinates
@@ -237,7 +244,6 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         seen = (dr >= 0) & (dr < self.window) & (dc >= 0) & (dc < self.window)
         prey_index = row[seen, 0] + self._prey_columns[dr[seen] * self.window + dc[seen]]
         flat[prey_index] = 1.0
-        env_base = np.repeat(np.arange(R) * cells, N)  # [R*N]
         pred_flat = env_base + (pred[:, 0] + v) * side + pred[:, 1] + v  # [R*N] padded cells
         pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
         # most window cells hold no predator: write (and later clear) only the nonzero counts
