@@ -12,12 +12,11 @@ evaluation episodes. Logs and a checkpoint go to ``--run-dir`` (``magicgnn eval 
 on it; the policy there is MAGIC with ``hidden_size=32``).
 """
 import argparse
-import time
 
 import torch
 
 from magicgnn import envs, policies
-from magicgnn.rl import Trainer, TrainConfig, evaluate
+from magicgnn.rl import TrainConfig, train_and_compare
 
 ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
 ap.add_argument("--total-steps", type=float, default=2e5, help="env steps of training")
@@ -44,15 +43,19 @@ torch.manual_seed(args.seed)
 policy = policies.make("magic", env.obs_dim, env.num_actions, hidden_size=hidden)
 test_env = envs.make(env_name, num_envs=min(50, args.eval_episodes), seed=10_000 + args.seed, **env_options)
 
-before = evaluate(policy, test_env, episodes=args.eval_episodes, seed=10_000 + args.seed)
-print(f"{env_name} {env_options or ''}: untrained MAGIC  success {before.success:.2f}  "
-      f"steps taken {before.steps_taken:.2f}", flush=True)
-t0 = time.time()
 spec = {"env": env_name, "env_options": env_options, "policy": "magic",
         "policy_options": {"hidden_size": hidden}, "train": config.to_dict()}
-trainer = Trainer(env, policy, config, run_dir=args.run_dir, run_spec=spec)
-trainer.train()
-after = evaluate(policy, test_env, episodes=args.eval_episodes, seed=10_000 + args.seed)
+
+
+def show_untrained(before):  # printed at once, before the (longer) training
+    print(f"{env_name} {env_options or ''}: untrained MAGIC  success {before.success:.2f}  "
+          f"steps taken {before.steps_taken:.2f}", flush=True)
+
+
+# evaluate, train (logs, checkpoint and run.json in --run-dir), evaluate on the same episodes
+before, after, trainer = train_and_compare(env, policy, config, test_env, episodes=args.eval_episodes,
+                                           seed=10_000 + args.seed, run_dir=args.run_dir, run_spec=spec,
+                                           on_before=show_untrained)
 print(f"before: success {before.success:.2f}, steps taken {before.steps_taken:.2f} | "
-      f"after {trainer.global_step:,} env steps ({time.time() - t0:.0f} s): "
+      f"after {trainer.global_step:,} env steps ({trainer.wall_time:.0f} s): "
       f"success {after.success:.2f}, steps taken {after.steps_taken:.2f}", flush=True)

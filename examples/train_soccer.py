@@ -9,8 +9,7 @@ import argparse
 
 import torch
 
-from magicgnn import envs, policies
-from magicgnn.rl import Trainer, evaluate, presets
+from magicgnn.rl import from_preset, train_and_compare
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--total-steps", type=float, default=3e5)
@@ -22,18 +21,12 @@ ap.add_argument("--eval-episodes", type=int, default=100)
 args = ap.parse_args()
 
 torch.set_num_threads(args.threads)
-preset = presets.get("soccer")
-cfg = preset.config(total_steps=int(args.total_steps), num_envs=args.num_envs, rollout_steps=20, seed=args.seed)
-env = envs.make(preset.env, num_envs=cfg.num_envs, seed=args.seed, **preset.env_options)
-torch.manual_seed(args.seed)
-policy = policies.make(preset.policy, env.obs_dim, env.num_actions, **preset.policy_options)
-test_env = envs.make(preset.env, num_envs=min(20, args.eval_episodes), seed=1234, **preset.env_options)
-
-spec = {"env": preset.env, "env_options": preset.env_options, "policy": preset.policy,
-        "policy_options": preset.policy_options}  # run.json: lets `magicgnn eval RUN_DIR` rebuild it
-before = evaluate(policy, test_env, episodes=args.eval_episodes, seed=1234)
-trainer = Trainer(env, policy, cfg, run_dir=args.run_dir, run_spec=spec)
-trainer.train()
-after = evaluate(policy, test_env, episodes=args.eval_episodes, seed=1234)
-print(f"{preset.env}: before training success {before.success:.2f} steps {before.steps_taken:.1f}"
+run = from_preset("soccer", num_envs=args.num_envs, seed=args.seed,
+                  eval_envs=min(20, args.eval_episodes), eval_seed=1234,
+                  total_steps=int(args.total_steps), rollout_steps=20)
+# evaluate, train (logs, checkpoint and run.json in --run-dir), evaluate on the same episodes
+before, after, trainer = train_and_compare(run.env, run.policy, run.config, run.test_env,
+                                           episodes=args.eval_episodes, seed=1234,
+                                           run_dir=args.run_dir, run_spec=run.run_spec)
+print(f"{run.preset.env}: before training success {before.success:.2f} steps {before.steps_taken:.1f}"
       f" | after {trainer.global_step:,} env steps success {after.success:.2f} steps {after.steps_taken:.1f}")

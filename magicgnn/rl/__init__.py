@@ -9,6 +9,8 @@ from .trainer import Trainer, train_run
 from .rollout import Collector, Batch
 from .evaluate import evaluate, communication_efficiency
 from .presets import PRESETS, Preset
+from .quickstart import Comparison, PresetRun, from_preset, train_and_compare
 
 __all__ = ["TrainConfig", "ALGORITHMS", "Trainer", "train_run", "Collector", "Batch", "evaluate",
-           "communication_efficiency", "PRESETS", "Preset"]
+           "communication_efficiency", "PRESETS", "Preset", "from_preset", "train_and_compare",
+           "PresetRun", "Comparison"]

@@ -27,9 +27,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Dict
 
-from .config import TrainConfig, from_dict
+from .config import ALGORITHMS, TrainConfig, from_dict
 
 STEPS_PER_EPOCH = 10 * 8000  # 10 updates of the paper's 16 x 500 steps
+# fields an algorithm sets; a preset's values of these belong to the preset's own algorithm
+ALGORITHM_FIELDS = {"algo"}.union(*ALGORITHMS.values())
 
 
 @dataclass(frozen=True)
@@ -43,9 +45,21 @@ class Preset:
     description: str = ""
 
     def config(self, **overrides) -> TrainConfig:
-        """The preset's :class:`TrainConfig` with ``overrides`` applied."""
-        values = {**self.train, **overrides}
-        return TrainConfig.for_algo(values.pop("algo", "paper"), **values)
+        """The preset's :class:`TrainConfig` with ``overrides`` applied.
+
+        When ``overrides`` choose another algorithm than the preset's (``algo="a2c"`` on a paper
+        preset), the preset's algorithm hyper-parameters (those that :data:`ALGORITHMS` sets,
+        such as ``lr``, ``gamma`` and ``value_coef``) give way to the chosen algorithm's; only its
+        collection and budget fields (``num_envs``, ``rollout_steps``, ``tbptt``,
+        ``total_steps``, ...) carry over."""
+        preset_algo = self.train.get("algo", "paper")
+        algo = overrides.get("algo", preset_algo)
+        base = dict(self.train)
+        if algo != preset_algo:
+            base = {k: v for k, v in base.items() if k not in ALGORITHM_FIELDS}
+        values = {**base, **overrides}
+        values.pop("algo", None)
+        return TrainConfig.for_algo(algo, **values)
 
 
 _PAPER = dict(algo="paper", num_envs=200, rollout_steps=40, tbptt=10, gamma=1.0, lr=1e-3,

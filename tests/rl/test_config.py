@@ -65,3 +65,19 @@ def test_preset_env_names_are_registered():
 
     for name in presets.available():
         assert presets.get(name).env in envs.PRESETS
+
+
+def test_preset_with_another_algo_takes_that_algos_hyperparameters():
+    """Regression: ``--preset pp5 --algo a2c`` used to keep the paper's gamma, lr and value_coef
+    (a silent hybrid with a critic 33 times weaker than a2c's)."""
+    from magicgnn.rl import presets
+    from magicgnn.rl.config import ALGORITHMS
+
+    p = presets.get("pp5")
+    cfg = p.config(algo="a2c")
+    for key, value in ALGORITHMS["a2c"].items():
+        assert getattr(cfg, key) == value, key
+    assert cfg.num_envs == p.train["num_envs"] and cfg.total_steps == p.train["total_steps"]
+    # the preset's own algorithm keeps its values, and explicit overrides still win
+    assert p.config().value_coef == 0.015 and p.config().algo == "paper"
+    assert p.config(algo="a2c", lr=1e-2).lr == 1e-2

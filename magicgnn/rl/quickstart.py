@@ -1,0 +1,106 @@
+"""The examples' recipe in two calls: build a preset's run, then train it and compare the policy
+before and after training on the same evaluation episodes.
+
+    run = from_preset("tj_easy", num_envs=64, seed=0, eval_envs=20, total_steps=300_000)
+    before, after, trainer = train_and_compare(run.env, run.policy, run.config, run.test_env,
+                                               episodes=100, run_dir="runs/tj", run_spec=run.run_spec)
+
+Both are thin: the same steps written out are ``envs.make``, ``policies.make``, :func:`evaluate`
+and :class:`Trainer` (see ``examples/``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, NamedTuple, Optional
+
+import torch
+
+from . import presets
+from .config import TrainConfig
+from .evaluate import EvalResult, evaluate
+from .trainer import Trainer
+
+
+@dataclass
+class PresetRun:
+    """What :func:`from_preset` builds: the training ``env``, the ``policy``, the ``config``, a
+    separate ``test_env`` for evaluation and the ``run_spec`` (for ``RUN_DIR/run.json``, so that
+    ``magicgnn eval RUN_DIR`` can rebuild the run)."""
+
+    preset: presets.Preset
+    env: Any
+    policy: Any
+    config: TrainConfig
+    test_env: Any
+    run_spec: dict
+
+
+def from_preset(name: str, *, num_envs: int, seed: int = 0, eval_envs: int = 20,
+                eval_seed: int = 1234, **config_overrides) -> PresetRun:
+    """Build the run of preset ``name`` (see :mod:`magicgnn.rl.presets`).
+
+    Args:
+        name (str): a preset name, e.g. ``"tj_easy"``.
+        num_envs (int): training environments stepped together (overrides the preset's).
+        seed (int, optional): seed of the training env, the policy's initial parameters (the
+            global torch RNG is seeded with it before the policy is built) and the config.
+            (default: :obj:`0`)
+        eval_envs (int, optional): environments of the test env. (default: :obj:`20`)
+        eval_seed (int, optional): seed of the test env. (default: :obj:`1234`)
+        **config_overrides: other :class:`TrainConfig` fields, e.g. ``total_steps``.
+    """
+    from .. import envs, policies  # (here: importing magicgnn.rl loads no simulator)
+
+    preset = presets.get(name)
+    config = preset.config(num_envs=num_envs, seed=seed, **config_overrides)
+    env = envs.make(preset.env, num_envs=config.num_envs, seed=seed, **preset.env_options)
+    torch.manual_seed(seed)
+    policy = policies.make(preset.policy, env.obs_dim, env.num_actions, **preset.policy_options)
+    test_env = envs.make(preset.env, num_envs=eval_envs, seed=eval_seed, **preset.env_options)
+    run_spec = {"env": preset.env, "env_options": preset.env_options, "policy": preset.policy,
+                "policy_options": preset.policy_options}
+    return PresetRun(preset, env, policy, config, test_env, run_spec)
+
+
+class Comparison(NamedTuple):
+    """The result of :func:`train_and_compare` (unpacks as ``before, after, trainer``)."""
+
+    before: EvalResult
+    after: EvalResult
+    trainer: Trainer
+
+
+def train_and_compare(env, policy, config: TrainConfig, test_env, *, episodes: int = 100,
+                      seed: int = 1234, run_dir: Optional[str] = None,
+                      run_spec: Optional[dict] = None,
+                      on_before: Optional[Callable[[EvalResult], None]] = None) -> Comparison:
+    """Evaluate ``policy`` on ``test_env``, train it on ``env`` with a :class:`Trainer`, and
+    evaluate it again on the same episodes (same ``seed``), so ``after`` - ``before`` is what
+    training changed.
+
+    Args:
+        env: the batched training environment (``config.num_envs`` copies).
+        policy: the ``CommPolicy`` to train (trained in place).
+        config (TrainConfig): the training settings.
+        test_env: a batched environment for the evaluations (not ``env``, whose episodes the
+            trainer continues).
+        episodes (int, optional): evaluation episodes, before and after. (default: :obj:`100`)
+        seed (int, optional): seed of both evaluations. (default: :obj:`1234`)
+        run_dir (str, optional): logs and checkpoints of the trainer (``None``: neither).
+            (default: :obj:`None`)
+        run_spec (dict, optional): the run's description for ``RUN_DIR/run.json`` (see
+            :class:`Trainer`). (default: :obj:`None`)
+        on_before (callable, optional): called with the ``before`` result as soon as it is
+            known, before training starts (e.g. to print it). (default: :obj:`None`)
+
+    Returns:
+        :class:`Comparison` ``(before, after, trainer)``: two :class:`EvalResult` and the
+        trainer (``trainer.global_step``: env steps trained).
+    """
+    before = evaluate(policy, test_env, episodes=episodes, seed=seed)
+    if on_before is not None:
+        on_before(before)
+    trainer = Trainer(env, policy, config, run_dir=run_dir, run_spec=run_spec)
+    trainer.train()
+    after = evaluate(policy, test_env, episodes=episodes, seed=seed)
+    return Comparison(before, after, trainer)
