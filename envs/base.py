@@ -33,10 +33,13 @@ and rejects unknown fields with a ``ValueError`` naming them.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 from gymnasium import spaces
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .array_pool import ArrayPool
 
 
 def configure(config_cls: type, overrides: Mapping[str, Any] | None = None, base: Any = None):
@@ -71,6 +74,72 @@ def check_actions(actions: Any, num_envs: int, num_agents: int, num_actions: int
             f"[{arr.min()}, {arr.max()}]"
         )
     return arr.astype(np.int64, copy=False)
+
+
+def episode_info(final_obs: np.ndarray, final_alive: np.ndarray, done: np.ndarray,
+                 success: np.ndarray, t: np.ndarray, episode_return: np.ndarray) -> dict:
+    """The contract's end-of-episode ``info`` entries of one step (all but ``"alive"``).
+
+    Args:
+        final_obs (np.ndarray): float32 [B, N, D], the observation before the resets.
+        final_alive (np.ndarray): bool [B, N], a copy of the mask before the resets.
+        done (np.ndarray): bool [B], episodes that finished in this step (copied).
+        success (np.ndarray): bool [B], false where not ``done``; a fresh array (not copied).
+        t (np.ndarray): int [B], steps taken so far in each episode.
+        episode_return (np.ndarray): [B], rewards summed so far over steps and agents.
+
+    Returns ``final_obs``, ``final_alive``, ``episode_done``, ``episode_success``, and
+    ``episode_length`` (int64) and ``episode_return`` (float32), both 0 where not ``done``.
+    """
+    return {
+        "final_obs": final_obs,
+        "final_alive": final_alive,
+        "episode_done": done.copy(),
+        "episode_success": success,
+        "episode_length": np.where(done, t, 0).astype(np.int64, copy=False),
+        "episode_return": np.where(done, episode_return, 0.0).astype(np.float32),
+    }
+
+
+WriteObs = Callable[[np.ndarray, np.ndarray, np.ndarray], "list[np.ndarray]"]
+
+
+def pooled_step_obs(pool: "ArrayPool", write_obs: WriteObs, done: np.ndarray):
+    """The step's observations of sparse-observation envs with same-step autoreset, in arrays
+    from ``pool`` (``envs/array_pool.py``), before the finished rows are reset.
+
+    ``write_obs(flat, rows, slots)`` writes the observations of the environments ``rows`` into
+    the zeroed ``flat`` (a [B, N, D] pool array, flattened) at positions ``slots`` and returns
+    the flat indices it wrote. Every environment is written into one array, ``final_obs``.
+    When no row is ``done``, ``obs`` is that same array (no copy of a multi-megabyte array on
+    most steps); otherwise ``obs`` is a second array holding the rows that go on, and the
+    caller resets the others and writes them with :func:`pooled_write_rows`.
+
+    Returns ``(obs, final_obs, any_done)``.
+    """
+    B, N, D = pool.shape
+    everyone = np.arange(B)
+    obs = final_obs = pool.zeros()
+    written = write_obs(obs.reshape(-1), everyone, everyone)
+    for index in written:
+        pool.record(obs, index)
+    any_done = bool(done.any())  # (once: reductions cost ~5 us each here)
+    if any_done:
+        obs = pool.zeros()
+        # copy the written entries of the environments that go on (the others reset next)
+        src, dst = final_obs.reshape(-1), obs.reshape(-1)
+        for index in written:
+            index = index[~done[index // (N * D)]]
+            dst[index] = src[index]
+            pool.record(obs, index)
+    return obs, final_obs, any_done
+
+
+def pooled_write_rows(pool: "ArrayPool", write_obs: WriteObs, obs: np.ndarray, rows: np.ndarray) -> None:
+    """Write the observations of the environments ``rows`` (just reset) into ``obs``, the
+    first return of :func:`pooled_step_obs`, and record them in ``pool``."""
+    for index in write_obs(obs.reshape(-1), rows, rows):
+        pool.record(obs, index)
 
 
 class MultiAgentVectorEnv:

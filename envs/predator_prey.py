@@ -69,7 +69,8 @@ import dataclasses
 import numpy as np
 
 from .array_pool import ArrayPool
-from .base import MultiAgentVectorEnv, check_actions, configure
+from .base import (MultiAgentVectorEnv, check_actions, configure, episode_info, pooled_step_obs,
+                   pooled_write_rows)
 from .grid_render import COLORS, color_array, rgb_grid, text_grid
 
 _MODES = ("mixed", "cooperative", "competitive")
@@ -328,34 +329,14 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         # Steps always scatter into a recycled array that is cleared only where the previous use
         # wrote (ArrayPool.zeros): ~20 nonzeros per row of 936 or more, measured 0.34 ms per step
         # against 0.46 ms with the table gather (predator_prey_5, B = 256).
-        everyone = np.arange(B)
-        obs = final_obs = self._pool.zeros()
-        written = self._write_obs(obs.reshape(-1), everyone, everyone)
-        for index in written:
-            self._pool.record(obs, index)
-        any_done = bool(done.any())  # (once: reductions cost ~5 us each here)
-        if any_done:
-            obs = self._pool.zeros()
-            # copy the written entries of the environments that go on (the others reset below)
-            src, dst, row_size = final_obs.reshape(-1), obs.reshape(-1), self.num_agents * self.obs_dim
-            for index in written:
-                index = index[~done[index // row_size]]
-                dst[index] = src[index]
-                self._pool.record(obs, index)
-        info = {
-            "alive": self._alive.copy(),
-            "final_obs": final_obs,
-            "final_alive": self._alive.copy(),
-            "episode_done": done.copy(),
-            "episode_success": terminated.copy(),
-            "episode_length": np.where(done, self.t, 0),
-            "episode_return": np.where(done, self.episode_return, 0.0).astype(np.float32),
-        }
+        obs, final_obs, any_done = pooled_step_obs(self._pool, self._write_obs, done)
+        info = {"alive": self._alive.copy(),
+                **episode_info(final_obs, self._alive.copy(), done, terminated.copy(), self.t,
+                               self.episode_return)}
         if any_done:
             rows = np.flatnonzero(done)
             self._draw_starts(rows)
-            for index in self._write_obs(obs.reshape(-1), rows, rows):
-                self._pool.record(obs, index)
+            pooled_write_rows(self._pool, self._write_obs, obs, rows)
         return obs, rewards, terminated, truncated, info
 
     # ----------------------------------------------------------------------- rendering

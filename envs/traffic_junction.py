@@ -88,7 +88,8 @@ import dataclasses
 import numpy as np
 
 from .array_pool import ArrayPool
-from .base import MultiAgentVectorEnv, check_actions, configure
+from .base import (MultiAgentVectorEnv, check_actions, configure, episode_info, pooled_step_obs,
+                   pooled_write_rows)
 from .grid_render import COLORS, color_array, rgb_grid, text_grid
 
 # Per level: the defaults of the other fields (the paper's settings).
@@ -467,34 +468,14 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         terminated = np.zeros(B, dtype=bool)
         # obs and final_obs differ only in the rows that reset below; when none does, they are
         # one array (no copy of a multi-megabyte array on most steps)
-        everyone = np.arange(B)
-        obs = final_obs = self._pool.zeros()
-        written = self._write_obs(obs.reshape(-1), everyone, everyone)
-        for index in written:
-            self._pool.record(obs, index)
-        any_done = bool(done.any())  # (once: reductions cost ~5 us each here)
-        if any_done:
-            obs = self._pool.zeros()
-            # copy the written entries of the environments that go on (the others reset below)
-            src, dst, row_size = final_obs.reshape(-1), obs.reshape(-1), self.num_agents * self.obs_dim
-            for index in written:
-                index = index[~done[index // row_size]]
-                dst[index] = src[index]
-                self._pool.record(obs, index)
-        info = {
-            "final_obs": final_obs,
-            "final_alive": self.alive.copy(),
-            "episode_done": truncated.copy(),
-            "episode_success": truncated & ~self.failed,
-            "episode_length": np.where(truncated, self.t, 0),
-            "episode_return": np.where(truncated, self.episode_return, 0.0).astype(np.float32),
-            "collisions": collided,
-        }
+        obs, final_obs, any_done = pooled_step_obs(self._pool, self._write_obs, truncated)
+        info = episode_info(final_obs, self.alive.copy(), truncated, truncated & ~self.failed, self.t,
+                            self.episode_return)
+        info["collisions"] = collided
         if any_done:
             rows = np.flatnonzero(truncated)
             self._clear(rows)
-            for index in self._write_obs(obs.reshape(-1), rows, rows):
-                self._pool.record(obs, index)
+            pooled_write_rows(self._pool, self._write_obs, obs, rows)
         info["alive"] = self.alive.copy()
         return obs, rewards, terminated, truncated, info
 

@@ -192,17 +192,24 @@ def plot_graph_heatmaps(graphs: np.ndarray, path: str, max_panels: int = 8, titl
         for k, t in enumerate(steps + [None]):
             ax = axes[r, k]
             img = graphs[:, r].mean(0) if t is None else graphs[t, r]
-            ax.imshow(img, vmin=0, vmax=1, cmap="viridis")
-            ax.set_xticks([])
-            ax.set_yticks([])
+            im = ax.imshow(img, vmin=0, vmax=1, cmap="viridis")
+            N = img.shape[-1]
+            ticks = range(N) if N <= 10 else range(0, N, max(1, N // 5))
+            ax.set_xticks(list(ticks))
+            ax.set_yticks(list(ticks))
+            ax.tick_params(labelsize=6, length=0)
             if r == 0:
                 ax.set_title("mean" if t is None else f"t={t}", fontsize=8)
             if k == 0:
-                ax.set_ylabel(f"round {r}", fontsize=8)
+                ax.set_ylabel(f"round {r}\nreceiver", fontsize=8)
+            if r == R - 1:
+                ax.set_xlabel("sender", fontsize=7)
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    # one shared scale: 1 = the edge is on (the mean panel: fraction of steps it was on)
+    fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.02, pad=0.01)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
     return path
 
