@@ -6,13 +6,9 @@ from typing import Optional
 import torch
 import torch.nn.functional as F
 from torch import Tensor
-from torch.nn import Parameter
-from torch_geometric.nn.dense.linear import Linear
-from torch_geometric.nn.inits import glorot, zeros
 
-from ._validation import check_dense_graph, check_mask, check_rank, check_self_loops
-
-_MAX_EXPONENT = 60.0  # see diff_gat_conv.py
+from ._validation import check_dense_graph, check_mask, check_rank
+from .diff_gat_conv import _MAX_EXPONENT, GATParameters
 
 
 def weighted_softmax_dense(logits: Tensor, g: Tensor) -> Tensor:
@@ -32,7 +28,7 @@ def weighted_softmax_dense(logits: Tensor, g: Tensor) -> Tensor:
     return num / den
 
 
-class DenseDiffGATConv(torch.nn.Module):
+class DenseDiffGATConv(GATParameters, torch.nn.Module):
     r"""Dense, batched version of :class:`~magicgnn.nn.DiffGATConv` (MAGIC eq. 8-9) for
     ``B`` graphs of ``N`` agents given as weighted adjacency matrices.
 
@@ -75,34 +71,13 @@ class DenseDiffGATConv(torch.nn.Module):
                  negative_slope: float = 0.2, dropout: float = 0.0, bias: bool = True,
                  self_loops: str = "keep"):
         super().__init__()
-        if heads < 1 or in_channels < 1 or out_channels < 1:
-            raise ValueError(
-                f"in_channels, out_channels and heads must be >= 1, got "
-                f"({in_channels}, {out_channels}, heads={heads})")
-        self.in_channels = in_channels
-        self.out_channels = out_channels
-        self.heads = heads
-        self.concat = concat
-        self.negative_slope = negative_slope
-        self.dropout = dropout
-        self.self_loops = check_self_loops(self_loops)
-
-        self.lin = Linear(in_channels, heads * out_channels, bias=False,
-                          weight_initializer="glorot")
-        self.att_src = Parameter(torch.empty(1, heads, out_channels))
-        self.att_dst = Parameter(torch.empty(1, heads, out_channels))
-        if bias:
-            self.bias = Parameter(torch.empty(heads * out_channels if concat else out_channels))
-        else:
-            self.register_parameter("bias", None)
+        self._init_gat(in_channels, out_channels, heads, concat, negative_slope, dropout, bias,
+                       self_loops)
         self.reset_parameters()
 
     def reset_parameters(self):
         """Xavier (Glorot) weights, zero bias."""
-        self.lin.reset_parameters()
-        glorot(self.att_src)
-        glorot(self.att_dst)
-        zeros(self.bias)
+        self._reset_gat()
 
     def forward(self, x: Tensor, adj: Tensor, mask: Optional[Tensor] = None) -> Tensor:
         check_rank("x", x, 3, "[B, N, F]")
@@ -139,6 +114,3 @@ class DenseDiffGATConv(torch.nn.Module):
         if mask is not None:
             out = out * mask.unsqueeze(-1).to(out.dtype)  # masked agents: zero rows
         return out
-
-    def __repr__(self) -> str:
-        return f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, heads={self.heads})"

@@ -44,7 +44,49 @@ def weighted_softmax_sparse(logits: Tensor, weight: Tensor, index: Tensor,
     return num / den[index]
 
 
-class DiffGATConv(MessagePassing):
+class GATParameters:
+    r"""What :class:`DiffGATConv` and :class:`~magicgnn.nn.DenseDiffGATConv` share: the
+    hyperparameters, the parameters ``lin`` (:math:`\mathbf{W}`), ``att_src``, ``att_dst`` and
+    ``bias``, their initialisation and the repr. Names and shapes are those of PyG 2.8's
+    ``GATConv``, so its state dict loads with ``strict=True``. A mixin for ``torch.nn.Module``
+    subclasses: call :meth:`_init_gat` in ``__init__`` and :meth:`_reset_gat` in
+    ``reset_parameters``."""
+
+    def _init_gat(self, in_channels: int, out_channels: int, heads: int, concat: bool,
+                  negative_slope: float, dropout: float, bias: bool, self_loops: str) -> None:
+        if heads < 1 or in_channels < 1 or out_channels < 1:
+            raise ValueError(
+                f"in_channels, out_channels and heads must be >= 1, got "
+                f"({in_channels}, {out_channels}, heads={heads})")
+        self.in_channels = in_channels
+        self.out_channels = out_channels
+        self.heads = heads
+        self.concat = concat
+        self.negative_slope = negative_slope
+        self.dropout = dropout
+        self.self_loops = check_self_loops(self_loops)
+        # (registration order = state-dict order, as in GATConv)
+        self.lin = Linear(in_channels, heads * out_channels, bias=False,
+                          weight_initializer="glorot")
+        self.att_src = Parameter(torch.empty(1, heads, out_channels))
+        self.att_dst = Parameter(torch.empty(1, heads, out_channels))
+        if bias:
+            self.bias = Parameter(torch.empty(heads * out_channels if concat else out_channels))
+        else:
+            self.register_parameter("bias", None)
+
+    def _reset_gat(self) -> None:
+        """Xavier (Glorot) weights, zero bias."""
+        self.lin.reset_parameters()
+        glorot(self.att_src)
+        glorot(self.att_dst)
+        zeros(self.bias)
+
+    def __repr__(self) -> str:
+        return f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, heads={self.heads})"
+
+
+class DiffGATConv(GATParameters, MessagePassing):
     r"""Graph attention with a differentiable adjacency, from `"Multi-Agent Graph-Attention
     Communication and Teaming" <https://dl.acm.org/doi/10.5555/3463952.3464065>`_ (MAGIC, eq. 8-9).
 
@@ -95,36 +137,14 @@ class DiffGATConv(MessagePassing):
                  self_loops: str = "keep", **kwargs):
         kwargs.setdefault("aggr", "add")
         super().__init__(node_dim=0, **kwargs)
-        if heads < 1 or in_channels < 1 or out_channels < 1:
-            raise ValueError(
-                f"in_channels, out_channels and heads must be >= 1, got "
-                f"({in_channels}, {out_channels}, heads={heads})")
-        self.in_channels = in_channels
-        self.out_channels = out_channels
-        self.heads = heads
-        self.concat = concat
-        self.negative_slope = negative_slope
-        self.dropout = dropout
-        self.self_loops = check_self_loops(self_loops)
-
-        # Same names and shapes as PyG 2.8's GATConv, so its state dict loads with strict=True.
-        self.lin = Linear(in_channels, heads * out_channels, bias=False,
-                          weight_initializer="glorot")
-        self.att_src = Parameter(torch.empty(1, heads, out_channels))
-        self.att_dst = Parameter(torch.empty(1, heads, out_channels))
-        if bias:
-            self.bias = Parameter(torch.empty(heads * out_channels if concat else out_channels))
-        else:
-            self.register_parameter("bias", None)
+        self._init_gat(in_channels, out_channels, heads, concat, negative_slope, dropout, bias,
+                       self_loops)
         self.reset_parameters()
 
     def reset_parameters(self):
         """Xavier (Glorot) weights, zero bias."""
         super().reset_parameters()
-        self.lin.reset_parameters()
-        glorot(self.att_src)
-        glorot(self.att_dst)
-        zeros(self.bias)
+        self._reset_gat()
 
     def forward(self, x: Tensor, edge_index: Tensor,
                 edge_weight: Optional[Tensor] = None) -> Tensor:
@@ -178,6 +198,3 @@ class DiffGATConv(MessagePassing):
 
     def message(self, x_j: Tensor, alpha: Tensor) -> Tensor:
         return alpha.unsqueeze(-1) * x_j  # [E, H, C]
-
-    def __repr__(self) -> str:
-        return f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, heads={self.heads})"
