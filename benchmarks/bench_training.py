@@ -9,8 +9,10 @@ Each configuration runs in a fresh process (``torchrun --standalone`` for 2 proc
 model; ``B/proc`` environments per process, so an update has ``procs * B * T`` env steps. One warm-up
 update, then ``--updates`` measured ones; the table shows medians over those. Columns: env,
 forward (policy during collection, incl. the bootstrap value), backward, optimizer (gradient
-all-reduce, norm and RMSprop step), all in seconds per update on process 0; peak RSS is the
-largest resident set of the processes (``getrusage``).
+all-reduce, norm and RMSprop step), all in seconds per update on process 0; cpu s is the CPU
+time of process 0's main thread per update (``time.thread_time``: unlike the wall-clock columns
+it hardly moves when other jobs share the cores; ``steps/cpu-s`` = steps per process / cpu s);
+peak RSS is the largest resident set of the processes (``getrusage``).
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 
 
 def worker(args):
@@ -43,7 +46,12 @@ def worker(args):
     trainer = Trainer(env, policy, cfg, dist_ctx=ctx)
     trainer._seed_everything()
     trainer.collector.reset(seed=trainer.seed)
-    rows = [trainer.train_one_update() for _ in range(args.updates + 1)][1:]
+    rows, cpu = [], []
+    for _ in range(args.updates + 1):
+        t0 = time.thread_time()  # CPU time of this thread: robust when the machine is shared
+        rows.append(trainer.train_one_update())
+        cpu.append(time.thread_time() - t0)
+    rows, cpu = rows[1:], cpu[1:]
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MB (Linux: KiB)
     peaks = ctx.all_gather_object(peak)
     if ctx.is_main:
@@ -51,6 +59,7 @@ def worker(args):
         out = {k: med(k) for k in ("perf/env_steps_per_s", "perf/time_env", "perf/time_forward",
                                    "perf/time_backward", "perf/time_optimizer", "perf/time_update")}
         out["peak_rss_mb"] = max(peaks)
+        out["cpu_s"] = statistics.median(cpu)
         with open(args.out, "w") as f:
             json.dump(out, f)
     ctx.close()
@@ -91,7 +100,8 @@ def main():
     print("MAGIC (pp5 preset) on predator_prey_5, paper algorithm; "
           f"T = {args.rollout_steps} steps per update, medians of {args.updates} updates")
     head = (f"{'procs':>5} {'thr':>3} {'B/proc':>6} {'steps/upd':>9} {'env steps/s':>11} {'env s':>7} "
-            f"{'fwd s':>7} {'bwd s':>7} {'opt s':>7} {'peak RSS MB':>11}")
+            f"{'fwd s':>7} {'bwd s':>7} {'opt s':>7} {'cpu s':>7} {'steps/cpu-s':>11} "
+            f"{'peak RSS MB':>11}")
     print(head)
     print("-" * len(head))
     for setup in args.setups:
@@ -101,7 +111,8 @@ def main():
             print(f"{procs:>5} {threads:>3} {B:>6} {procs * B * args.rollout_steps:>9} "
                   f"{r['perf/env_steps_per_s']:>11.0f} {r['perf/time_env']:>7.3f} "
                   f"{r['perf/time_forward']:>7.3f} {r['perf/time_backward']:>7.3f} "
-                  f"{r['perf/time_optimizer']:>7.3f} {r['peak_rss_mb']:>11.0f}", flush=True)
+                  f"{r['perf/time_optimizer']:>7.3f} {r['cpu_s']:>7.3f} "
+                  f"{B * args.rollout_steps / r['cpu_s']:>11.0f} {r['peak_rss_mb']:>11.0f}", flush=True)
 
 
 if __name__ == "__main__":

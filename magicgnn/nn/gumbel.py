@@ -11,7 +11,9 @@ def sample_gumbel(shape, like: Tensor, generator: Optional[torch.Generator] = No
     """Standard Gumbel noise ``-log(-log U)``, ``U ~ Uniform(0, 1)``, clamped away from 0 and 1."""
     u = torch.rand(shape, dtype=like.dtype, device=like.device, generator=generator)
     tiny = torch.finfo(like.dtype).tiny
-    return -torch.log(-torch.log(u.clamp(min=tiny, max=1.0 - torch.finfo(like.dtype).eps)))
+    # in place on fresh temporaries (no autograd here): same values, fewer allocations
+    u = u.clamp_(min=tiny, max=1.0 - torch.finfo(like.dtype).eps)
+    return u.log_().neg_().log_().neg_()
 
 
 def gumbel_edge(logits: Tensor, tau: float = 1.0, hard: bool = True,
@@ -38,14 +40,18 @@ def gumbel_edge(logits: Tensor, tau: float = 1.0, hard: bool = True,
         Tensor ``[...]`` with values in [0, 1] (exactly 0 or 1 if ``hard`` or ``deterministic``).
     """
     if deterministic:
-        noise = torch.zeros_like(logits)
-    elif noise is None:
-        noise = sample_gumbel(logits.shape, logits)
-    soft = torch.softmax((logits + noise) / tau, dim=-1)[..., 1]
+        z = logits  # no noise (adding a zeros tensor would be a no-op copy)
+    else:
+        if noise is None:
+            noise = sample_gumbel(logits.shape, logits)
+        z = logits + noise  # perturbed logits, computed once for the soft and the hard value
+    # softmax over two channels, channel 1, is sigmoid((z1 - z0) / tau): one cheap elementwise op
+    # instead of a (slow, size-2) softmax and a select, with the same value and gradient.
+    diff = z[..., 1] - z[..., 0]
+    soft = torch.sigmoid(diff if tau == 1.0 else diff / tau)  # x / 1 == x: skip the division
     if not (hard or deterministic):
         return soft
     # argmax over two channels; ties (equal perturbed logits) go to "no edge", like argmax.
-    z = logits + noise
     hard_val = (z[..., 1] > z[..., 0]).to(soft.dtype)
     # h + (s - s.detach()) is exactly h in the forward pass (unlike h - s.detach() + s, which can
     # round to 0.99999994) and has the soft gradient in the backward pass.

@@ -16,9 +16,10 @@ def apply_self_loops(adj: Tensor, self_loops: str) -> Tensor:
     """``"keep"``: unchanged; ``"add"``: diagonal forced to 1; ``"remove"``: forced to 0."""
     if self_loops == "keep":
         return adj
-    eye = torch.eye(adj.size(-1), dtype=adj.dtype, device=adj.device)
-    adj = adj * (1 - eye)
-    return adj + eye if self_loops == "add" else adj
+    # one masked_fill of the diagonal instead of adj * (1 - eye) (+ eye): same values, and the
+    # same (zero) gradient on the diagonal
+    eye = torch.eye(adj.size(-1), dtype=torch.bool, device=adj.device)
+    return adj.masked_fill(eye, 1.0 if self_loops == "add" else 0.0)
 
 
 def apply_mask(adj: Tensor, mask: Optional[Tensor]) -> Tensor:
@@ -26,7 +27,8 @@ def apply_mask(adj: Tensor, mask: Optional[Tensor]) -> Tensor:
     if mask is None:
         return adj
     m = mask.to(adj.dtype)
-    return adj * m.unsqueeze(2) * m.unsqueeze(1)
+    # the [B, N, N] pair mask has no gradient: one multiply on adj's autograd path instead of two
+    return adj * (m.unsqueeze(2) * m.unsqueeze(1))
 
 
 class Scheduler(torch.nn.Module):
@@ -149,9 +151,10 @@ class Scheduler(torch.nn.Module):
         """Two-channel scores ``[B, N, N, 2]`` of every ordered pair ``[z_i || z_j]``."""
         first = self.mlp[0]
         d = z.size(-1)
-        a = F.linear(z, first.weight[:, :d])  # [B, N, h] receiver part
+        # the bias goes in with the receiver part ([B, N, h]), not as a second add over [B, N, N, h]
+        a = F.linear(z, first.weight[:, :d], first.bias)  # [B, N, h] receiver part + bias
         b = F.linear(z, first.weight[:, d:])  # [B, N, h] sender part
-        h = a.unsqueeze(2) + b.unsqueeze(1) + first.bias  # [B, N(i), N(j), h]
+        h = a.unsqueeze(2) + b.unsqueeze(1)  # [B, N(i), N(j), h]
         for lin in self.mlp[1:]:
             h = lin(torch.relu(h))
         if not self.directed:

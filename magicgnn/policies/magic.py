@@ -144,9 +144,10 @@ class MAGIC(CommPolicy):
             m0 = h if self.message_encoder is None else self.message_encoder(h)
             m0 = m0 * a  # absent agents send nothing
             sched_in = h * a if self.scheduler_input == "hidden" else None
+            # absent agents receive nothing: the stack's last (dense) GAT round already zeroes
+            # their output rows, so no extra ``m * a`` multiply (and its backward) is needed
             m, graphs = self.comm(m0, mask=alive, scheduler_input=sched_in,
                                   deterministic=not self.training)  # [B, N, H], [L, B, N, N]
-            m = m * a  # absent agents receive nothing
         if self.message_decoder is not None:
             m = self.message_decoder(m)
         logits, value = self.heads(torch.cat([h, m], dim=-1))

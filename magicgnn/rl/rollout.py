@@ -50,14 +50,15 @@ def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
     """
     out = policy(obs, state, alive, aux_actions=aux_actions)
     logp_all = torch.log_softmax(out.logits, dim=-1)  # [B, N, A]
+    p_all = logp_all.exp()  # one exp, shared by the sampling and the entropy
     if actions is None:
         if greedy:
             actions = logp_all.argmax(-1)
         else:
-            probs = logp_all.detach().exp().reshape(-1, logp_all.shape[-1])
+            probs = p_all.detach().reshape(-1, logp_all.shape[-1])
             actions = torch.multinomial(probs, 1, generator=generator).view(logp_all.shape[:-1])
     log_prob = logp_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1)  # [B, N]
-    entropy = -(logp_all.exp() * logp_all).sum(-1)
+    entropy = -(p_all * logp_all).sum(-1)
     if out.aux_log_prob is not None:
         log_prob = log_prob + out.aux_log_prob
     if out.aux_entropy is not None:
@@ -152,7 +153,8 @@ class Collector:
             t2 = time.perf_counter()
             t_fwd += t1 - t0
             t_env += t2 - t1
-            done = self._to_torch(np.logical_or(term, trunc), torch.bool)
+            done_np = np.logical_or(term, trunc)
+            done = self._to_torch(done_np, torch.bool)
             with torch.no_grad():
                 g = res.graphs.detach()
                 pair = (alive.unsqueeze(-1) & alive.unsqueeze(-2)).to(g.dtype)  # [B, N, N]
@@ -172,7 +174,9 @@ class Collector:
                 succ.extend(np.asarray(info["episode_success"])[ep].astype(float).tolist())
                 lens.extend(np.asarray(info["episode_length"])[ep].astype(float).tolist())
                 rets.extend(np.asarray(info["episode_return"])[ep].astype(float).tolist())
-            state = policy.reset_state(res.state, done)
+            # reset_state multiplies every state row by 1 - done; with no episode ending this
+            # step (most steps: episodes end together) that is an exact no-op, so skip it
+            state = policy.reset_state(res.state, done) if done_np.any() else res.state
             if (t + 1) % tbptt == 0:
                 state = policy.detach_state(state)
             obs = self._to_torch(nobs, torch.float32)
@@ -209,6 +213,7 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int):
     try:
         state = batch.initial_state
         lps, ents, vals = [], [], []
+        any_done = batch.dones.reshape(batch.dones.shape[0], -1).any(1).tolist()  # one sync
         for t in range(batch.obs.shape[0]):
             aux = batch.aux_actions[t] if batch.aux_actions is not None else None
             res = act(policy, batch.obs[t], state, batch.alive[t], actions=batch.actions[t],
@@ -216,7 +221,8 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int):
             lps.append(res.log_prob)
             ents.append(res.entropy)
             vals.append(res.value)
-            state = policy.reset_state(res.state, batch.dones[t])
+            # as in collect: skip the exact no-op reset when no episode ended at t
+            state = policy.reset_state(res.state, batch.dones[t]) if any_done[t] else res.state
             if (t + 1) % tbptt == 0:
                 state = policy.detach_state(state)
     finally:
