@@ -30,8 +30,10 @@ def check_unit_interval(name: str, t: Tensor) -> None:
         return
     if not torch.is_floating_point(t):
         raise ValueError(f"{name} must be a floating-point tensor, got dtype {t.dtype}")
-    lo, hi = torch.aminmax(t.detach())
-    if not (lo >= 0 and hi <= 1):  # also False for NaN
+    t = t.detach()
+    # one fused test and one host sync; min/max are computed only for the error message
+    if not bool(((t >= 0) & (t <= 1)).all()):  # also False for NaN
+        lo, hi = torch.aminmax(t)
         raise ValueError(
             f"{name} must have all values in [0, 1], got min {lo.item():.4g}, max {hi.item():.4g} "
             f"(shape {tuple(t.shape)})")
@@ -49,8 +51,9 @@ def check_mask(mask: Optional[Tensor], batch: int, num_nodes: int) -> Optional[T
 
 
 def check_dense_graph(name: str, adj: Tensor, batch: int, num_nodes: int,
-                      x_name: str = "x") -> Tensor:
-    """Accepts [N, N] (shared by the batch) or [B, N, N]; returns [B, N, N], range-checked."""
+                      x_name: str = "x", check_range: bool = True) -> Tensor:
+    """Accepts [N, N] (shared by the batch) or [B, N, N]; returns [B, N, N], range-checked
+    unless ``check_range`` is False (for graphs the library built itself)."""
     if not isinstance(adj, Tensor) or adj.dim() not in (2, 3):
         shape = tuple(adj.shape) if isinstance(adj, Tensor) else type(adj).__name__
         raise ValueError(f"{name} must have shape [B, N, N] or [N, N], got {shape}")
@@ -63,7 +66,8 @@ def check_dense_graph(name: str, adj: Tensor, batch: int, num_nodes: int,
     if adj.size(0) != batch:
         raise ValueError(
             f"{name} must have batch size B = {batch} (from {x_name}), got {tuple(adj.shape)}")
-    check_unit_interval(name, adj)
+    if check_range:
+        check_unit_interval(name, adj)
     return adj
 
 

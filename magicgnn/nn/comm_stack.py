@@ -216,7 +216,10 @@ class CommStack(torch.nn.Module):
             pairs = valid.nonzero(as_tuple=True)  # (b, i, j)
             edge_index = torch.stack([pairs[0] * N + pairs[2], pairs[0] * N + pairs[1]])
         h = x
+        trusted = False  # graph built by our own schedulers (already in [0, 1]), not user-given
         for l, kind in enumerate(self.graph_kinds):
+            if kind != "shared":
+                trusted = kind in ("learned", "complete")
             if kind == "shared":
                 adj = graphs[-1]
             elif kind == "learned":
@@ -226,7 +229,8 @@ class CommStack(torch.nn.Module):
             adj = adj.to(x.dtype)
             graphs.append(adj)
             if self.form == "dense":
-                h = self.convs[l](h, adj, mask)
+                # private flag: skips only the conv's range check of adj (a host sync per call)
+                h = self.convs[l](h, adj, mask, _trusted=trusted)
             else:
                 h = self.convs[l](h.reshape(B * N, -1), edge_index, adj[pairs]).view(B, N, -1)
                 if mask is not None:

@@ -79,38 +79,58 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
         """Xavier (Glorot) weights, zero bias."""
         self._reset_gat()
 
-    def forward(self, x: Tensor, adj: Tensor, mask: Optional[Tensor] = None) -> Tensor:
+    def forward(self, x: Tensor, adj: Tensor, mask: Optional[Tensor] = None, *,
+                _trusted: bool = False) -> Tensor:
+        # ``_trusted`` is private: only CommStack / Scheduler internals pass True, for graphs they
+        # built themselves (already in [0, 1]); it skips just the range check of ``adj``.
         check_rank("x", x, 3, "[B, N, F]")
         B, N, Fin = x.shape
         if Fin != self.in_channels:
             raise ValueError(
                 f"x must have shape [B, N, {self.in_channels}] (in_channels), got {tuple(x.shape)}")
-        adj = check_dense_graph("adj", adj, B, N).to(x.dtype)
+        adj = check_dense_graph("adj", adj, B, N, check_range=not _trusted).to(x.dtype)
         mask = check_mask(mask, B, N)
 
-        g = adj
+        g = adj  # [B, N, N]
         if self.self_loops != "keep":
-            eye = torch.eye(N, dtype=x.dtype, device=x.device)
-            g = g * (1 - eye)
+            eye = torch.eye(N, dtype=x.dtype, device=x.device)  # [N, N]
+            g = g * (1 - eye)  # [B, N, N]
             if self.self_loops == "add":
-                g = g + eye
+                g = g + eye  # [B, N, N]
         if mask is not None:
-            m = mask.to(x.dtype)
+            m = mask.to(x.dtype)  # [B, N]
             g = g * m.unsqueeze(2) * m.unsqueeze(1)  # zero rows (receivers) and columns (senders)
 
         H, C = self.heads, self.out_channels
+        weight = self.lin.weight  # [H * C, F]
         h = self.lin(x).view(B, N, H, C)  # [B, N, H, C]
-        alpha_src = (h * self.att_src).sum(-1)  # [B, N, H]
-        alpha_dst = (h * self.att_dst).sum(-1)  # [B, N, H]
+        # a^T (W x) = (W^T a)^T x: fold both attention vectors into the weight ([2H, F], rebuilt
+        # each call so gradients reach lin.weight and att_*), one small matmul instead of two
+        # elementwise passes over [B, N, H, C] (and their backward).
+        att = torch.cat([self.att_src, self.att_dst], dim=0).transpose(0, 1)  # [H, 2, C]
+        folded = torch.bmm(att, weight.view(H, C, Fin))  # [H, 2, F]: (W_h^T a_src,h, W_h^T a_dst,h)
+        folded = folded.transpose(0, 1).reshape(2 * H, Fin)  # [2H, F]: all src rows, then dst
+        scores = F.linear(x, folded)  # [B, N, 2H]
+        alpha_src, alpha_dst = scores[..., :H], scores[..., H:]  # [B, N, H] each
         logits = alpha_dst.unsqueeze(2) + alpha_src.unsqueeze(1)  # [B, N(i), N(j), H]
         logits = F.leaky_relu(logits, self.negative_slope)
         alpha = weighted_softmax_dense(logits, g.unsqueeze(-1))  # [B, N, N, H]
         alpha = F.dropout(alpha, p=self.dropout, training=self.training)
 
-        out = torch.einsum("bijh,bjhc->bihc", alpha, h)  # [B, N, H, C]
-        out = out.reshape(B, N, H * C) if self.concat else out.mean(dim=2)
+        if self.concat:
+            # sum_j alpha_bijh h_bjhc as one bmm over B * H on contiguous copies (einsum's own
+            # permutes and a broadcast product over [B, N, N, H, C] measured slower at pp5 sizes)
+            a = alpha.permute(0, 3, 1, 2).reshape(B * H, N, N)  # [B * H, N(i), N(j)]
+            v = h.permute(0, 2, 1, 3).reshape(B * H, N, C)  # [B * H, N(j), C]
+            out = torch.bmm(a, v).view(B, H, N, C).transpose(1, 2)  # [B, N, H, C]
+            out = out.reshape(B, N, H * C)  # [B, N, H * C]
+        else:
+            # the head mean commutes with the sum over j: fold (j, h) into one contraction, a
+            # single bmm over B on contiguous views, then divide by H.
+            out = torch.bmm(alpha.reshape(B, N, N * H), h.reshape(B, N * H, C))  # [B, N, C]
+            out = out / H  # [B, N, C]
         if self.bias is not None:
-            out = out + self.bias
+            out = out + self.bias  # [B, N, out]
         if mask is not None:
             out = out * mask.unsqueeze(-1).to(out.dtype)  # masked agents: zero rows
         return out

@@ -145,6 +145,9 @@ class Scheduler(torch.nn.Module):
             return x
         B, N, _ = x.shape
         complete = x.new_ones(B, N, N)  # complete graph among alive agents (masked in the conv)
+        if isinstance(self.encoder, DenseDiffGATConv):
+            # private flag: our own all-ones graph needs no [0, 1] range check
+            return self.encoder(x, complete, mask, _trusted=True)
         return self.encoder(x, complete, mask)
 
     def pair_logits(self, z: Tensor) -> Tensor:

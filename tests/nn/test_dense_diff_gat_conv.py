@@ -154,3 +154,36 @@ def test_no_nan_any_graph(b, n, seed, zero_frac, mask_frac):
 def test_bad_input_raises(x, adj, mask, match):
     with pytest.raises(ValueError, match=match):
         DenseDiffGATConv(4, 2)(x, adj, mask)
+
+
+@pytest.mark.parametrize("heads", [1, 3])
+@pytest.mark.parametrize("concat", [True, False])
+@pytest.mark.parametrize("self_loops", ["keep", "add", "remove"])
+def test_dense_gradients_equal_sparse_float64(heads, concat, self_loops):
+    # the dense layer folds att_* into the weight and reorders the head sum; the sparse layer does
+    # neither, so outputs and gradients (x, adj, every parameter) must agree to float64 roundoff
+    sparse, dense = make_pair(heads=heads, concat=concat, dtype=torch.float64,
+                              self_loops=self_loops)
+    g = torch.Generator().manual_seed(2)
+    x = torch.randn(3, 5, 5, generator=g, dtype=torch.float64)
+    adj = torch.rand(3, 5, 5, generator=g, dtype=torch.float64)
+    adj = adj * (torch.rand(3, 5, 5, generator=g) < 0.7)
+    mask = torch.rand(3, 5, generator=g) < 0.8
+    w = torch.randn(3, 5, heads * 3 if concat else 3, generator=g, dtype=torch.float64)
+    grads = []
+    for model, run in ((dense, lambda xx, aa: dense(xx, aa, mask)),
+                       (sparse, lambda xx, aa: sparse_reference(sparse, xx, aa, mask))):
+        xx, aa = x.clone().requires_grad_(), adj.clone().requires_grad_()
+        out = run(xx, aa)
+        (out * w).sum().backward()
+        grads.append([out.detach(), xx.grad, aa.grad] + [p.grad for p in model.parameters()])
+    for got, ref in zip(*grads):
+        assert torch.allclose(got, ref, rtol=1e-9, atol=1e-12)
+
+
+def test_trusted_flag_same_result_and_user_graphs_still_checked():
+    conv = DenseDiffGATConv(4, 3, heads=2)
+    x, adj = torch.randn(2, 3, 4), (torch.rand(2, 3, 3) < 0.5).float()
+    assert torch.equal(conv(x, adj, _trusted=True), conv(x, adj))
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        conv(x, adj + 0.5)
