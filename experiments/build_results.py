@@ -13,7 +13,8 @@ For each experiment it writes
 
 and prints Markdown tables (per run, and mean +- standard error over seeds per method) that
 docs/results.md quotes. "final (train)" is the mean of the last 10% of the logged training rows
-(at least 5 rows): the behaviour policy, sampled, as the paper's curves.
+(at least 5 rows), weighted by the episodes that ended in each: the behaviour policy, sampled,
+as in the paper's curves.
 """
 from __future__ import annotations
 
@@ -49,12 +50,17 @@ def read_csv(path: str) -> dict:
     return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]} if rows else {}
 
 
-def final_value(y: np.ndarray) -> float:
-    y = y[np.isfinite(y)]
+def final_value(y: np.ndarray, weights: np.ndarray = None) -> float:
+    """Mean over the last 10% (at least 5) of the rows with a value, weighted by ``weights``
+    (the episodes that ended in each update), so an update with 2 episodes counts less than
+    one with 128."""
+    w = np.ones_like(y) if weights is None else np.nan_to_num(weights)
+    ok = np.isfinite(y) & (w > 0)
+    y, w = y[ok], w[ok]
     if not y.size:
         return math.nan
     k = max(5, len(y) // 10)
-    return float(y[-k:].mean())
+    return float(np.average(y[-k:], weights=w[-k:]))
 
 
 def collect(exp: str) -> list:
@@ -80,9 +86,9 @@ def collect(exp: str) -> list:
                "session_s": sum(s["elapsed_s"] for s in sessions) if sessions else math.nan,
                "sessions": len(sessions),
                "steps_per_s": float(metrics["global_step"][-1] / max(metrics["wall_time"][-1], 1e-9)),
-               "final_train": final_value(metrics[metric]),
-               "final_train_success": final_value(metrics["charts/success"]),
-               "final_train_steps": final_value(metrics["charts/steps_taken"]),
+               "final_train": final_value(metrics[metric], metrics.get("charts/episodes")),
+               "final_train_success": final_value(metrics["charts/success"], metrics.get("charts/episodes")),
+               "final_train_steps": final_value(metrics["charts/steps_taken"], metrics.get("charts/episodes")),
                "_metrics": metrics}
         ev_path = os.path.join(path, "eval.json")
         if os.path.isfile(ev_path):
@@ -146,10 +152,14 @@ def plot(exp: str, rows: list) -> str:
         for label, runs in sorted(groups.items()):
             curves = []
             for m in runs:
-                ok = np.isfinite(m[metric])
-                xs, ys = m[x][ok], m[metric][ok]
-                w = max(1, len(ys) // 60)  # moving average over ~1/60 of the run
-                ys = np.convolve(ys, np.ones(w) / w, mode="valid")
+                ep = np.nan_to_num(m.get("charts/episodes", np.ones_like(m[metric])))
+                ok = np.isfinite(m[metric]) & (ep > 0)
+                xs, ys, ws = m[x][ok], m[metric][ok], ep[ok]
+                # episode-weighted moving average over ~1/40 of the run: updates where the
+                # lockstep envs all time out alternate with updates of a few short episodes
+                w = max(4, len(ys) // 40)
+                k = np.ones(w)
+                ys = np.convolve(ys * ws, k, mode="valid") / np.convolve(ws, k, mode="valid")
                 curves.append((xs[w - 1:], ys))
             hi = min(c[0][-1] for c in curves)
             grid = np.linspace(max(c[0][0] for c in curves), hi, 200)
@@ -201,6 +211,55 @@ def tables(exp: str, rows: list) -> str:
     return "\n".join(lines) + "\n"
 
 
+# the paper's Table 4: density, steps with communication, improvement, improvement / density
+PAPER_TABLE4 = {"magic": (0.644, 8.504, 7.562, 11.743), "commnet": (0.667, 9.216, 6.455, 9.681),
+                "ic3net": (0.638, 9.208, 6.421, 10.058), "tarmac_ic3net": (0.856, 9.376, 5.958, 6.956),
+                "gacomm": (0.514, 9.334, 5.868, 11.391)}
+# the paper's Table 1 (PP-5 steps) and Table 2 (TJ easy success, %)
+PAPER_PP5 = {"magic": "12.72 ± 0.03", "commnet": "13.16 ± 0.04", "ic3net": "15.60 ± 0.35",
+             "tarmac_ic3net": "13.32 ± 0.11", "gacomm": "13.06 ± 0.09"}
+PAPER_TJ_EASY = {"magic": "99.9 ± 0.1 %", "commnet": "99.3 ± 0.6 %", "ic3net": "97.8 ± 1.0 %",
+                 "tarmac_ic3net": "84.8 ± 4.5 %", "gacomm": "95.9 ± 0.1 %"}
+
+
+def table4(rows: list, mode: str = "stochastic") -> str:
+    """Ours (mean ± SE over seeds) beside the paper's Table 4."""
+    lines = [f"| method | seeds | env steps | density | steps w/ comm | steps blocked | improvement | "
+             f"efficiency | paper: density / steps / improvement / efficiency |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    groups = defaultdict(list)
+    for r in rows:
+        groups[r["method"]].append(r)
+    order = [m for m in PAPER_TABLE4 if m in groups] + sorted(set(groups) - set(PAPER_TABLE4))
+    for m in order:
+        rs = groups[m]
+        p = PAPER_TABLE4.get(m)
+        lines.append(f"| {m} | {len(rs)} | {mean_se(r['env_steps'] / 1e6 for r in rs)}M | "
+                     f"{mean_se(r.get(mode + '_density') for r in rs)} | {mean_se(r.get(mode + '_steps') for r in rs)} | "
+                     f"{mean_se(r.get(mode + '_blocked_steps') for r in rs)} | "
+                     f"{mean_se(r.get(mode + '_improvement') for r in rs)} | {mean_se(r.get(mode + '_efficiency') for r in rs)} | "
+                     + (f"{p[0]} / {p[1]} / {p[2]} / {p[3]} |" if p else "- |"))
+    return "\n".join(lines) + "\n"
+
+
+def headline(rows: list, paper: dict, key: str) -> str:
+    """Ours (mean ± SE over seeds, eval stochastic and deterministic) beside the paper's."""
+    lines = [f"| method (variant) | seeds | env steps | trainer wall time | eval stochastic {key} | "
+             f"eval deterministic {key} | final training {key} | paper |", "|---|---|---|---|---|---|---|---|"]
+    groups = defaultdict(list)
+    for r in rows:
+        groups[(r["method"], r["variant"])].append(r)
+    scale = 100.0 if key == "success" else 1.0
+    for (m, v), rs in sorted(groups.items(), key=lambda kv: (kv[0][0] != "magic", kv[0])):
+        unit = " %" if key == "success" else ""
+        lines.append(f"| {m} ({v}) | {len(rs)} | {mean_se(r['env_steps'] / 1e6 for r in rs)}M | "
+                     f"{mean_se(r['train_wall_s'] / 60 for r in rs)} min | "
+                     f"{mean_se((r.get('stochastic_' + key) or math.nan) * scale for r in rs)}{unit} | "
+                     f"{mean_se((r.get('deterministic_' + key) or math.nan) * scale for r in rs)}{unit} | "
+                     f"{mean_se(r['final_train'] * scale for r in rs)}{unit} | {paper.get(m, '-')} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     exps = (argv if argv is not None else sys.argv[1:]) or sorted(
         d for d in os.listdir(RUNS) if os.path.isdir(os.path.join(RUNS, d)) and d != "pilot")
@@ -210,6 +269,13 @@ def main(argv=None) -> int:
             print(f"{exp}: no runs", file=sys.stderr)
             continue
         print(tables(exp, rows))
+        if exp == "table4":
+            print(table4(rows, "stochastic"))
+            print(table4(rows, "deterministic"))
+        elif exp == "pp5":
+            print(headline(rows, PAPER_PP5, "steps"))
+        elif exp == "tj_easy":
+            print(headline(rows, PAPER_TJ_EASY, "success"))
         print(f"wrote {write_csv(exp, rows)}", file=sys.stderr)
         print(f"wrote {plot(exp, rows)}", file=sys.stderr)
     return 0
