@@ -113,6 +113,13 @@ class RecurrentEncoder(nn.Module):
         # Once an observation batch turns out dense, stop scanning for nonzeros (not saved).
         self._sparse_obs = True
 
+    def initial_state(self, batch_size: int, num_agents: int) -> Tuple[Tensor, Tensor]:
+        """Zero ``(h, c)``, each [B, N, H], with the parameters' dtype and device."""
+        p = self.obs_encoder.weight
+        z = torch.zeros(batch_size, num_agents, self.lstm_cell.hidden_size, dtype=p.dtype,
+                        device=p.device)
+        return (z, z.clone())
+
     def encode(self, obs: Tensor) -> Tensor:
         if self._sparse_obs:
             out = sparse_linear(self.obs_encoder, obs)

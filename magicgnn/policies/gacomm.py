@@ -74,9 +74,7 @@ class GAComm(CommPolicy):
         self.heads = ActorCriticHeads(2 * hidden_size, num_actions)
 
     def initial_state(self, batch_size: int, num_agents: int) -> State:
-        p = self.heads.value_head.weight
-        z = torch.zeros(batch_size, num_agents, self.hidden_size, dtype=p.dtype, device=p.device)
-        return (z, z.clone())
+        return self.core.initial_state(batch_size, num_agents)
 
     def _pair_lstm(self, h: Tensor, others: Tensor, valid: Tensor) -> Tensor:
         r"""The BiLSTM over each receiver's sequence ``([h_i || h_{others[i, t]}])_t``.

@@ -126,9 +126,7 @@ class MAGIC(CommPolicy):
         return self.comm.rounds
 
     def initial_state(self, batch_size: int, num_agents: int) -> State:
-        p = self.heads.value_head.weight
-        z = torch.zeros(batch_size, num_agents, self.hidden_size, dtype=p.dtype, device=p.device)
-        return (z, z.clone())
+        return self.core.initial_state(batch_size, num_agents)
 
     def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
                 aux_actions: Optional[Tensor] = None) -> PolicyOutput:

@@ -38,9 +38,7 @@ class NoComm(CommPolicy):
         self.heads = ActorCriticHeads(hidden_size, num_actions)
 
     def initial_state(self, batch_size: int, num_agents: int) -> State:
-        p = self.heads.value_head.weight
-        z = torch.zeros(batch_size, num_agents, self.hidden_size, dtype=p.dtype, device=p.device)
-        return (z, z.clone())
+        return self.core.initial_state(batch_size, num_agents)
 
     def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
                 aux_actions: Optional[Tensor] = None) -> PolicyOutput:
