@@ -31,7 +31,7 @@ import numpy as np
 RUNS = os.environ.get("MAGICGNN_RUNS", "/work/runs")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCS = os.path.join(REPO, "docs")
-NAME = re.compile(r"^(?P<method>.+)_(?P<variant>paper|a2c|ppo)_seed(?P<seed>\d+)$")
+NAME = re.compile(r"^(?P<method>.+)_(?P<variant>paper_floor|paper|a2c|ppo)_seed(?P<seed>\d+)$")
 # what the paper reports per environment
 METRIC = {"predator_prey": "charts/steps_taken", "traffic_junction": "charts/success",
           "soccer": "charts/success"}
@@ -223,18 +223,18 @@ PAPER_TJ_EASY = {"magic": "99.9 ± 0.1 %", "commnet": "99.3 ± 0.6 %", "ic3net":
 
 
 def table4(rows: list, mode: str = "stochastic") -> str:
-    """Ours (mean ± SE over seeds) beside the paper's Table 4."""
-    lines = [f"| method | seeds | env steps | density | steps w/ comm | steps blocked | improvement | "
+    """Ours (mean ± SE over seeds, per method and variant) beside the paper's Table 4."""
+    lines = [f"| method (variant) | seeds | env steps | density | steps w/ comm | steps blocked | improvement | "
              f"efficiency | paper: density / steps / improvement / efficiency |",
              "|---|---|---|---|---|---|---|---|---|"]
     groups = defaultdict(list)
     for r in rows:
-        groups[r["method"]].append(r)
-    order = [m for m in PAPER_TABLE4 if m in groups] + sorted(set(groups) - set(PAPER_TABLE4))
-    for m in order:
-        rs = groups[m]
+        groups[(r["method"], r["variant"])].append(r)
+    rank = {m: i for i, m in enumerate(PAPER_TABLE4)}
+    for (m, v) in sorted(groups, key=lambda k: (k[1], rank.get(k[0], len(rank)), k[0])):
+        rs = groups[(m, v)]
         p = PAPER_TABLE4.get(m)
-        lines.append(f"| {m} | {len(rs)} | {mean_se(r['env_steps'] / 1e6 for r in rs)}M | "
+        lines.append(f"| {m} ({v}) | {len(rs)} | {mean_se(r['env_steps'] / 1e6 for r in rs)}M | "
                      f"{mean_se(r.get(mode + '_density') for r in rs)} | {mean_se(r.get(mode + '_steps') for r in rs)} | "
                      f"{mean_se(r.get(mode + '_blocked_steps') for r in rs)} | "
                      f"{mean_se(r.get(mode + '_improvement') for r in rs)} | {mean_se(r.get(mode + '_efficiency') for r in rs)} | "

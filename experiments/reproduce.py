@@ -29,6 +29,11 @@ Variants (training settings; both use the same models and environments):
   the paper's 8000-step batch. Used where the paper's algorithm needs more samples than
   30 minutes on a 2-core machine give (docs/results.md, "Choosing the settings").
 * ``ppo`` — ``algo=ppo`` (clipped surrogate, 4 epochs, Adam 3e-4), 128 x 20.
+* ``paper_floor`` — ``paper`` plus the exploration floor ``min_action_prob=0.05`` (not in the
+  paper; docs/training.md). Traffic Junction's default: without it every setting collapsed to
+  "always gas" (docs/results.md).
+
+Defaults: ``paper`` for PP-5 and Table 4, ``paper_floor`` for TJ easy, ``a2c`` elsewhere.
 """
 from __future__ import annotations
 
@@ -52,6 +57,10 @@ MAX_SESSIONS = 6  # per invocation and run: a run that keeps stopping short is r
 
 VARIANTS: Dict[str, List[str]] = {
     "paper": [],
+    # the paper's algorithm plus an exploration floor (TrainConfig.min_action_prob): every
+    # action keeps probability ~5% or more, so the policy cannot saturate on "gas" in Traffic
+    # Junction before it has found the coordinated braking (docs/results.md)
+    "paper_floor": ["--set", "min_action_prob=0.05"],
     # The a2c / ppo values are spelled out: with --preset, the preset's paper values (gamma 1,
     # lr 1e-3, value_coef 0.01 / 0.015) would otherwise override the algorithm's (see
     # docs/results.md, "Bugs found").
@@ -95,10 +104,11 @@ _MAGIC_1ROUND = Method("magic", dict(rounds=1, heads=[1], graphs=["learned"], sc
 EXPERIMENTS: Dict[str, Experiment] = {
     "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
-        preset="pp5", note="Table 1, 10x10, 5 predators; target <= 13.0 steps in 30 min"),
+        preset="pp5", variant="paper",
+        note="Table 1, 10x10, 5 predators; target <= 13.0 steps in 30 min"),
     "tj_easy": Experiment("traffic_junction_easy", 1800, {"magic": Method("magic"), **{
         k: _BASELINES[k] for k in ("commnet", "ic3net")}}, preset="tj_easy",
-        eval_episodes=1000, note="Table 2, easy; target >= 99% success in 30 min"),
+        variant="paper_floor", eval_episodes=1000, note="Table 2, easy; target >= 99% success in 30 min"),
     "tj_medium": Experiment("traffic_junction_medium", 7200, {"magic": Method("magic")},
                             preset="tj_medium", seeds=(0,), note="Table 2, medium; 2-hour run"),
     "pp10": Experiment("predator_prey_10", 7200, {"magic": Method("magic")}, preset="pp10",
@@ -107,7 +117,7 @@ EXPERIMENTS: Dict[str, Experiment] = {
                          seeds=(0,), note="Table 3 on our simulator; 2-hour run"),
     "table4": Experiment("predator_prey", 210, {"magic": _MAGIC_1ROUND, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
-        env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20), seeds=(0,),
+        env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20), seeds=(0,), variant="paper",
         note="Table 4: 5x5, 3 predators, vision 0, 20 steps, one round"),
 }
 
@@ -326,7 +336,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
     for name in EXPERIMENTS:
-        p = sub.add_parser(name, help=EXPERIMENTS[name].note)
+        p = sub.add_parser(name, help=EXPERIMENTS[name].note.replace("%", "%%"))
         p.add_argument("--methods", nargs="+")
         p.add_argument("--seeds", nargs="+", type=int)
         p.add_argument("--variant", choices=sorted(VARIANTS))

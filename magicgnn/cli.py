@@ -200,7 +200,8 @@ def cmd_eval(args) -> int:
         if e:
             print(f"comm-blocked ({mode}): steps {e['blocked_steps']:.2f} vs {e['steps']:.2f}, "
                   f"improvement {e['improvement']:.3f}, density {e['density']:.3f}, "
-                  f"efficiency {e['efficiency']:.3f}")
+                  f"efficiency {e['efficiency']:.3f}; success {e['blocked_success']:.3f} -> "
+                  f"{e['success']:.3f}, per density {e['success_efficiency']:.3f}")
     if not args.no_media:
         single = envs.make(spec["env"], num_envs=1, seed=args.seed, **spec["env_options"])
         try:

@@ -45,6 +45,17 @@ class TrainConfig:
     """PPO: clip range epsilon of the probability ratio."""
     ppo_epochs: int = 4
     """PPO: optimisation passes over each batch."""
+    min_action_prob: float = 0.0
+    """Exploration floor ``p_min`` (0: none, the paper). Adds
+    ``min_action_prob_coef * sum_a relu(log p_min - log pi(a | o))^2`` per alive agent-step to
+    the loss, which keeps every env action's probability near ``p_min`` or above, so the policy
+    cannot saturate on one action before it has explored the others (the policy gradient of an
+    action whose probability is ~0 vanishes, so a saturated policy never recovers). Must be
+    below ``1 / A`` for ``A`` actions. Evaluation is unaffected."""
+    min_action_prob_coef: float = 1.0
+    """Weight of the exploration-floor penalty (see ``min_action_prob``)."""
+    min_action_prob_decay_steps: Optional[int] = None
+    """Decay ``min_action_prob`` linearly to 0 over this many env steps (``None``: constant)."""
     bootstrap_rollout_end: bool = True
     """Episodes still running when a batch ends are bootstrapped with V of the next observation
     (they continue in the next batch). ``False`` treats the batch end as the episode end."""
@@ -122,6 +133,15 @@ class TrainConfig:
             bad("checkpoint_every", "an int >= 0")
         if self.time_limit_s is not None and not self.time_limit_s > 0:
             bad("time_limit_s", "None or a positive number of seconds")
+        if not 0.0 <= self.min_action_prob < 0.5:
+            bad("min_action_prob", "a float in [0, 0.5) (and below 1 / number of actions)")
+        if self.min_action_prob_coef < 0:
+            bad("min_action_prob_coef", "a float >= 0")
+        if self.min_action_prob_decay_steps is not None and (
+                not isinstance(self.min_action_prob_decay_steps, int)
+                or isinstance(self.min_action_prob_decay_steps, bool)
+                or self.min_action_prob_decay_steps < 1):
+            bad("min_action_prob_decay_steps", "None or a positive int")
         if self.value_coef < 0 or self.entropy_coef < 0:
             bad("value_coef" if self.value_coef < 0 else "entropy_coef", "a float >= 0")
 
@@ -129,6 +149,12 @@ class TrainConfig:
     def steps_per_update(self) -> int:
         """Env steps of one update over all processes."""
         return self.num_envs * self.rollout_steps
+
+    def min_action_prob_at(self, global_step: int) -> float:
+        """The exploration floor ``min_action_prob`` after ``global_step`` env steps."""
+        if self.min_action_prob_decay_steps is None:
+            return self.min_action_prob
+        return self.min_action_prob * max(0.0, 1.0 - global_step / self.min_action_prob_decay_steps)
 
     @property
     def num_updates(self) -> int:

@@ -121,7 +121,11 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
 def communication_efficiency(policy, env, episodes: int = 100, deterministic: bool = False,
                              seed: int = 0) -> dict:
     """Table 4 of the paper: the improvement of ``policy`` over its communication-blocked
-    variant (blocked steps - steps) divided by its mean graph density."""
+    variant (blocked steps - steps) divided by its mean graph density.
+
+    Where episodes always run to their limit (Traffic Junction) steps cannot improve; the
+    success-based ``success_improvement`` (success - blocked success) and
+    ``success_efficiency`` (that over the density) are given for every task."""
     full = evaluate(policy, env, episodes, deterministic=deterministic, seed=seed)
     blocked = evaluate(policy, env, episodes, deterministic=deterministic, comm_blocked=True, seed=seed)
     density = float(np.mean(full.density)) if full.density else math.nan
@@ -130,6 +134,8 @@ def communication_efficiency(policy, env, episodes: int = 100, deterministic: bo
         "steps": full.steps_taken, "blocked_steps": blocked.steps_taken, "improvement": improvement,
         "density": density, "efficiency": improvement / density if density else math.nan,
         "success": full.success, "blocked_success": blocked.success,
+        "success_improvement": full.success - blocked.success,
+        "success_efficiency": (full.success - blocked.success) / density if density else math.nan,
     }
 
 

@@ -11,7 +11,9 @@ The paper's loss (MAGIC §4.4, eq. 10), with ``A = R - V`` and V detached in A:
         + \\beta \\big(V(o_i^t) - R_i^t\\big)^2 - c_H\\, H_i^t \\Big]
 
 where ``t_max`` is the number of env steps in the batch (over all processes), ``aux`` the policy's
-own discrete decisions (IC3Net's gate), and ``c_H = 0`` in the paper. PPO replaces the first term
+own discrete decisions (IC3Net's gate), and ``c_H = 0`` in the paper. An optional exploration
+floor (not in the paper) adds :math:`c_f \\sum_a \\max(0, \\log p_{min} - \\log \\pi(a \\mid o_i^t))^2`
+inside the sum. PPO replaces the first term
 by the clipped surrogate ``-min(rho A, clip(rho, 1 - eps, 1 + eps) A)`` with
 ``rho = pi_new(a) / pi_old(a)``.
 """
@@ -104,12 +106,14 @@ class LossTerms:
     entropy: Tensor
     approx_kl: Optional[Tensor] = None
     clip_fraction: Optional[Tensor] = None
+    floor_penalty: Optional[Tensor] = None
 
 
 def policy_gradient_loss(log_prob: Tensor, value: Tensor, entropy: Tensor, advantages: Tensor,
                          returns: Tensor, mask: Tensor, normalizer: float, value_coef: float,
                          entropy_coef: float, old_log_prob: Optional[Tensor] = None,
-                         clip: float = 0.2) -> LossTerms:
+                         clip: float = 0.2, floor_penalty: Optional[Tensor] = None,
+                         floor_coef: float = 0.0) -> LossTerms:
     """The summed loss over alive agent-steps divided by ``normalizer``.
 
     Args:
@@ -124,6 +128,8 @@ def policy_gradient_loss(log_prob: Tensor, value: Tensor, entropy: Tensor, advan
         old_log_prob: ``None`` for REINFORCE / A2C; the behaviour policy's log-probabilities
             [T, B, N] for PPO's clipped surrogate.
         clip: PPO's epsilon.
+        floor_penalty: [T, B, N] exploration-floor penalty with gradient (``None``: none),
+            added with weight ``floor_coef`` (``TrainConfig.min_action_prob``).
     """
     m = mask.to(value.dtype)
     n_alive = m.sum().clamp_min(1.0)
@@ -140,7 +146,12 @@ def policy_gradient_loss(log_prob: Tensor, value: Tensor, entropy: Tensor, advan
             clip_fraction = (((ratio - 1.0).abs() > clip).to(m.dtype) * m).sum() / n_alive
     vf = (value - returns.detach()) ** 2
     pg_sum, vf_sum, ent_sum = (pg * m).sum(), (vf * m).sum(), (entropy * m).sum()
-    loss = (pg_sum + value_coef * vf_sum - entropy_coef * ent_sum) / normalizer
-    return LossTerms(loss=loss, policy_loss=pg_sum.detach() / n_alive,
+    total = pg_sum + value_coef * vf_sum - entropy_coef * ent_sum
+    floor_mean = None
+    if floor_penalty is not None:
+        floor_sum = (floor_penalty * m).sum()
+        total = total + floor_coef * floor_sum
+        floor_mean = floor_sum.detach() / n_alive
+    return LossTerms(loss=total / normalizer, policy_loss=pg_sum.detach() / n_alive,
                      value_loss=vf_sum.detach() / n_alive, entropy=ent_sum.detach() / n_alive,
-                     approx_kl=approx_kl, clip_fraction=clip_fraction)
+                     approx_kl=approx_kl, clip_fraction=clip_fraction, floor_penalty=floor_mean)

@@ -18,6 +18,7 @@ RNG is consumed by the policy's forward passes only.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Optional
@@ -38,15 +39,19 @@ class StepResult:
     state: State
     graphs: Tensor  # [R, B, N, N]
     aux_actions: Optional[Tensor]
+    floor_penalty: Optional[Tensor] = None  # [B, N], with min_prob > 0
 
 
 def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
         generator: Optional[torch.Generator] = None, actions: Optional[Tensor] = None,
-        aux_actions: Optional[Tensor] = None, greedy: bool = False) -> StepResult:
+        aux_actions: Optional[Tensor] = None, greedy: bool = False,
+        min_prob: float = 0.0) -> StepResult:
     """One policy step: sample (or take the given / the greedy) actions and their log-probs.
 
     ``log_prob`` and ``entropy`` include the policy's internal discrete decisions
-    (``aux_log_prob`` / ``aux_entropy``) when it has them.
+    (``aux_log_prob`` / ``aux_entropy``) when it has them. With ``min_prob > 0`` the result also
+    holds the exploration-floor penalty ``sum_a relu(log min_prob - log pi(a))^2`` per agent
+    (``TrainConfig.min_action_prob``).
     """
     out = policy(obs, state, alive, aux_actions=aux_actions)
     logp_all = torch.log_softmax(out.logits, dim=-1)  # [B, N, A]
@@ -63,7 +68,11 @@ def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
         log_prob = log_prob + out.aux_log_prob
     if out.aux_entropy is not None:
         entropy = entropy + out.aux_entropy
-    return StepResult(actions, log_prob, entropy, out.value, out.state, out.graphs, out.aux_actions)
+    floor = None
+    if min_prob > 0.0:
+        floor = torch.relu(math.log(min_prob) - logp_all).square().sum(-1)
+    return StepResult(actions, log_prob, entropy, out.value, out.state, out.graphs, out.aux_actions,
+                      floor)
 
 
 @dataclass
@@ -90,6 +99,8 @@ class Batch:
     rng_state: Optional[Tensor] = None
     time_env: float = 0.0
     time_forward: float = 0.0
+    min_prob: float = 0.0  # the exploration floor of the batch (see act)
+    floor_penalty: Optional[Tensor] = None  # [T, B, N], with min_prob > 0
 
     @property
     def env_steps(self) -> int:
@@ -114,6 +125,7 @@ class Collector:
         self.obs: Optional[Tensor] = None
         self.alive: Optional[Tensor] = None
         self.state: Optional[State] = None
+        self.min_prob = 0.0  # exploration floor of the next batches (the trainer sets it)
 
     def _to_torch(self, array, dtype=None) -> Tensor:
         t = torch.as_tensor(np.asarray(array))
@@ -135,7 +147,7 @@ class Collector:
             raise RuntimeError("Collector.collect: call reset() first")
         env, policy = self.env, self.policy
         cols = {k: [] for k in ("alive", "actions", "rewards", "dones", "log_prob", "entropy",
-                                "value", "aux", "obs")}
+                                "value", "aux", "obs", "floor")}
         edges = None
         pairs = torch.zeros((), device=self.device)
         succ, lens, rets = [], [], []
@@ -147,7 +159,7 @@ class Collector:
         for t in range(steps):
             t0 = time.perf_counter()
             with torch.set_grad_enabled(grad):
-                res = act(policy, obs, state, alive, generator=self.generator)
+                res = act(policy, obs, state, alive, generator=self.generator, min_prob=self.min_prob)
             t1 = time.perf_counter()
             nobs, rew, term, trunc, info = env.step(res.actions.cpu().numpy())
             t2 = time.perf_counter()
@@ -167,6 +179,8 @@ class Collector:
                 cols[k].append(v)
             if res.aux_actions is not None:
                 cols["aux"].append(res.aux_actions)
+            if res.floor_penalty is not None:
+                cols["floor"].append(res.floor_penalty)
             if not grad:
                 cols["obs"].append(obs)
             ep = np.asarray(info["episode_done"], dtype=bool)
@@ -197,12 +211,14 @@ class Collector:
             aux_actions=torch.stack(cols["aux"]) if cols["aux"] else None,
             obs=torch.stack(cols["obs"]) if not grad else None,
             initial_state=initial_state, rng_state=rng_state, time_env=t_env, time_forward=t_fwd,
+            min_prob=self.min_prob, floor_penalty=torch.stack(cols["floor"]) if cols["floor"] else None,
         )
 
 
 def replay(policy: CommPolicy, batch: Batch, tbptt: int):
-    """Re-evaluate a ``grad=False`` batch with gradient: returns (log_prob, entropy, value), each
-    [T, B, N], for the same actions and internal decisions, replaying the policy's random draws.
+    """Re-evaluate a ``grad=False`` batch with gradient: returns (log_prob, entropy, value,
+    floor_penalty), each [T, B, N] (the last ``None`` without an exploration floor), for the
+    same actions and internal decisions, replaying the policy's random draws.
 
     The global torch RNG is set to the state it had at collection and restored afterwards.
     """
@@ -212,12 +228,14 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int):
     torch.set_rng_state(batch.rng_state)
     try:
         state = batch.initial_state
-        lps, ents, vals = [], [], []
+        lps, ents, vals, floors = [], [], [], []
         any_done = batch.dones.reshape(batch.dones.shape[0], -1).any(1).tolist()  # one sync
         for t in range(batch.obs.shape[0]):
             aux = batch.aux_actions[t] if batch.aux_actions is not None else None
             res = act(policy, batch.obs[t], state, batch.alive[t], actions=batch.actions[t],
-                      aux_actions=aux)
+                      aux_actions=aux, min_prob=batch.min_prob)
+            if res.floor_penalty is not None:
+                floors.append(res.floor_penalty)
             lps.append(res.log_prob)
             ents.append(res.entropy)
             vals.append(res.value)
@@ -227,4 +245,4 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int):
                 state = policy.detach_state(state)
     finally:
         torch.set_rng_state(saved)
-    return torch.stack(lps), torch.stack(ents), torch.stack(vals)
+    return torch.stack(lps), torch.stack(ents), torch.stack(vals), (torch.stack(floors) if floors else None)

@@ -209,6 +209,7 @@ class Trainer:
         t_start = time.perf_counter()
         self.policy.train()
         ppo = c.algo == "ppo"
+        self.collector.min_prob = c.min_action_prob_at(self.global_step)
         batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not ppo)
         t_collect = time.perf_counter() - t_start
         adv, returns = self._advantages(batch)
@@ -216,21 +217,24 @@ class Trainer:
         t_bwd = t_opt = t_fwd_extra = 0.0
         if not ppo:
             terms = L.policy_gradient_loss(batch.log_prob, batch.value, batch.entropy, adv, returns,
-                                           batch.alive, norm, c.value_coef, c.entropy_coef)
+                                           batch.alive, norm, c.value_coef, c.entropy_coef,
+                                           floor_penalty=batch.floor_penalty,
+                                           floor_coef=c.min_action_prob_coef)
             t_bwd, t_opt, gnorm = self._step_optimizer(terms.loss)
         else:
             old = batch.log_prob.detach()
             for _ in range(c.ppo_epochs):
                 t0 = time.perf_counter()
-                lp, ent, val = replay(self.policy, batch, c.tbptt)
+                lp, ent, val, floor = replay(self.policy, batch, c.tbptt)
                 terms = L.policy_gradient_loss(lp, val, ent, adv, returns, batch.alive, norm,
                                                c.value_coef, c.entropy_coef, old_log_prob=old,
-                                               clip=c.ppo_clip)
+                                               clip=c.ppo_clip, floor_penalty=floor,
+                                               floor_coef=c.min_action_prob_coef)
                 t_fwd_extra += time.perf_counter() - t0
                 b, o, gnorm = self._step_optimizer(terms.loss)
                 t_bwd += b
                 t_opt += o
-        del batch.log_prob, batch.value, batch.entropy  # free the autograd graph now
+        del batch.log_prob, batch.value, batch.entropy, batch.floor_penalty  # free the graph now
         dt = time.perf_counter() - t_start
         steps = c.steps_per_update
         self.update += 1
@@ -260,6 +264,9 @@ class Trainer:
             "perf/time_env": batch.time_env, "perf/time_forward": batch.time_forward + t_fwd_extra,
             "perf/time_backward": t_bwd, "perf/time_optimizer": t_opt, "perf/time_update": dt,
         }
+        if c.min_action_prob > 0:
+            m["charts/min_action_prob"] = batch.min_prob
+            m["losses/prob_floor"] = float(terms.floor_penalty) if terms.floor_penalty is not None else 0.0
         if ppo:
             m["losses/approx_kl"] = float(terms.approx_kl)
             m["losses/clip_fraction"] = float(terms.clip_fraction)

@@ -81,3 +81,15 @@ def test_preset_with_another_algo_takes_that_algos_hyperparameters():
     # the preset's own algorithm keeps its values, and explicit overrides still win
     assert p.config().value_coef == 0.015 and p.config().algo == "paper"
     assert p.config(algo="a2c", lr=1e-2).lr == 1e-2
+
+
+
+def test_exploration_floor_decays_linearly_and_is_validated():
+    c = TrainConfig(min_action_prob=0.2, min_action_prob_decay_steps=1000)
+    assert c.min_action_prob_at(0) == 0.2 and abs(c.min_action_prob_at(500) - 0.1) < 1e-12
+    assert c.min_action_prob_at(5000) == 0.0
+    assert TrainConfig(min_action_prob=0.2).min_action_prob_at(10**9) == 0.2
+    with pytest.raises(ValueError, match="min_action_prob"):
+        TrainConfig(min_action_prob=0.5)
+    with pytest.raises(ValueError, match="min_action_prob_decay_steps"):
+        TrainConfig(min_action_prob=0.1, min_action_prob_decay_steps=0)

@@ -35,6 +35,8 @@ def test_blocked_eval_has_no_edges_and_efficiency_follows_its_formula():
     e = communication_efficiency(p, FakeEnv(4), episodes=8, seed=2)
     assert e["improvement"] == pytest.approx(e["blocked_steps"] - e["steps"])
     assert e["efficiency"] == pytest.approx(e["improvement"] / e["density"])
+    assert e["success_improvement"] == pytest.approx(e["success"] - e["blocked_success"])
+    assert e["success_efficiency"] == pytest.approx(e["success_improvement"] / e["density"])
 
 
 def test_record_episode_heatmap_and_gif(tmp_path):

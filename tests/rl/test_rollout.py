@@ -53,7 +53,8 @@ def test_replay_reproduces_the_collected_step_exactly():
     env, pol, col = make(B=4, seed=3)
     batch = col.collect(9, tbptt=4, grad=False)
     rng_after = torch.get_rng_state()
-    lp, ent, val = replay(pol, batch, tbptt=4)
+    lp, ent, val, floor = replay(pol, batch, tbptt=4)
+    assert floor is None
     assert torch.equal(lp.detach(), batch.log_prob) and torch.equal(val.detach(), batch.value)
     assert lp.requires_grad
     assert torch.equal(torch.get_rng_state(), rng_after)  # the caller's RNG is untouched
@@ -79,6 +80,43 @@ def test_replay_is_exact_for_every_registered_policy_on_traffic_junction():
         col = Collector(env, pol, action_seed=0)
         col.reset(seed=0)
         batch = col.collect(8, tbptt=3, grad=False)
-        lp, _, val = replay(pol, batch, tbptt=3)
+        lp, _, val, _ = replay(pol, batch, tbptt=3)
         assert torch.equal(lp.detach(), batch.log_prob), name
         assert torch.equal(val.detach(), batch.value), name
+
+
+
+def test_exploration_floor_penalises_only_actions_below_the_floor_and_pushes_them_up():
+    from magicgnn.rl.rollout import act
+
+    env, pol, col = make(B=8, seed=2)
+    with torch.no_grad():  # a saturated policy: action 0 has almost all the probability
+        pol.pi.bias.copy_(torch.tensor([12.0] + [0.0] * (env.num_actions - 1)))
+    obs, state, alive = col.obs, col.state, col.alive
+    p_min = 0.05
+    torch.manual_seed(11)  # the fake policy draws noise (like a Gumbel scheduler): same draws
+    res = act(pol, obs, state, alive, generator=torch.Generator().manual_seed(0), min_prob=p_min)
+    torch.manual_seed(11)
+    logp = torch.log_softmax(pol(obs, state, alive).logits, -1)
+    expected = torch.relu(torch.log(torch.tensor(p_min)) - logp).square().sum(-1)
+    assert torch.allclose(res.floor_penalty, expected) and torch.all(res.floor_penalty > 0)
+    res.floor_penalty.sum().backward()
+    # descending the penalty raises the starved actions' logits relative to action 0
+    g = pol.pi.bias.grad
+    assert torch.all(g[1:] < 0) and g[0] > 0
+    # a uniform policy sits above the floor: no penalty
+    pol.zero_grad()
+    with torch.no_grad():
+        pol.pi.weight.zero_()
+        pol.pi.bias.zero_()
+    flat = act(pol, obs, state, alive, generator=torch.Generator().manual_seed(0), min_prob=p_min)
+    assert torch.all(flat.floor_penalty == 0)
+
+
+def test_replay_reproduces_the_exploration_floor_of_the_batch():
+    env, pol, col = make(B=4, seed=5)
+    col.min_prob = 0.3
+    batch = col.collect(6, tbptt=3, grad=False)
+    assert batch.min_prob == 0.3 and batch.floor_penalty.shape == batch.log_prob.shape
+    lp, _, _, floor = replay(pol, batch, tbptt=3)
+    assert torch.allclose(lp.detach(), batch.log_prob) and torch.allclose(floor.detach(), batch.floor_penalty)
