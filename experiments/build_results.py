@@ -106,6 +106,7 @@ def collect(exp: str) -> list:
                 row[f"{mode}_blocked_success"] = e.get("blocked_success", math.nan)
                 row[f"{mode}_improvement"] = e.get("improvement", math.nan)
                 row[f"{mode}_efficiency"] = e.get("efficiency", math.nan)
+                row[f"{mode}_success_efficiency"] = e.get("success_efficiency", math.nan)
         out.append(row)
     return out
 
@@ -185,9 +186,12 @@ def plot(exp: str, rows: list) -> str:
 
 def tables(exp: str, rows: list) -> str:
     steps_env = rows[0]["metric"] == "charts/steps_taken"
+    # where episodes always run to the limit (TJ), communication can only change success
+    blocked, eff = ("steps", "efficiency") if steps_env else ("success", "success_efficiency")
     lines = [f"### {exp} ({rows[0]['env']})", "",
              "| run | env steps | updates | trainer wall time | final (train) success / steps | "
-             "eval stoch. success / steps | eval det. success / steps | blocked (stoch.) steps | density | efficiency |",
+             f"eval stoch. success / steps | eval det. success / steps | blocked (stoch.) {blocked} | "
+             f"density | {eff.replace('_', ' ')} |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
@@ -195,8 +199,8 @@ def tables(exp: str, rows: list) -> str:
             f"{_f(r['final_train_success'])} / {_f(r['final_train_steps'])} | "
             f"{_f(r.get('stochastic_success'))} / {_f(r.get('stochastic_steps'))} | "
             f"{_f(r.get('deterministic_success'))} / {_f(r.get('deterministic_steps'))} | "
-            f"{_f(r.get('stochastic_blocked_steps'))} | {_f(r.get('stochastic_density'), 3)} | "
-            f"{_f(r.get('stochastic_efficiency'), 3)} |")
+            f"{_f(r.get('stochastic_blocked_' + blocked))} | {_f(r.get('stochastic_density'), 3)} | "
+            f"{_f(r.get('stochastic_' + eff), 3)} |")
     lines += ["", "| method (variant) | seeds | eval stoch. " + ("steps" if steps_env else "success") +
               " | eval det. " + ("steps" if steps_env else "success") + " | final (train) | env steps |",
               "|---|---|---|---|---|---|"]

@@ -78,7 +78,7 @@ def import_user_code(specs: Sequence[str]) -> None:
 # ---------------------------------------------------------------------- train
 def cmd_train(args) -> int:
     from .rl import distributed, presets
-    from .rl.config import TrainConfig
+    from .rl.config import TrainConfig, from_dict
     from .rl.trainer import load_run_spec, train_run
 
     ctx = distributed.init()
@@ -95,7 +95,7 @@ def cmd_train(args) -> int:
                 keep["total_steps"] = int(float(args.total_steps))
             if args.time_limit is not None:
                 keep["time_limit_s"] = args.time_limit
-            cfg = TrainConfig(**{**stored["train"], **keep})
+            cfg = from_dict({**stored["train"], **keep})  # unknown (stale) fields: a clear error
             result = train_run(stored["env"], stored["policy"], config=cfg, run_dir=args.run_dir,
                                resume=True, dist_ctx=ctx)
             return _report(result, args.run_dir, ctx)

@@ -45,6 +45,12 @@ def test_resume_extends_a_finished_run(tmp_path):
     assert load_checkpoint(os.path.join(run, "checkpoint.pt"))["update"] == 1
     cli.main(["train", "--run-dir", run, "--resume", "--total-steps", "80", "--no-progress"])
     assert load_checkpoint(os.path.join(run, "checkpoint.pt"))["update"] == 2
+    # a run folder written by another version, with a setting this one does not know
+    spec = json.load(open(os.path.join(run, "run.json")))
+    spec["train"]["no_such_setting"] = 1
+    json.dump(spec, open(os.path.join(run, "run.json"), "w"))
+    with pytest.raises(ValueError, match="unknown TrainConfig field.*no_such_setting"):
+        cli.main(["train", "--run-dir", run, "--resume", "--total-steps", "120", "--no-progress"])
 
 
 def test_bad_options_fail_clearly(tmp_path):

@@ -1,0 +1,164 @@
+"""Why Traffic Junction easy traps policy-gradient learners, and what a trained policy does.
+
+    python experiments/tj_analysis.py scripted            # scripted policies: return and success
+    python experiments/tj_analysis.py probe RUN_DIR       # a trained policy's P(brake) by situation
+
+``scripted`` plays fixed rules on ``traffic_junction_easy`` (two one-way roads crossing at one
+junction cell; cars enter with ``p_arrive`` per step at each road) and prints the mean episode
+return (summed over cars) and success of each, optionally with random braking mixed in:
+
+* ``all_gas``: never brake (where every learner we ran without an exploration floor ended up);
+* ``yield``: a vertical car in front of the junction brakes while a horizontal car is also in
+  front of it (both would enter the junction together);
+* ``yield_if_alone``: the same, only when no car is right behind the yielding car;
+* ``yield_and_followers``: ``yield``, and every vertical car right behind a braking car brakes
+  too (what communication makes possible: the follower cannot see the horizontal car).
+
+Cars that share a cell keep sharing it when both gas, so a rear-end collision costs both cars
+-10 on *every* remaining step, whereas a junction collision costs -10 once. That is why
+``yield`` has a *lower* return than ``all_gas`` although it succeeds far more often: a lone
+car's braking is punished unless the car behind brakes with it, and learning that needs the two
+to explore together.
+
+``probe`` runs a trained policy (sampling, 200 environments x 400 steps) and reports the mean
+probability of braking in four situations: a vertical car in front of the junction with a
+horizontal car also in front of it, with and without a car right behind; a horizontal car in
+front of the junction with a vertical one; every other car.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+JUNCTION = 3  # index of the junction cell along both easy routes (route length 7)
+VERTICAL, HORIZONTAL = 0, 1  # route ids of the easy level
+
+
+def _situations(s: dict) -> dict:
+    """Boolean [B, N] masks of the situations from an env state (``env.get_state()``)."""
+    alive, route, pos = s["alive"], s["route"], s["route_pos"]
+    front = alive & (pos == JUNCTION - 1)
+    h_front = (front & (route == HORIZONTAL)).any(1, keepdims=True)
+    v_front = (front & (route == VERTICAL)).any(1, keepdims=True)
+    v_behind = (alive & (route == VERTICAL) & (pos == JUNCTION - 2)).any(1, keepdims=True)
+    conflict_v = front & (route == VERTICAL) & h_front
+    return {"vertical, conflict, alone": conflict_v & ~v_behind,
+            "vertical, conflict, car behind": conflict_v & v_behind,
+            "horizontal, conflict": front & (route == HORIZONTAL) & v_front,
+            "every other car": alive & ~front,
+            "_conflict_v": conflict_v, "_v_behind": v_behind}
+
+
+def all_gas(s):
+    return np.zeros_like(s["route"])
+
+
+def yield_(s):
+    return _situations(s)["_conflict_v"].astype(np.int64)
+
+
+def yield_if_alone(s):
+    sit = _situations(s)
+    return (sit["_conflict_v"] & ~sit["_v_behind"]).astype(np.int64)
+
+
+def yield_and_followers(s):
+    alive, route, pos = s["alive"], s["route"], s["route_pos"]
+    a = yield_(s)
+    for k in range(JUNCTION - 2, -1, -1):  # from the junction backwards: brake behind a braking car
+        ahead_brakes = ((a == 1) & (route == VERTICAL) & (pos == k + 1)).any(1, keepdims=True)
+        a = np.where(alive & (route == VERTICAL) & (pos == k) & ahead_brakes, 1, a)
+    return a
+
+
+RULES = {"all_gas": all_gas, "yield": yield_, "yield_if_alone": yield_if_alone,
+         "yield_and_followers": yield_and_followers}
+
+
+def play(rule, p_arrive=0.3, brake_noise=0.0, episodes=2000, num_envs=200, seed=0):
+    """Mean episode return and success of ``rule``; with probability ``brake_noise`` a car takes
+    a uniformly random action instead."""
+    from magicgnn.envs import make
+
+    env = make("traffic_junction_easy", num_envs=num_envs, seed=seed, p_arrive=p_arrive)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    total, succ = 0.0, []
+    while len(succ) < episodes:
+        a = rule(env.get_state())
+        noisy = rng.random(a.shape) < brake_noise
+        a = np.where(noisy, rng.integers(0, 2, a.shape), a)
+        _, r, term, trunc, info = env.step(a)
+        total += float(r.sum())
+        done = np.logical_or(term, trunc)
+        succ.extend(np.asarray(info["episode_success"])[done].tolist())
+    return total / len(succ), float(np.mean(succ))
+
+
+def cmd_scripted(args) -> int:
+    print(f"{'rule':<22}{'p_arrive':>9}{'noise':>7}{'return':>10}{'success':>9}")
+    for p in args.p_arrive:
+        for noise in args.noise:
+            for name, rule in RULES.items():
+                ret, s = play(rule, p, noise, args.episodes)
+                print(f"{name:<22}{p:>9.2f}{noise:>7.2f}{ret:>10.2f}{s:>9.3f}", flush=True)
+    return 0
+
+
+def cmd_probe(args) -> int:
+    import torch
+
+    from magicgnn.cli import load_trained
+    from magicgnn.rl.rollout import act
+
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    spec, env, policy, ck = load_trained(args.run_dir, 200, args.seed)
+    if not spec["env"].startswith("traffic_junction_easy"):
+        raise SystemExit(f"probe: expected a traffic_junction_easy run, got {spec['env']!r}")
+    policy.eval()
+    obs, info = env.reset(seed=args.seed)
+    state = policy.initial_state(env.num_envs, env.num_agents)
+    gen = torch.Generator().manual_seed(args.seed)
+    found = {}
+    with torch.no_grad():
+        for _ in range(args.steps):
+            sit = _situations(env.get_state())
+            o = torch.as_tensor(obs, dtype=torch.float32)
+            alive = torch.as_tensor(info["alive"])
+            p_brake = torch.softmax(policy(o, state, alive).logits, -1)[..., 1].numpy()
+            res = act(policy, o, state, alive, generator=gen)
+            for k, m in sit.items():
+                if not k.startswith("_"):
+                    found.setdefault(k, []).extend(p_brake[m].tolist())
+            obs, _, term, trunc, info = env.step(res.actions.numpy())
+            done = torch.as_tensor(np.logical_or(term, trunc))
+            state = policy.reset_state(res.state, done) if done.any() else res.state
+    print(f"{args.run_dir} (update {ck['update']}, {ck['global_step']:,} env steps)")
+    print(f"{'situation':<32}{'cars':>8}{'mean P(brake)':>15}")
+    for k, v in found.items():
+        print(f"{k:<32}{len(v):>8}{np.mean(v) if v else float('nan'):>15.3f}")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("scripted", help="scripted policies: return and success")
+    p.add_argument("--p-arrive", type=float, nargs="+", default=[0.3])
+    p.add_argument("--noise", type=float, nargs="+", default=[0.0])
+    p.add_argument("--episodes", type=int, default=2000)
+    p.set_defaults(func=cmd_scripted)
+    p = sub.add_parser("probe", help="a trained policy's P(brake) by situation")
+    p.add_argument("run_dir")
+    p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--seed", type=int, default=1)
+    p.set_defaults(func=cmd_probe)
+    args = ap.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
