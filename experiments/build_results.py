@@ -28,10 +28,14 @@ from collections import defaultdict
 
 import numpy as np
 
+from reproduce import VARIANTS  # same folder (the script's directory is on sys.path)
+
 RUNS = os.environ.get("MAGICGNN_RUNS", "/work/runs")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCS = os.path.join(REPO, "docs")
-NAME = re.compile(r"^(?P<method>.+)_(?P<variant>paper_floor|paper|a2c|ppo)_seed(?P<seed>\d+)$")
+# run folders are named by reproduce.run_name; longest variant first ("paper_floor" before "paper")
+NAME = re.compile(r"^(?P<method>.+)_(?P<variant>%s)_seed(?P<seed>\d+)$"
+                  % "|".join(sorted(map(re.escape, VARIANTS), key=len, reverse=True)))
 # what the paper reports per environment
 METRIC = {"predator_prey": "charts/steps_taken", "traffic_junction": "charts/success",
           "soccer": "charts/success"}

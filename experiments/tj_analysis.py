@@ -111,7 +111,6 @@ def cmd_probe(args) -> int:
     import torch
 
     from magicgnn.cli import load_trained
-    from magicgnn.rl.rollout import act
 
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
@@ -126,16 +125,16 @@ def cmd_probe(args) -> int:
     with torch.no_grad():
         for _ in range(args.steps):
             sit = _situations(env.get_state())
-            o = torch.as_tensor(obs, dtype=torch.float32)
-            alive = torch.as_tensor(info["alive"])
-            p_brake = torch.softmax(policy(o, state, alive).logits, -1)[..., 1].numpy()
-            res = act(policy, o, state, alive, generator=gen)
+            out = policy(torch.as_tensor(obs, dtype=torch.float32), state, torch.as_tensor(info["alive"]))
+            probs = torch.softmax(out.logits, -1)  # [B, N, 2]: one forward gives P and the action
+            p_brake = probs[..., 1].numpy()
+            actions = torch.multinomial(probs.reshape(-1, 2), 1, generator=gen).view(probs.shape[:-1])
             for k, m in sit.items():
                 if not k.startswith("_"):
                     found.setdefault(k, []).extend(p_brake[m].tolist())
-            obs, _, term, trunc, info = env.step(res.actions.numpy())
+            obs, _, term, trunc, info = env.step(actions.numpy())
             done = torch.as_tensor(np.logical_or(term, trunc))
-            state = policy.reset_state(res.state, done) if done.any() else res.state
+            state = policy.reset_state(out.state, done) if done.any() else out.state
     print(f"{args.run_dir} (update {ck['update']}, {ck['global_step']:,} env steps)")
     print(f"{'situation':<32}{'cars':>8}{'mean P(brake)':>15}")
     for k, v in found.items():

@@ -125,9 +125,11 @@ class TrainConfig:
         for name in ("lr", "eps", "ppo_clip"):
             if not getattr(self, name) > 0:
                 bad(name, "a positive float")
+        def positive_int(value):
+            return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
         for name in ("num_envs", "rollout_steps", "tbptt", "total_steps", "ppo_epochs", "log_every"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            if not positive_int(getattr(self, name)):
                 bad(name, "a positive int")
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             bad("checkpoint_every", "an int >= 0")
@@ -135,15 +137,12 @@ class TrainConfig:
             bad("time_limit_s", "None or a positive number of seconds")
         if not 0.0 <= self.min_action_prob < 0.5:
             bad("min_action_prob", "a float in [0, 0.5) (and below 1 / number of actions)")
-        if self.min_action_prob_coef < 0:
-            bad("min_action_prob_coef", "a float >= 0")
-        if self.min_action_prob_decay_steps is not None and (
-                not isinstance(self.min_action_prob_decay_steps, int)
-                or isinstance(self.min_action_prob_decay_steps, bool)
-                or self.min_action_prob_decay_steps < 1):
+        if self.min_action_prob_decay_steps is not None and not positive_int(
+                self.min_action_prob_decay_steps):
             bad("min_action_prob_decay_steps", "None or a positive int")
-        if self.value_coef < 0 or self.entropy_coef < 0:
-            bad("value_coef" if self.value_coef < 0 else "entropy_coef", "a float >= 0")
+        for name in ("value_coef", "entropy_coef", "min_action_prob_coef"):
+            if getattr(self, name) < 0:
+                bad(name, "a float >= 0")
 
     @property
     def steps_per_update(self) -> int:

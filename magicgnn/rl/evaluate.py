@@ -130,12 +130,13 @@ def communication_efficiency(policy, env, episodes: int = 100, deterministic: bo
     blocked = evaluate(policy, env, episodes, deterministic=deterministic, comm_blocked=True, seed=seed)
     density = float(np.mean(full.density)) if full.density else math.nan
     improvement = blocked.steps_taken - full.steps_taken
+    success_improvement = full.success - blocked.success
     return {
         "steps": full.steps_taken, "blocked_steps": blocked.steps_taken, "improvement": improvement,
         "density": density, "efficiency": improvement / density if density else math.nan,
         "success": full.success, "blocked_success": blocked.success,
-        "success_improvement": full.success - blocked.success,
-        "success_efficiency": (full.success - blocked.success) / density if density else math.nan,
+        "success_improvement": success_improvement,
+        "success_efficiency": success_improvement / density if density else math.nan,
     }
 
 
