@@ -32,6 +32,12 @@ Variants (training settings; both use the same models and environments):
 * ``paper_floor`` — ``paper`` plus the exploration floor ``min_action_prob=0.05`` (not in the
   paper; docs/training.md). Traffic Junction's default: without it every setting collapsed to
   "always gas" (docs/results.md).
+* ``paper_ent`` — ``paper`` plus an entropy bonus ``entropy_coef=0.01`` (the paper's runs use
+  none). On PP-5 MAGIC's policy entropy fell to 0.2-0.3 nats within 2M env steps with the
+  paper's algorithm and one seed in three stalled at 20 steps (docs/results.md).
+* ``paper_entdecay`` — ``paper`` plus the entropy bonus 0.01 decayed linearly to 0 over the first
+  6M env steps (``entropy_coef_decay_steps``): early exploration as ``paper_ent``, a sharp
+  policy by the end of a 30-minute PP-5 run (about 8-9M env steps for MAGIC here).
 
 Defaults: ``paper`` for PP-5 and Table 4, ``paper_floor`` for TJ easy, ``a2c`` elsewhere.
 """
@@ -61,6 +67,9 @@ VARIANTS: Dict[str, List[str]] = {
     # action keeps probability ~5% or more, so the policy cannot saturate on "gas" in Traffic
     # Junction before it has found the coordinated braking (docs/results.md)
     "paper_floor": ["--set", "min_action_prob=0.05"],
+    # the paper's algorithm plus an entropy bonus, against premature collapse of the softmax
+    "paper_ent": ["--set", "entropy_coef=0.01"],
+    "paper_entdecay": ["--set", "entropy_coef=0.01", "entropy_coef_decay_steps=6000000"],
     # The a2c / ppo values are spelled out: with --preset, the preset's paper values (gamma 1,
     # lr 1e-3, value_coef 0.01 / 0.015) would otherwise override the algorithm's (see
     # docs/results.md, "Bugs found").

@@ -12,7 +12,10 @@ return (summed over cars) and success of each, optionally with random braking mi
   front of it (both would enter the junction together);
 * ``yield_if_alone``: the same, only when no car is right behind the yielding car;
 * ``yield_and_followers``: ``yield``, and every vertical car right behind a braking car brakes
-  too (what communication makes possible: the follower cannot see the horizontal car).
+  too (what communication makes possible: the follower cannot see the horizontal car);
+* ``yield_keep_distance``: ``yield``, and every car whose next cell holds a car brakes (the
+  local rule a car can follow without messages; it backs up the queue onto the arrival cell,
+  where new cars enter regardless of who is there).
 
 Cars that share a cell keep sharing it when both gas, so a rear-end collision costs both cars
 -10 on *every* remaining step, whereas a junction collision costs -10 once. That is why
@@ -73,8 +76,19 @@ def yield_and_followers(s):
     return a
 
 
+def yield_keep_distance(s):
+    alive, route, pos = s["alive"], s["route"], s["route_pos"]
+    B, N = route.shape
+    # a car brakes whenever the next cell of its route holds a car (of its own road, or of the
+    # other road in the junction): visible with vision 1, so this rule needs no messages
+    same = (route[:, :, None] == route[:, None, :]) & (pos[:, None, :] == pos[:, :, None] + 1)
+    into_junction = (pos[:, :, None] == JUNCTION - 1) & (pos[:, None, :] == JUNCTION)
+    blocked = (alive[:, None, :] & (same | into_junction) & ~np.eye(N, dtype=bool)).any(2)
+    return (yield_(s).astype(bool) | (alive & blocked)).astype(np.int64)
+
+
 RULES = {"all_gas": all_gas, "yield": yield_, "yield_if_alone": yield_if_alone,
-         "yield_and_followers": yield_and_followers}
+         "yield_and_followers": yield_and_followers, "yield_keep_distance": yield_keep_distance}
 
 
 def play(rule, p_arrive=0.3, brake_noise=0.0, episodes=2000, num_envs=200, seed=0):

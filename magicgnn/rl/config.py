@@ -15,6 +15,13 @@ from typing import Any, Mapping, Optional
 ALGOS = ("paper", "a2c", "ppo")
 
 
+def _linear_decay(start: float, decay_steps: Optional[int], step: int) -> float:
+    """``start * max(0, 1 - step / decay_steps)``; ``start`` itself when ``decay_steps`` is None."""
+    if decay_steps is None:
+        return start
+    return start * max(0.0, 1.0 - step / decay_steps)
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     # ---- algorithm -------------------------------------------------------------------------
@@ -34,6 +41,9 @@ class TrainConfig:
     """beta of eq. 10: weight of the squared value error (the paper: 0.01, 0.015 for PP-5)."""
     entropy_coef: float = 0.0
     """Weight of the entropy bonus (action entropy plus the policy's internal decisions')."""
+    entropy_coef_decay_steps: Optional[int] = None
+    """Decay ``entropy_coef`` linearly to 0 over this many env steps (``None``: constant): explore
+    early, let the policy sharpen before the end of a fixed budget."""
     normalize_advantage: bool = False
     """Standardise advantages over the alive agent-steps of the batch (per process)."""
     loss_normalizer: str = "env_steps"
@@ -137,9 +147,9 @@ class TrainConfig:
             bad("time_limit_s", "None or a positive number of seconds")
         if not 0.0 <= self.min_action_prob < 0.5:
             bad("min_action_prob", "a float in [0, 0.5) (and below 1 / number of actions)")
-        if self.min_action_prob_decay_steps is not None and not positive_int(
-                self.min_action_prob_decay_steps):
-            bad("min_action_prob_decay_steps", "None or a positive int")
+        for name in ("min_action_prob_decay_steps", "entropy_coef_decay_steps"):
+            if getattr(self, name) is not None and not positive_int(getattr(self, name)):
+                bad(name, "None or a positive int")
         for name in ("value_coef", "entropy_coef", "min_action_prob_coef"):
             if getattr(self, name) < 0:
                 bad(name, "a float >= 0")
@@ -151,9 +161,11 @@ class TrainConfig:
 
     def min_action_prob_at(self, global_step: int) -> float:
         """The exploration floor ``min_action_prob`` after ``global_step`` env steps."""
-        if self.min_action_prob_decay_steps is None:
-            return self.min_action_prob
-        return self.min_action_prob * max(0.0, 1.0 - global_step / self.min_action_prob_decay_steps)
+        return _linear_decay(self.min_action_prob, self.min_action_prob_decay_steps, global_step)
+
+    def entropy_coef_at(self, global_step: int) -> float:
+        """The entropy bonus weight ``entropy_coef`` after ``global_step`` env steps."""
+        return _linear_decay(self.entropy_coef, self.entropy_coef_decay_steps, global_step)
 
     @property
     def num_updates(self) -> int:

@@ -210,6 +210,7 @@ class Trainer:
         self.policy.train()
         ppo = c.algo == "ppo"
         self.collector.min_prob = c.min_action_prob_at(self.global_step)
+        entropy_coef = c.entropy_coef_at(self.global_step)
         batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not ppo)
         t_collect = time.perf_counter() - t_start
         adv, returns = self._advantages(batch)
@@ -217,7 +218,7 @@ class Trainer:
         t_bwd = t_opt = t_fwd_extra = 0.0
         if not ppo:
             terms = L.policy_gradient_loss(batch.log_prob, batch.value, batch.entropy, adv, returns,
-                                           batch.alive, norm, c.value_coef, c.entropy_coef,
+                                           batch.alive, norm, c.value_coef, entropy_coef,
                                            floor_penalty=batch.floor_penalty,
                                            floor_coef=c.min_action_prob_coef)
             t_bwd, t_opt, gnorm = self._step_optimizer(terms.loss)
@@ -227,7 +228,7 @@ class Trainer:
                 t0 = time.perf_counter()
                 lp, ent, val, floor = replay(self.policy, batch, c.tbptt)
                 terms = L.policy_gradient_loss(lp, val, ent, adv, returns, batch.alive, norm,
-                                               c.value_coef, c.entropy_coef, old_log_prob=old,
+                                               c.value_coef, entropy_coef, old_log_prob=old,
                                                clip=c.ppo_clip, floor_penalty=floor,
                                                floor_coef=c.min_action_prob_coef)
                 t_fwd_extra += time.perf_counter() - t0
@@ -264,6 +265,8 @@ class Trainer:
             "perf/time_env": batch.time_env, "perf/time_forward": batch.time_forward + t_fwd_extra,
             "perf/time_backward": t_bwd, "perf/time_optimizer": t_opt, "perf/time_update": dt,
         }
+        if c.entropy_coef_decay_steps is not None:
+            m["charts/entropy_coef"] = entropy_coef
         if c.min_action_prob > 0:
             m["charts/min_action_prob"] = batch.min_prob
             m["losses/prob_floor"] = float(terms.floor_penalty) if terms.floor_penalty is not None else 0.0

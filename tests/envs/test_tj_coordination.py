@@ -32,3 +32,10 @@ def test_coordinated_braking_is_nearly_always_safe_and_best(scores):
     ret, succ = scores["yield_and_followers"]
     assert succ > 0.97 and ret > max(r for r, _ in scores.values()) - 1e-9
     assert scores["yield_if_alone"][0] > scores["all_gas"][0]
+
+
+def test_keeping_distance_without_messages_does_not_solve_it(scores):
+    # the local alternative to communication (brake whenever the next cell holds a car) queues
+    # cars back onto the arrival cell, where new cars enter regardless: far below coordination
+    ret, succ = scores["yield_keep_distance"]
+    assert succ < scores["yield_and_followers"][1] - 0.2 and ret < scores["yield_if_alone"][0]

@@ -93,3 +93,12 @@ def test_exploration_floor_decays_linearly_and_is_validated():
         TrainConfig(min_action_prob=0.5)
     with pytest.raises(ValueError, match="min_action_prob_decay_steps"):
         TrainConfig(min_action_prob=0.1, min_action_prob_decay_steps=0)
+
+
+def test_entropy_coef_decays_linearly_to_zero():
+    c = TrainConfig(entropy_coef=0.01, entropy_coef_decay_steps=1000)
+    assert c.entropy_coef_at(0) == 0.01 and abs(c.entropy_coef_at(250) - 0.0075) < 1e-12
+    assert c.entropy_coef_at(1000) == 0.0 and c.entropy_coef_at(10**6) == 0.0
+    assert TrainConfig(entropy_coef=0.01).entropy_coef_at(10**9) == 0.01
+    with pytest.raises(ValueError, match="entropy_coef_decay_steps"):
+        TrainConfig(entropy_coef=0.01, entropy_coef_decay_steps=-5)

@@ -143,3 +143,21 @@ def test_time_limit_stops_with_a_checkpoint_and_a_resumed_run_past_it_stops_at_o
     assert again.update == 1
     longer = trainer(cfg(), str(tmp_path))
     assert longer.train(resume=True)["stopped_by"] is None and longer.update == 4
+
+
+def test_entropy_coef_decay_reaches_the_loss():
+    # decay over exactly one update's env steps: the first update uses the full bonus, the
+    # later ones none, so runs with and without decay agree after update 1 and differ after 2
+    def two_updates(**kw):
+        t = trainer(cfg(entropy_coef=5.0, **kw))
+        t._seed_everything()  # (the global RNG: one trainer at a time)
+        t.collector.reset(seed=t.seed)
+        m1 = t.train_one_update()
+        p1 = params(t)
+        return m1, p1, t.train_one_update(), params(t)
+
+    d1, dp1, d2, dp2 = two_updates(entropy_coef_decay_steps=24)
+    c1, cp1, _, cp2 = two_updates()
+    assert d1["charts/entropy_coef"] == 5.0 and d2["charts/entropy_coef"] == 0.0
+    assert "charts/entropy_coef" not in c1
+    assert torch.equal(dp1, cp1) and not torch.equal(dp2, cp2)
