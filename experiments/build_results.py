@@ -215,7 +215,8 @@ def tables(exp: str, rows: list) -> str:
     for (m, v), rs in sorted(groups.items()):
         lines.append(f"| {m} ({v}) | {len(rs)} | {mean_se(r.get('stochastic_' + key) for r in rs)} | "
                      f"{mean_se(r.get('deterministic_' + key) for r in rs)} | "
-                     f"{mean_se(r['final_train'] for r in rs)} | {mean_se(r['env_steps'] for r in rs)} |")
+                     f"{mean_se(r['final_train'] for r in rs)} | "
+                     f"{mean_se(r['env_steps'] / 1e6 for r in rs)}M |")
     return "\n".join(lines) + "\n"
 
 
