@@ -78,7 +78,7 @@ def yield_and_followers(s):
 
 def yield_keep_distance(s):
     alive, route, pos = s["alive"], s["route"], s["route_pos"]
-    B, N = route.shape
+    N = route.shape[1]
     # a car brakes whenever the next cell of its route holds a car (of its own road, or of the
     # other road in the junction): visible with vision 1, so this rule needs no messages
     same = (route[:, :, None] == route[:, None, :]) & (pos[:, None, :] == pos[:, :, None] + 1)

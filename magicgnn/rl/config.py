@@ -15,6 +15,10 @@ from typing import Any, Mapping, Optional
 ALGOS = ("paper", "a2c", "ppo")
 
 
+def _positive_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
 def _linear_decay(start: float, decay_steps: Optional[int], step: int) -> float:
     """``start * max(0, 1 - step / decay_steps)``; ``start`` itself when ``decay_steps`` is None."""
     if decay_steps is None:
@@ -135,11 +139,8 @@ class TrainConfig:
         for name in ("lr", "eps", "ppo_clip"):
             if not getattr(self, name) > 0:
                 bad(name, "a positive float")
-        def positive_int(value):
-            return isinstance(value, int) and not isinstance(value, bool) and value >= 1
-
         for name in ("num_envs", "rollout_steps", "tbptt", "total_steps", "ppo_epochs", "log_every"):
-            if not positive_int(getattr(self, name)):
+            if not _positive_int(getattr(self, name)):
                 bad(name, "a positive int")
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             bad("checkpoint_every", "an int >= 0")
@@ -148,7 +149,7 @@ class TrainConfig:
         if not 0.0 <= self.min_action_prob < 0.5:
             bad("min_action_prob", "a float in [0, 0.5) (and below 1 / number of actions)")
         for name in ("min_action_prob_decay_steps", "entropy_coef_decay_steps"):
-            if getattr(self, name) is not None and not positive_int(getattr(self, name)):
+            if getattr(self, name) is not None and not _positive_int(getattr(self, name)):
                 bad(name, "None or a positive int")
         for name in ("value_coef", "entropy_coef", "min_action_prob_coef"):
             if getattr(self, name) < 0:
