@@ -2,6 +2,7 @@
 
     python experiments/tj_analysis.py scripted            # scripted policies: return and success
     python experiments/tj_analysis.py probe RUN_DIR       # a trained policy's P(brake) by situation
+    python experiments/tj_analysis.py messages RUN_DIR    # MAGIC: does each car get its own message?
 
 ``scripted`` plays fixed rules on ``traffic_junction_easy`` (two one-way roads crossing at one
 junction cell; cars enter with ``p_arrive`` per step at each road) and prints the mean episode
@@ -26,7 +27,18 @@ to explore together.
 ``probe`` runs a trained policy (sampling, 200 environments x 400 steps) and reports the mean
 probability of braking in four situations: a vertical car in front of the junction with a
 horizontal car also in front of it, with and without a car right behind; a horizontal car in
-front of the junction with a vertical one; every other car.
+front of the junction with a vertical one; every other car. Two more rows split out cars of
+"every other car": the car right behind a front car of its road, when the other road's front
+cell also holds a car (a conflict it cannot see) and when it does not. A follower that brakes
+more in the first row than in the second learned it from messages.
+
+``messages`` (MAGIC runs) compares how much the decoded message ``m_i`` varies between the cars
+of one environment with how much it varies overall. On a complete graph with self-loops a GAT
+layer gives every receiver nearly the same attention weights (the receiver's term
+``a_1^T W h_i`` is shared by all its scores and cancels in the softmax unless the LeakyReLU
+bends), so every car receives nearly the same message: a within/overall ratio near 0. The
+command reads any MAGIC run (on other environments ignore the last column, which assumes Traffic
+Junction's actions 0 = gas, 1 = brake).
 """
 from __future__ import annotations
 
@@ -47,10 +59,17 @@ def _situations(s: dict) -> dict:
     v_front = (front & (route == VERTICAL)).any(1, keepdims=True)
     v_behind = (alive & (route == VERTICAL) & (pos == JUNCTION - 2)).any(1, keepdims=True)
     conflict_v = front & (route == VERTICAL) & h_front
+    # the car right behind a front car: it cannot see the other road's front car (two rows or
+    # columns away with vision 1), so braking more when there is a conflict needs messages
+    second = alive & (pos == JUNCTION - 2)
+    own_front = np.where(route == VERTICAL, v_front, h_front)
+    other_front = np.where(route == VERTICAL, h_front, v_front)
     return {"vertical, conflict, alone": conflict_v & ~v_behind,
             "vertical, conflict, car behind": conflict_v & v_behind,
             "horizontal, conflict": front & (route == HORIZONTAL) & v_front,
             "every other car": alive & ~front,
+            "behind a front car, conflict": second & own_front & other_front,
+            "behind a front car, no conflict": second & own_front & ~other_front,
             "_conflict_v": conflict_v, "_v_behind": v_behind}
 
 
@@ -156,6 +175,64 @@ def cmd_probe(args) -> int:
     return 0
 
 
+def spread(z, alive):
+    """Mean squared distance of alive agents' vectors ``z`` ``[B, N, C]`` to their environment's
+    mean (within) and to the mean over every alive agent of every environment (overall).
+    Environments with fewer than two alive agents are left out of the within term."""
+    a = alive.astype(bool)
+    n = a.sum(1)  # [B]
+    keep = n >= 2
+    zb, ab = z[keep], a[keep][..., None]
+    mean_b = (zb * ab).sum(1, keepdims=True) / n[keep][:, None, None]
+    within = float((((zb - mean_b) ** 2).sum(-1) * ab[..., 0]).sum() / ab.sum()) if keep.any() else float("nan")
+    za = z[a]
+    overall = float(((za - za.mean(0)) ** 2).sum(-1).mean()) if len(za) else float("nan")
+    return within, overall
+
+
+def cmd_messages(args) -> int:
+    """Does each car get its own message? The spread of MAGIC's decoded message ``m_i`` and of
+    the hidden state ``h_i`` within an environment against their spread overall, and how much of
+    the brake-minus-gas logit each of the two moves (the policy head is linear in ``[h || m]``)."""
+    import torch
+
+    from magicgnn.cli import load_trained
+
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    spec, env, policy, ck = load_trained(args.run_dir, 100, args.seed)
+    if spec["policy"] != "magic":
+        raise SystemExit(f"messages: expected a magic run, got {spec['policy']!r}")
+    policy.eval()
+    H = policy.hidden_size
+    head_in = {}
+    policy.heads.register_forward_hook(lambda mod, inp, out: head_in.update(x=inp[0]))
+    w = policy.heads.policy_head.weight  # [A, 2H]
+    obs, info = env.reset(seed=args.seed)
+    state = policy.initial_state(env.num_envs, env.num_agents)
+    rows = {"h": [], "m": []}
+    logit = {"h": [], "m": []}
+    with torch.no_grad():
+        for _ in range(args.steps):
+            alive = np.asarray(info["alive"], dtype=bool)
+            out = policy(torch.as_tensor(obs, dtype=torch.float32), state, torch.as_tensor(alive))
+            x = head_in["x"]
+            for k, part, wk in (("h", x[..., :H], w[:, :H]), ("m", x[..., H:], w[:, H:])):
+                rows[k].append(spread(part.numpy(), alive))
+                gap = part @ (wk[1] - wk[0])  # brake minus gas contribution, [B, N]
+                logit[k].append(gap[torch.as_tensor(alive)])
+            actions = torch.distributions.Categorical(logits=out.logits).sample()
+            obs, _, term, trunc, info = env.step(actions.numpy())
+            done = torch.as_tensor(np.logical_or(term, trunc))
+            state = policy.reset_state(out.state, done) if done.any() else out.state
+    print(f"{args.run_dir} (update {ck['update']}, {ck['global_step']:,} env steps)")
+    print(f"{'vector':<22}{'within env':>12}{'overall':>10}{'ratio':>8}{'std of brake-gas logit':>25}")
+    for k, name in (("h", "hidden state h"), ("m", "decoded message m")):
+        wi, ov = np.nanmean([r[0] for r in rows[k]]), np.nanmean([r[1] for r in rows[k]])
+        print(f"{name:<22}{wi:>12.4f}{ov:>10.4f}{wi / ov:>8.3f}{float(torch.cat(logit[k]).std()):>25.3f}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -169,6 +246,11 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--seed", type=int, default=1)
     p.set_defaults(func=cmd_probe)
+    p = sub.add_parser("messages", help="a MAGIC run: does each car get its own message?")
+    p.add_argument("run_dir")
+    p.add_argument("--steps", type=int, default=60)
+    p.add_argument("--seed", type=int, default=1)
+    p.set_defaults(func=cmd_messages)
     args = ap.parse_args(argv)
     return args.func(args)
 
