@@ -140,34 +140,55 @@ def cmd_scripted(args) -> int:
     return 0
 
 
-def cmd_probe(args) -> int:
+def _load(run_dir: str, num_envs: int, seed: int):
+    """A trained run's environment (``num_envs`` copies) and policy in eval mode, one thread."""
     import torch
 
     from magicgnn.cli import load_trained
 
     torch.set_num_threads(1)
-    torch.manual_seed(args.seed)
-    spec, env, policy, ck = load_trained(args.run_dir, 200, args.seed)
-    if not spec["env"].startswith("traffic_junction_easy"):
-        raise SystemExit(f"probe: expected a traffic_junction_easy run, got {spec['env']!r}")
+    torch.manual_seed(seed)
+    spec, env, policy, ck = load_trained(run_dir, num_envs, seed)
     policy.eval()
-    obs, info = env.reset(seed=args.seed)
+    return spec, env, policy, ck
+
+
+def _rollout(policy, env, steps: int, seed: int, choose):
+    """Plays ``policy`` for ``steps`` steps from ``env.reset(seed)``; yields ``(out, alive)``
+    before each env step (``env.get_state()`` is still the state ``out`` was computed from),
+    then steps with the actions ``choose(out)``."""
+    import torch
+
+    obs, info = env.reset(seed=seed)
     state = policy.initial_state(env.num_envs, env.num_agents)
-    gen = torch.Generator().manual_seed(args.seed)
-    found = {}
     with torch.no_grad():
-        for _ in range(args.steps):
-            sit = _situations(env.get_state())
-            out = policy(torch.as_tensor(obs, dtype=torch.float32), state, torch.as_tensor(info["alive"]))
-            probs = torch.softmax(out.logits, -1)  # [B, N, 2]: one forward gives P and the action
-            p_brake = probs[..., 1].numpy()
-            actions = torch.multinomial(probs.reshape(-1, 2), 1, generator=gen).view(probs.shape[:-1])
-            for k, m in sit.items():
-                if not k.startswith("_"):
-                    found.setdefault(k, []).extend(p_brake[m].tolist())
-            obs, _, term, trunc, info = env.step(actions.numpy())
+        for _ in range(steps):
+            alive = np.asarray(info["alive"], dtype=bool)
+            out = policy(torch.as_tensor(obs, dtype=torch.float32), state, torch.as_tensor(alive))
+            yield out, alive
+            obs, _, term, trunc, info = env.step(choose(out).numpy())
             done = torch.as_tensor(np.logical_or(term, trunc))
             state = policy.reset_state(out.state, done) if done.any() else out.state
+
+
+def cmd_probe(args) -> int:
+    import torch
+
+    spec, env, policy, ck = _load(args.run_dir, 200, args.seed)
+    if not spec["env"].startswith("traffic_junction_easy"):
+        raise SystemExit(f"probe: expected a traffic_junction_easy run, got {spec['env']!r}")
+    gen = torch.Generator().manual_seed(args.seed)
+
+    def sample(out):
+        probs = torch.softmax(out.logits, -1)  # [B, N, 2]
+        return torch.multinomial(probs.reshape(-1, 2), 1, generator=gen).view(probs.shape[:-1])
+
+    found = {}
+    for out, _ in _rollout(policy, env, args.steps, args.seed, sample):
+        p_brake = torch.softmax(out.logits, -1)[..., 1].numpy()
+        for k, m in _situations(env.get_state()).items():
+            if not k.startswith("_"):
+                found.setdefault(k, []).extend(p_brake[m].tolist())
     print(f"{args.run_dir} (update {ck['update']}, {ck['global_step']:,} env steps)")
     print(f"{'situation':<32}{'cars':>8}{'mean P(brake)':>15}")
     for k, v in found.items():
@@ -180,11 +201,10 @@ def spread(z, alive):
     mean (within) and to the mean over every alive agent of every environment (overall).
     Environments with fewer than two alive agents are left out of the within term."""
     a = alive.astype(bool)
-    n = a.sum(1)  # [B]
-    keep = n >= 2
-    zb, ab = z[keep], a[keep][..., None]
-    mean_b = (zb * ab).sum(1, keepdims=True) / n[keep][:, None, None]
-    within = float((((zb - mean_b) ** 2).sum(-1) * ab[..., 0]).sum() / ab.sum()) if keep.any() else float("nan")
+    keep = a.sum(1) >= 2
+    zk, ak = z[keep], a[keep][..., None]  # [K, N, C], [K, N, 1]
+    mean_k = (zk * ak).sum(1, keepdims=True) / ak.sum(1, keepdims=True)
+    within = float((((zk - mean_k) ** 2) * ak).sum() / ak.sum()) if keep.any() else float("nan")
     za = z[a]
     overall = float(((za - za.mean(0)) ** 2).sum(-1).mean()) if len(za) else float("nan")
     return within, overall
@@ -196,35 +216,22 @@ def cmd_messages(args) -> int:
     the brake-minus-gas logit each of the two moves (the policy head is linear in ``[h || m]``)."""
     import torch
 
-    from magicgnn.cli import load_trained
-
-    torch.set_num_threads(1)
-    torch.manual_seed(args.seed)
-    spec, env, policy, ck = load_trained(args.run_dir, 100, args.seed)
+    spec, env, policy, ck = _load(args.run_dir, 100, args.seed)
     if spec["policy"] != "magic":
         raise SystemExit(f"messages: expected a magic run, got {spec['policy']!r}")
-    policy.eval()
     H = policy.hidden_size
     head_in = {}
     policy.heads.register_forward_hook(lambda mod, inp, out: head_in.update(x=inp[0]))
     w = policy.heads.policy_head.weight  # [A, 2H]
-    obs, info = env.reset(seed=args.seed)
-    state = policy.initial_state(env.num_envs, env.num_agents)
     rows = {"h": [], "m": []}
     logit = {"h": [], "m": []}
-    with torch.no_grad():
-        for _ in range(args.steps):
-            alive = np.asarray(info["alive"], dtype=bool)
-            out = policy(torch.as_tensor(obs, dtype=torch.float32), state, torch.as_tensor(alive))
-            x = head_in["x"]
-            for k, part, wk in (("h", x[..., :H], w[:, :H]), ("m", x[..., H:], w[:, H:])):
-                rows[k].append(spread(part.numpy(), alive))
-                gap = part @ (wk[1] - wk[0])  # brake minus gas contribution, [B, N]
-                logit[k].append(gap[torch.as_tensor(alive)])
-            actions = torch.distributions.Categorical(logits=out.logits).sample()
-            obs, _, term, trunc, info = env.step(actions.numpy())
-            done = torch.as_tensor(np.logical_or(term, trunc))
-            state = policy.reset_state(out.state, done) if done.any() else out.state
+    sample = lambda out: torch.distributions.Categorical(logits=out.logits).sample()
+    for out, alive in _rollout(policy, env, args.steps, args.seed, sample):
+        x = head_in["x"]
+        for k, part, wk in (("h", x[..., :H], w[:, :H]), ("m", x[..., H:], w[:, H:])):
+            rows[k].append(spread(part.numpy(), alive))
+            gap = part @ (wk[1] - wk[0])  # brake minus gas contribution, [B, N]
+            logit[k].append(gap[torch.as_tensor(alive)])
     print(f"{args.run_dir} (update {ck['update']}, {ck['global_step']:,} env steps)")
     print(f"{'vector':<22}{'within env':>12}{'overall':>10}{'ratio':>8}{'std of brake-gas logit':>25}")
     for k, name in (("h", "hidden state h"), ("m", "decoded message m")):
