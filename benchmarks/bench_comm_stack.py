@@ -1,9 +1,10 @@
-"""Forward + backward time of the paper's two-round CommStack, dense vs sparse form.
+"""Forward + backward time of the paper's two-round CommStack, dense vs sparse form, and the
+dense form with GATv2 scores (``attention="gatv2"``) against the paper's GAT scores.
 
 Setting (paper §4, Predator-Prey): messages of 128, 2 rounds (4 heads x 32 concatenated, then
 1 head, 128), both graphs learned, scheduler encoder 32 x 8 heads, batch 64 environments, all
 agents alive, training mode (Gumbel sampling). One CPU thread. Each cell is the median of several
-repeats after one warm-up, dense and sparse alternating; fewer repeats for large N (at least 3).
+repeats after one warm-up, the three stacks alternating; fewer repeats for large N (at least 3).
 
     python benchmarks/bench_comm_stack.py [--n 3 5 10 20 50 100] [--batch 64] [--budget 2.0]
 """
@@ -33,7 +34,8 @@ def bench(n: int, batch: int, budget: float, max_repeats: int) -> dict:
     dense = CommStack(128, 128, form="dense").train()
     sparse = CommStack(128, 128, form="sparse").train()
     sparse.load_state_dict(dense.state_dict())
-    stacks = {"dense": dense, "sparse": sparse}
+    gatv2 = CommStack(128, 128, form="dense", attention="gatv2").train()
+    stacks = {"dense": dense, "sparse": sparse, "gatv2": gatv2}
     x = torch.randn(batch, n, 128)
     mask = torch.ones(batch, n, dtype=torch.bool)
     first = {k: time_step(s, x, mask) for k, s in stacks.items()}  # warm-up
@@ -62,14 +64,14 @@ def main():
     print(f"CommStack(128, 128) paper setting, forward + backward, batch {args.batch}, "
           f"1 thread, torch {torch.__version__}; median ms")
     print(f"{'N':>5} | {'dense ms':>10} | {'sparse ms':>10} | {'sparse/dense':>12} | "
-          f"{'dense us/(B*N^2)':>16}")
-    print("-" * 66)
+          f"{'dense us/(B*N^2)':>16} | {'gatv2 ms':>10} | {'gatv2/dense':>11}")
+    print("-" * 96)
     for n in args.n:
         t = bench(n, args.batch, args.budget, args.max_repeats)
-        d, s = t["dense"], t["sparse"]
+        d, s, v2 = t["dense"], t["sparse"], t["gatv2"]
         per_pair = d * 1e6 / (args.batch * n * n)
-        print(f"{n:>5} | {d * 1e3:>10.2f} | {s * 1e3:>10.2f} | {s / d:>12.2f} | {per_pair:>16.3f}",
-              flush=True)
+        print(f"{n:>5} | {d * 1e3:>10.2f} | {s * 1e3:>10.2f} | {s / d:>12.2f} | {per_pair:>16.3f}"
+              f" | {v2 * 1e3:>10.2f} | {v2 / d:>11.2f}", flush=True)
 
 
 if __name__ == "__main__":

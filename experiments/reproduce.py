@@ -68,6 +68,9 @@ VARIANTS: Dict[str, List[str]] = {
     # Junction before it has found the coordinated braking (docs/results.md)
     "paper_floor": ["--set", "min_action_prob=0.05"],
     # the paper's algorithm plus an entropy bonus, against premature collapse of the softmax
+    # the floor decayed linearly to 0 over 10M env steps: explore early, then the greedy
+    # coordination (a follower's braking) is no longer taxed by the floor's random actions
+    "paper_floordecay": ["--set", "min_action_prob=0.05", "min_action_prob_decay_steps=10000000"],
     "paper_ent": ["--set", "entropy_coef=0.01"],
     "paper_entdecay": ["--set", "entropy_coef=0.01", "entropy_coef_decay_steps=6000000"],
     # The a2c / ppo values are spelled out: with --preset, the preset's paper values (gamma 1,
@@ -110,12 +113,17 @@ _BASELINES = {
 _MAGIC_1ROUND = Method("magic", dict(rounds=1, heads=[1], graphs=["learned"], scheduler_encoder=True,
                                      scheduler_encoder_heads=8, directed=True, self_loops="keep"))
 
+# MAGIC with GATv2 scores in its Sub-Processors (not in the paper): per-receiver attention, so
+# agents on a complete graph can each listen to a different sender (docs/results.md)
+_MAGIC_GATV2 = Method("magic", dict(attention="gatv2"))
+
 EXPERIMENTS: Dict[str, Experiment] = {
-    "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), **{
+    "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
         preset="pp5", variant="paper",
         note="Table 1, 10x10, 5 predators; target <= 13.0 steps in 30 min"),
-    "tj_easy": Experiment("traffic_junction_easy", 1800, {"magic": Method("magic"), **{
+    "tj_easy": Experiment("traffic_junction_easy", 1800, {"magic": Method("magic"),
+                                                          "magic_gatv2": _MAGIC_GATV2, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net")}}, preset="tj_easy",
         variant="paper_floor", eval_episodes=1000, note="Table 2, easy; target >= 99% success in 30 min"),
     "tj_medium": Experiment("traffic_junction_medium", 7200, {"magic": Method("magic")},

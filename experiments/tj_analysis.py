@@ -213,7 +213,8 @@ def spread(z, alive):
 def cmd_messages(args) -> int:
     """Does each car get its own message? The spread of MAGIC's decoded message ``m_i`` and of
     the hidden state ``h_i`` within an environment against their spread overall, and how much of
-    the brake-minus-gas logit each of the two moves (the policy head is linear in ``[h || m]``)."""
+    the brake-minus-gas logit each of the two moves (when the policy head is linear in
+    ``[h || m]``; with ``head_hidden`` that column is left out)."""
     import torch
 
     spec, env, policy, ck = _load(args.run_dir, 100, args.seed)
@@ -221,8 +222,10 @@ def cmd_messages(args) -> int:
         raise SystemExit(f"messages: expected a magic run, got {spec['policy']!r}")
     H = policy.hidden_size
     head_in = {}
-    policy.heads.register_forward_hook(lambda mod, inp, out: head_in.update(x=inp[0]))
-    w = policy.heads.policy_head.weight  # [A, 2H]
+    linear = policy.head_trunk is None
+    first = policy.heads if linear else policy.head_trunk  # its input is [h || m]
+    first.register_forward_hook(lambda mod, inp, out: head_in.update(x=inp[0]))
+    w = policy.heads.policy_head.weight  # [A, 2H] when linear
     rows = {"h": [], "m": []}
     logit = {"h": [], "m": []}
     sample = lambda out: torch.distributions.Categorical(logits=out.logits).sample()
@@ -230,13 +233,15 @@ def cmd_messages(args) -> int:
         x = head_in["x"]
         for k, part, wk in (("h", x[..., :H], w[:, :H]), ("m", x[..., H:], w[:, H:])):
             rows[k].append(spread(part.numpy(), alive))
-            gap = part @ (wk[1] - wk[0])  # brake minus gas contribution, [B, N]
-            logit[k].append(gap[torch.as_tensor(alive)])
+            if linear:
+                gap = part @ (wk[1] - wk[0])  # brake minus gas contribution, [B, N]
+                logit[k].append(gap[torch.as_tensor(alive)])
     print(f"{args.run_dir} (update {ck['update']}, {ck['global_step']:,} env steps)")
     print(f"{'vector':<22}{'within env':>12}{'overall':>10}{'ratio':>8}{'std of brake-gas logit':>25}")
     for k, name in (("h", "hidden state h"), ("m", "decoded message m")):
         wi, ov = np.nanmean([r[0] for r in rows[k]]), np.nanmean([r[1] for r in rows[k]])
-        print(f"{name:<22}{wi:>12.4f}{ov:>10.4f}{wi / ov:>8.3f}{float(torch.cat(logit[k]).std()):>25.3f}")
+        std = f"{float(torch.cat(logit[k]).std()):.3f}" if linear else "n/a (head_hidden)"
+        print(f"{name:<22}{wi:>12.4f}{ov:>10.4f}{wi / ov:>8.3f}{std:>25}")
     return 0
 
 

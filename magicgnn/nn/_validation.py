@@ -7,6 +7,7 @@ import torch
 from torch import Tensor
 
 SELF_LOOP_MODES = ("keep", "add", "remove")
+ATTENTION_KINDS = ("gat", "gatv2")
 
 
 def check_self_loops(self_loops: str) -> str:
@@ -14,6 +15,12 @@ def check_self_loops(self_loops: str) -> str:
         raise ValueError(
             f"self_loops must be one of {SELF_LOOP_MODES}, got {self_loops!r}")
     return self_loops
+
+
+def check_attention(attention: str) -> str:
+    if attention not in ATTENTION_KINDS:
+        raise ValueError(f"attention must be one of {ATTENTION_KINDS}, got {attention!r}")
+    return attention
 
 
 def check_rank(name: str, t: Tensor, rank: int, layout: str) -> None:

@@ -7,7 +7,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ._validation import check_mask, check_per_round, check_rank, check_self_loops
+from ._validation import (check_attention, check_mask, check_per_round, check_rank,
+                          check_self_loops)
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .diff_gat_conv import DiffGATConv
 from .graph_schedulers import CompleteScheduler, FixedScheduler
@@ -88,6 +89,9 @@ class CommStack(torch.nn.Module):
             (``benchmarks/bench_comm_stack.py``). (default: :obj:`"dense"`)
         scheduler_in_channels (int, optional): size of the scheduler input; ``None`` means
             ``in_channels``. (default: :obj:`None`)
+        attention (str, optional): score of the processor layers, ``"gat"`` (the paper's) or
+            ``"gatv2"`` (per-receiver ranking of the senders, see :class:`DiffGATConv`); the
+            scheduler's encoder keeps GAT. (default: :obj:`"gat"`)
 
     Shapes:
         - **input:** ``x`` :math:`(B, N, C_{in})`, ``mask`` :math:`(B, N)` bool or ``None``,
@@ -102,7 +106,8 @@ class CommStack(torch.nn.Module):
                  scheduler_encoder_channels: int = 32, scheduler_encoder_heads: int = 8,
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
                  activation: Union[str, Callable, None] = "elu", dropout: float = 0.0,
-                 form: str = "dense", scheduler_in_channels: Optional[int] = None):
+                 form: str = "dense", scheduler_in_channels: Optional[int] = None,
+                 attention: str = "gat"):
         super().__init__()
         if not isinstance(rounds, int) or rounds < 1:
             raise ValueError(f"rounds must be an int >= 1, got {rounds!r}")
@@ -117,6 +122,7 @@ class CommStack(torch.nn.Module):
         heads = tuple(check_per_round("heads", heads, rounds))
         graphs = tuple(check_per_round("graphs", graphs, rounds))
         check_self_loops(self_loops)
+        self.attention = check_attention(attention)
         if activation is None:
             activation = "none"
         if isinstance(activation, str):
@@ -175,7 +181,7 @@ class CommStack(torch.nn.Module):
             last = l == rounds - 1
             out = out_channels if last else hidden_channels
             self.convs.append(conv_cls(dim, out, heads=heads[l], concat=not last,
-                                       dropout=dropout))
+                                       dropout=dropout, attention=attention))
             dim = out if last else out * heads[l]
 
     def reset_parameters(self):
@@ -242,4 +248,4 @@ class CommStack(torch.nn.Module):
     def __repr__(self) -> str:
         return (f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, "
                 f"rounds={self.rounds}, heads={self.heads}, graphs={tuple(self.graph_kinds)}, "
-                f"form={self.form!r})")
+                f"form={self.form!r}" + (", attention='gatv2')" if self.attention == "gatv2" else ")"))

@@ -41,6 +41,8 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
         \mathbf{x}_{bi}' = m_{bi} \left( \sum_{j} \alpha_{bij} \mathbf{W} \mathbf{x}_{bj}
         + \mathbf{b} \right),
 
+    (``attention="gatv2"``: :math:`e_{bij} = \mathbf{a}^{\top} \mathrm{LeakyReLU}(\mathbf{W}_{dst}
+    \mathbf{x}_{bi} + \mathbf{W} \mathbf{x}_{bj})`, see :class:`~magicgnn.nn.DiffGATConv`),
     where ``adj[b, i, j]`` :math:`= g_{bij} \in [0, 1]` is the weight of the edge
     :math:`j \to i` (row = receiver, column = sender) and :math:`m_{bi}` the agent mask. Masked
     agents send and receive nothing: their rows and columns of :math:`g` are zeroed and their
@@ -60,6 +62,7 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
         bias (bool, optional): learn an additive bias. (default: :obj:`True`)
         self_loops (str, optional): ``"keep"`` uses ``adj`` as given, ``"add"`` sets the
             diagonal to 1, ``"remove"`` sets it to 0 (for alive agents). (default: :obj:`"keep"`)
+        attention (str, optional): ``"gat"`` or ``"gatv2"``. (default: :obj:`"gat"`)
 
     Shapes:
         - **input:** ``x`` :math:`(B, N, F_{in})`, ``adj`` :math:`(B, N, N)` (or :math:`(N, N)`,
@@ -69,10 +72,10 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, heads: int = 1, concat: bool = True,
                  negative_slope: float = 0.2, dropout: float = 0.0, bias: bool = True,
-                 self_loops: str = "keep"):
+                 self_loops: str = "keep", attention: str = "gat"):
         super().__init__()
         self._init_gat(in_channels, out_channels, heads, concat, negative_slope, dropout, bias,
-                       self_loops)
+                       self_loops, attention)
         self.reset_parameters()
 
     def reset_parameters(self):
@@ -102,18 +105,9 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
             g = g * m.unsqueeze(2) * m.unsqueeze(1)  # zero rows (receivers) and columns (senders)
 
         H, C = self.heads, self.out_channels
-        weight = self.lin.weight  # [H * C, F]
         h = self.lin(x).view(B, N, H, C)  # [B, N, H, C]
-        # a^T (W x) = (W^T a)^T x: fold both attention vectors into the weight ([2H, F], rebuilt
-        # each call so gradients reach lin.weight and att_*), one small matmul instead of two
-        # elementwise passes over [B, N, H, C] (and their backward).
-        att = torch.cat([self.att_src, self.att_dst], dim=0).transpose(0, 1)  # [H, 2, C]
-        folded = torch.bmm(att, weight.view(H, C, Fin))  # [H, 2, F]: (W_h^T a_src,h, W_h^T a_dst,h)
-        folded = folded.transpose(0, 1).reshape(2 * H, Fin)  # [2H, F]: all src rows, then dst
-        scores = F.linear(x, folded)  # [B, N, 2H]
-        alpha_src, alpha_dst = scores[..., :H], scores[..., H:]  # [B, N, H] each
-        logits = alpha_dst.unsqueeze(2) + alpha_src.unsqueeze(1)  # [B, N(i), N(j), H]
-        logits = F.leaky_relu(logits, self.negative_slope)
+        logits = self._gat_logits(x, h) if self.attention == "gat" else self._v2_scores(
+            h.unsqueeze(1), self.lin_dst(x).view(B, N, 1, H, C))  # [B, N(i), N(j), H]
         alpha = weighted_softmax_dense(logits, g.unsqueeze(-1))  # [B, N, N, H]
         alpha = F.dropout(alpha, p=self.dropout, training=self.training)
 
@@ -134,3 +128,18 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
         if mask is not None:
             out = out * mask.unsqueeze(-1).to(out.dtype)  # masked agents: zero rows
         return out
+
+    def _gat_logits(self, x: Tensor, h: Tensor) -> Tensor:
+        """GAT scores ``[B, N(i), N(j), H]`` of ``x`` ``[B, N, F]`` (``h`` = its ``[B, N, H, C]``
+        projection, only for its shape)."""
+        B, N, H, C = h.shape
+        # a^T (W x) = (W^T a)^T x: fold both attention vectors into the weight ([2H, F], rebuilt
+        # each call so gradients reach lin.weight and att_*), one small matmul instead of two
+        # elementwise passes over [B, N, H, C] (and their backward).
+        att = torch.cat([self.att_src, self.att_dst], dim=0).transpose(0, 1)  # [H, 2, C]
+        folded = torch.bmm(att, self.lin.weight.view(H, C, -1))  # [H, 2, F]: W_h^T a_src, W_h^T a_dst
+        folded = folded.transpose(0, 1).reshape(2 * H, -1)  # [2H, F]: all src rows, then dst
+        scores = F.linear(x, folded)  # [B, N, 2H]
+        alpha_src, alpha_dst = scores[..., :H], scores[..., H:]  # [B, N, H] each
+        logits = alpha_dst.unsqueeze(2) + alpha_src.unsqueeze(1)  # [B, N(i), N(j), H]
+        return F.leaky_relu(logits, self.negative_slope)

@@ -12,7 +12,7 @@ from torch_geometric.nn.dense.linear import Linear
 from torch_geometric.nn.inits import glorot, zeros
 from torch_geometric.utils import add_self_loops, remove_self_loops, scatter
 
-from ._validation import check_rank, check_self_loops, check_unit_interval
+from ._validation import check_attention, check_rank, check_self_loops, check_unit_interval
 
 # Exponents above this are clamped. They only occur on zero-weight edges whose logit exceeds every
 # weighted one by > 60 nats; their forward value is 0 either way, only their gradient is capped.
@@ -46,14 +46,19 @@ def weighted_softmax_sparse(logits: Tensor, weight: Tensor, index: Tensor,
 
 class GATParameters:
     r"""What :class:`DiffGATConv` and :class:`~magicgnn.nn.DenseDiffGATConv` share: the
-    hyperparameters, the parameters ``lin`` (:math:`\mathbf{W}`), ``att_src``, ``att_dst`` and
-    ``bias``, their initialisation and the repr. Names and shapes are those of PyG 2.8's
-    ``GATConv``, so its state dict loads with ``strict=True``. A mixin for ``torch.nn.Module``
-    subclasses: call :meth:`_init_gat` in ``__init__`` and :meth:`_reset_gat` in
-    ``reset_parameters``."""
+    hyperparameters, the parameters, their initialisation, the repr and the attention scores.
+
+    ``attention="gat"``: ``lin`` (:math:`\mathbf{W}`), ``att_src``, ``att_dst`` and ``bias``,
+    names and shapes of PyG 2.8's ``GATConv``, so its state dict loads with ``strict=True``.
+    ``attention="gatv2"``: ``lin`` (:math:`\mathbf{W}`, the senders' values), ``lin_dst``
+    (:math:`\mathbf{W}_{dst}`), ``att`` (:math:`\mathbf{a}`) and ``bias``, PyG's ``GATv2Conv``
+    (``share_weights=False``) with ``lin_l`` renamed ``lin`` and ``lin_r`` renamed ``lin_dst``.
+    A mixin for ``torch.nn.Module`` subclasses: call :meth:`_init_gat` in ``__init__`` and
+    :meth:`_reset_gat` in ``reset_parameters``."""
 
     def _init_gat(self, in_channels: int, out_channels: int, heads: int, concat: bool,
-                  negative_slope: float, dropout: float, bias: bool, self_loops: str) -> None:
+                  negative_slope: float, dropout: float, bias: bool, self_loops: str,
+                  attention: str = "gat") -> None:
         if heads < 1 or in_channels < 1 or out_channels < 1:
             raise ValueError(
                 f"in_channels, out_channels and heads must be >= 1, got "
@@ -65,11 +70,17 @@ class GATParameters:
         self.negative_slope = negative_slope
         self.dropout = dropout
         self.self_loops = check_self_loops(self_loops)
-        # (registration order = state-dict order, as in GATConv)
+        self.attention = check_attention(attention)
+        # (registration order = state-dict order, as in GATConv / GATv2Conv)
         self.lin = Linear(in_channels, heads * out_channels, bias=False,
                           weight_initializer="glorot")
-        self.att_src = Parameter(torch.empty(1, heads, out_channels))
-        self.att_dst = Parameter(torch.empty(1, heads, out_channels))
+        if attention == "gat":
+            self.att_src = Parameter(torch.empty(1, heads, out_channels))
+            self.att_dst = Parameter(torch.empty(1, heads, out_channels))
+        else:
+            self.lin_dst = Linear(in_channels, heads * out_channels, bias=False,
+                                  weight_initializer="glorot")
+            self.att = Parameter(torch.empty(1, heads, out_channels))
         if bias:
             self.bias = Parameter(torch.empty(heads * out_channels if concat else out_channels))
         else:
@@ -78,12 +89,24 @@ class GATParameters:
     def _reset_gat(self) -> None:
         """Xavier (Glorot) weights, zero bias."""
         self.lin.reset_parameters()
-        glorot(self.att_src)
-        glorot(self.att_dst)
+        if self.attention == "gat":
+            glorot(self.att_src)
+            glorot(self.att_dst)
+        else:
+            self.lin_dst.reset_parameters()
+            glorot(self.att)
         zeros(self.bias)
 
+    def _v2_scores(self, h_src: Tensor, h_dst: Tensor) -> Tensor:
+        r"""GATv2 scores :math:`\mathbf{a}^\top \mathrm{LeakyReLU}(\mathbf{W}_{dst} \mathbf{x}_i
+        + \mathbf{W} \mathbf{x}_j)` from broadcastable ``h_src`` (:math:`\mathbf{W} \mathbf{x}_j`)
+        and ``h_dst`` (:math:`\mathbf{W}_{dst} \mathbf{x}_i`), each ``[..., H, C]``: ``[..., H]``."""
+        return (F.leaky_relu(h_dst + h_src, self.negative_slope) * self.att).sum(-1)
+
     def __repr__(self) -> str:
-        return f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, heads={self.heads})"
+        extra = ", attention='gatv2'" if self.attention == "gatv2" else ""
+        return (f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, "
+                f"heads={self.heads}{extra})")
 
 
 class DiffGATConv(GATParameters, MessagePassing):
@@ -101,7 +124,13 @@ class DiffGATConv(GATParameters, MessagePassing):
     .. math::
         \mathbf{x}_i' = \sum_{j \in \mathcal{N}(i)} \alpha_{ij} \mathbf{W} \mathbf{x}_j + \mathbf{b},
 
-    per head, heads concatenated or averaged. Unlike :class:`~torch_geometric.nn.conv.GATConv`
+    per head, heads concatenated or averaged. With ``attention="gatv2"`` the score is GATv2's
+    (`Brody et al., 2022 <https://arxiv.org/abs/2105.14491>`_)
+    :math:`e_{ij} = \mathbf{a}^{\top} \mathrm{LeakyReLU}(\mathbf{W}_{dst} \mathbf{x}_i +
+    \mathbf{W} \mathbf{x}_j)`: GAT's score is monotone in a sum of a receiver term and a sender
+    term, so every receiver ranks the senders in the same order (on a complete graph all agents
+    then receive nearly the same message); GATv2's can rank them differently per receiver.
+    Unlike :class:`~torch_geometric.nn.conv.GATConv`
     (which uses the graph only to mask), :math:`\partial \mathbf{x}'/\partial g_{ij}` is exact and
     non-zero also for :math:`g_{ij} = 0`, so a loss on the output trains whatever produced
     :math:`g`. The softmax is max-subtracted; a node whose incoming weights are all zero gets zero
@@ -121,6 +150,8 @@ class DiffGATConv(GATParameters, MessagePassing):
         self_loops (str, optional): ``"keep"`` uses the graph as given, ``"add"`` replaces any
             self-loop by one of weight 1 on every node, ``"remove"`` drops self-loops.
             (default: :obj:`"keep"`)
+        attention (str, optional): ``"gat"`` (the paper's scores) or ``"gatv2"`` (dynamic
+            attention, above). (default: :obj:`"gat"`)
         **kwargs (optional): additional arguments of
             :class:`torch_geometric.nn.conv.MessagePassing`.
 
@@ -134,11 +165,11 @@ class DiffGATConv(GATParameters, MessagePassing):
 
     def __init__(self, in_channels: int, out_channels: int, heads: int = 1, concat: bool = True,
                  negative_slope: float = 0.2, dropout: float = 0.0, bias: bool = True,
-                 self_loops: str = "keep", **kwargs):
+                 self_loops: str = "keep", attention: str = "gat", **kwargs):
         kwargs.setdefault("aggr", "add")
         super().__init__(node_dim=0, **kwargs)
         self._init_gat(in_channels, out_channels, heads, concat, negative_slope, dropout, bias,
-                       self_loops)
+                       self_loops, attention)
         self.reset_parameters()
 
     def reset_parameters(self):
@@ -183,10 +214,14 @@ class DiffGATConv(GATParameters, MessagePassing):
 
         H, C = self.heads, self.out_channels
         h = self.lin(x).view(-1, H, C)  # [N, H, C]
-        alpha_src = (h * self.att_src).sum(-1)  # [N, H]
-        alpha_dst = (h * self.att_dst).sum(-1)  # [N, H]
         src, dst = edge_index[0], edge_index[1]
-        logits = F.leaky_relu(alpha_src[src] + alpha_dst[dst], self.negative_slope)  # [E, H]
+        if self.attention == "gat":
+            alpha_src = (h * self.att_src).sum(-1)  # [N, H]
+            alpha_dst = (h * self.att_dst).sum(-1)  # [N, H]
+            logits = F.leaky_relu(alpha_src[src] + alpha_dst[dst], self.negative_slope)  # [E, H]
+        else:
+            h_dst = self.lin_dst(x).view(-1, H, C)  # [N, H, C]
+            logits = self._v2_scores(h[src], h_dst[dst])  # [E, H]
         alpha = weighted_softmax_sparse(logits, edge_weight, dst, num_nodes)  # [E, H]
         alpha = F.dropout(alpha, p=self.dropout, training=self.training)
 

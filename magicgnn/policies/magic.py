@@ -80,6 +80,17 @@ class MAGIC(CommPolicy):
         scheduler_input (str, optional): what the scheduler reads: ``"message"``
             :math:`m^{(0)}` (paper eq. 4 and the code) or ``"hidden"`` :math:`h` (the same
             unless ``message_encoder``). (default: :obj:`"message"`)
+        attention (str, optional): score of the Sub-Processors' GAT rounds: ``"gat"`` (the
+            paper's) or ``"gatv2"`` (Brody et al. 2022; not in the paper). GAT's score is
+            monotone in (receiver term + sender term), so on a complete graph every agent ranks
+            the senders alike and receives almost the same message; with heads that are linear in
+            :math:`[h \| m]` an agent then cannot react to one particular sender (why TJ's
+            follower cannot learn to brake behind its yielding leader, docs/results.md).
+            (default: :obj:`"gat"`)
+        head_hidden (int, optional): a shared hidden layer before the heads,
+            :math:`z_i = \tanh(W_z [h_i^t \| m_i] + b_z)` of this size, so the action can depend
+            on products of the agent's own state and its message (not in the paper: its heads
+            are linear); :obj:`None` keeps the paper's linear heads. (default: :obj:`None`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
@@ -93,7 +104,8 @@ class MAGIC(CommPolicy):
                  scheduler_encoder_channels: int = 32, scheduler_encoder_heads: int = 8,
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
                  message_encoder: bool = False, message_decoder: bool = False,
-                 scheduler_input: str = "message"):
+                 scheduler_input: str = "message", attention: str = "gat",
+                 head_hidden: Optional[int] = None):
         super().__init__(obs_dim, num_actions)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         positive_int(rounds, "rounds")
@@ -118,8 +130,14 @@ class MAGIC(CommPolicy):
                               scheduler_encoder_channels=scheduler_encoder_channels,
                               scheduler_encoder_heads=scheduler_encoder_heads,
                               directed=check_bool(directed, "directed"), self_loops=self_loops,
-                              tau=tau, activation="elu", dropout=0.0, form="dense")
-        self.heads = ActorCriticHeads(2 * hidden_size, num_actions)
+                              tau=tau, activation="elu", dropout=0.0, form="dense",
+                              attention=attention)
+        self.head_trunk = None
+        if head_hidden is not None:
+            self.head_trunk = nn.Sequential(
+                nn.Linear(2 * hidden_size, positive_int(head_hidden, "head_hidden")), nn.Tanh())
+        self.heads = ActorCriticHeads(2 * hidden_size if head_hidden is None else head_hidden,
+                                      num_actions)
 
     @property
     def rounds(self) -> int:
@@ -148,7 +166,10 @@ class MAGIC(CommPolicy):
                                   deterministic=not self.training)  # [B, N, H], [L, B, N, N]
         if self.message_decoder is not None:
             m = self.message_decoder(m)
-        logits, value = self.heads(torch.cat([h, m], dim=-1))
+        z = torch.cat([h, m], dim=-1)  # [B, N, 2H]
+        if self.head_trunk is not None:
+            z = self.head_trunk(z)  # [B, N, head_hidden]
+        logits, value = self.heads(z)
         return PolicyOutput(logits=logits, value=value, state=(h, c), graphs=graphs)
 
     def __repr__(self) -> str:
@@ -158,4 +179,6 @@ class MAGIC(CommPolicy):
         return (f"MAGIC({self.obs_dim}, {self.num_actions}, hidden_size={self.hidden_size}, "
                 f"rounds={self.rounds}, heads={self.comm.heads}, graphs={kinds}, "
                 f"scheduler_encoder={enc}, message_encoder={self.message_encoder is not None}, "
-                f"message_decoder={self.message_decoder is not None})")
+                f"message_decoder={self.message_decoder is not None}"
+                + (", attention='gatv2'" if self.comm.attention == "gatv2" else "")
+                + (f", head_hidden={self.head_trunk[0].out_features})" if self.head_trunk else ")"))

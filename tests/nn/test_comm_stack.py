@@ -45,10 +45,12 @@ def test_every_scheduler_parameter_gets_gradient(form):
         assert p.grad is not None and p.grad.abs().sum() > 0, name
 
 
-def test_dense_equals_sparse():
+@pytest.mark.parametrize("attention", ["gat", "gatv2"])
+def test_dense_equals_sparse(attention):
     x, mask = inputs(b=4, n=6)
-    dense = CommStack(16, 8, hidden_channels=4, heads=(3, 2)).train()
-    sparse = CommStack(16, 8, hidden_channels=4, heads=(3, 2), form="sparse").train()
+    dense = CommStack(16, 8, hidden_channels=4, heads=(3, 2), attention=attention).train()
+    sparse = CommStack(16, 8, hidden_channels=4, heads=(3, 2), form="sparse",
+                       attention=attention).train()
     sparse.load_state_dict(dense.state_dict(), strict=True)
     assert isinstance(sparse.convs[0], DiffGATConv)
     torch.manual_seed(1)

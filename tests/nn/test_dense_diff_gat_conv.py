@@ -8,11 +8,13 @@ from magicgnn.nn.comm_stack import dense_to_edges
 torch.set_num_threads(1)
 
 
-def make_pair(fin=5, c=3, heads=2, concat=True, dtype=torch.float32, self_loops="keep"):
+def make_pair(fin=5, c=3, heads=2, concat=True, dtype=torch.float32, self_loops="keep",
+              attention="gat"):
     torch.manual_seed(0)
-    sparse = DiffGATConv(fin, c, heads=heads, concat=concat, self_loops=self_loops).to(dtype)
+    opts = dict(heads=heads, concat=concat, self_loops=self_loops, attention=attention)
+    sparse = DiffGATConv(fin, c, **opts).to(dtype)
     torch.nn.init.normal_(sparse.bias)
-    dense = DenseDiffGATConv(fin, c, heads=heads, concat=concat, self_loops=self_loops).to(dtype)
+    dense = DenseDiffGATConv(fin, c, **opts).to(dtype)
     dense.load_state_dict(sparse.state_dict(), strict=True)
     return sparse, dense
 
@@ -31,10 +33,11 @@ def test_repr_and_keys():
     assert set(conv.state_dict()) == set(DiffGATConv(8, 32, heads=2).state_dict())
 
 
+@pytest.mark.parametrize("attention", ["gat", "gatv2"])
 @pytest.mark.parametrize("concat", [True, False])
 @pytest.mark.parametrize("self_loops", ["keep", "add", "remove"])
-def test_dense_equals_sparse(concat, self_loops):
-    sparse, dense = make_pair(concat=concat, self_loops=self_loops)
+def test_dense_equals_sparse(concat, self_loops, attention):
+    sparse, dense = make_pair(concat=concat, self_loops=self_loops, attention=attention)
     g = torch.Generator().manual_seed(1)
     x = torch.randn(4, 6, 5, generator=g)
     adj = torch.rand(4, 6, 6, generator=g)
@@ -156,14 +159,15 @@ def test_bad_input_raises(x, adj, mask, match):
         DenseDiffGATConv(4, 2)(x, adj, mask)
 
 
+@pytest.mark.parametrize("attention", ["gat", "gatv2"])
 @pytest.mark.parametrize("heads", [1, 3])
 @pytest.mark.parametrize("concat", [True, False])
 @pytest.mark.parametrize("self_loops", ["keep", "add", "remove"])
-def test_dense_gradients_equal_sparse_float64(heads, concat, self_loops):
+def test_dense_gradients_equal_sparse_float64(heads, concat, self_loops, attention):
     # the dense layer folds att_* into the weight and reorders the head sum; the sparse layer does
     # neither, so outputs and gradients (x, adj, every parameter) must agree to float64 roundoff
     sparse, dense = make_pair(heads=heads, concat=concat, dtype=torch.float64,
-                              self_loops=self_loops)
+                              self_loops=self_loops, attention=attention)
     g = torch.Generator().manual_seed(2)
     x = torch.randn(3, 5, 5, generator=g, dtype=torch.float64)
     adj = torch.rand(3, 5, 5, generator=g, dtype=torch.float64)

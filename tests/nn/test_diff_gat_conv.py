@@ -1,7 +1,7 @@
 import pytest
 import torch
 from hypothesis import given, settings, strategies as st
-from torch_geometric.nn import GATConv
+from torch_geometric.nn import GATConv, GATv2Conv
 
 from magicgnn.nn import DiffGATConv
 
@@ -160,3 +160,73 @@ def test_bad_input_raises(args, match):
 def test_bad_option_raises():
     with pytest.raises(ValueError, match="self_loops"):
         DiffGATConv(4, 2, self_loops=1)
+    with pytest.raises(ValueError, match="attention must be one of"):
+        DiffGATConv(4, 2, attention="gat3")
+
+
+# ------------------------------------------------------------------------------------- GATv2
+def test_gatv2_repr_and_parameters():
+    conv = DiffGATConv(8, 32, heads=2, attention="gatv2")
+    assert str(conv) == "DiffGATConv(8, 32, heads=2, attention='gatv2')"
+    assert {k: tuple(v.shape) for k, v in conv.state_dict().items()} == {
+        "lin.weight": (64, 8), "lin_dst.weight": (64, 8), "att": (1, 2, 32), "bias": (64,)}
+
+
+@pytest.mark.parametrize("heads,concat", [(1, True), (3, True), (3, False)])
+@pytest.mark.parametrize("add_self_loops", [True, False])
+def test_gatv2_unit_weights_equal_pyg_gatv2conv(heads, concat, add_self_loops):
+    torch.manual_seed(0)
+    # PyG's lin_l / lin_r carry a bias when bias=True; ours do not, so compare without biases
+    pyg = GATv2Conv(6, 5, heads=heads, concat=concat, bias=False, add_self_loops=add_self_loops)
+    ours = DiffGATConv(6, 5, heads=heads, concat=concat, bias=False, attention="gatv2",
+                       self_loops="add" if add_self_loops else "keep")
+    ours.load_state_dict({"lin.weight": pyg.lin_l.weight, "lin_dst.weight": pyg.lin_r.weight,
+                          "att": pyg.att}, strict=True)
+    x = torch.randn(9, 6)
+    ei = random_graph(9, 30)
+    ei = ei[:, ei[0] != ei[1]]
+    if not add_self_loops:
+        ei = torch.cat([ei, torch.stack([(torch.arange(9) + 1) % 9, torch.arange(9)])], 1)
+    expected = pyg(x, ei)
+    assert torch.allclose(ours(x, ei), expected, atol=1e-5)
+    assert torch.allclose(ours(x, ei, torch.ones(ei.size(1))), expected, atol=1e-5)
+
+
+def test_gatv2_gradients_reach_edge_weights_and_all_parameters():
+    conv = DiffGATConv(4, 3, heads=2, attention="gatv2").double()
+    x = torch.randn(5, 4, dtype=torch.double)
+    ei = random_graph(5, 12, seed=3)
+    w = torch.rand(12, dtype=torch.double).clamp(0.05, 0.95).requires_grad_()
+    assert torch.autograd.gradcheck(lambda ww: conv(x, ei, ww), (w,))
+    conv(x, ei, w).square().sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in conv.parameters()
+               if p is not conv.bias)
+
+
+def _rankings(conv, x):
+    """Each receiver's order of the senders on the complete graph with self-loops."""
+    n = x.size(0)
+    ei = torch.stack(torch.meshgrid(torch.arange(n), torch.arange(n), indexing="xy")).reshape(2, -1)
+    h = conv.lin(x).view(n, conv.heads, -1)
+    if conv.attention == "gat":
+        s = torch.nn.functional.leaky_relu((h * conv.att_src).sum(-1)[ei[0]]
+                                           + (h * conv.att_dst).sum(-1)[ei[1]], 0.2)
+    else:
+        s = conv._v2_scores(h[ei[0]], conv.lin_dst(x).view(n, conv.heads, -1)[ei[1]])
+    return s[:, 0].view(n, n).argsort(dim=1)  # row i: receiver i's senders, lowest score first
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_gat_ranks_senders_alike_for_every_receiver(seed):
+    # GAT: e_ij = LeakyReLU(d_i + s_j) is increasing in s_j for every i -> one order for all
+    torch.manual_seed(seed)
+    ranks = _rankings(DiffGATConv(4, 8), torch.randn(6, 4))
+    assert torch.equal(ranks, ranks[:1].expand_as(ranks))
+
+
+def test_gatv2_ranks_senders_per_receiver():
+    torch.manual_seed(0)
+    differ = sum(not torch.equal(r, r[:1].expand_as(r)) for r in (
+        _rankings(DiffGATConv(4, 8, attention="gatv2"), torch.randn(6, 4)) for _ in range(20)))
+    assert differ >= 15  # random GATv2 layers almost always rank per receiver

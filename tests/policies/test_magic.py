@@ -21,6 +21,10 @@ VARIANTS = {
     "one_round": dict(rounds=1),
     "hidden_scheduler_input": dict(message_encoder=True, scheduler_input="hidden"),
     "remove_self_loops": dict(self_loops="remove"),
+    "gatv2": dict(attention="gatv2"),
+    "head_hidden": dict(head_hidden=16),
+    "tj_gatv2": dict(graphs=("complete", "complete"), self_loops="add", message_decoder=True,
+                     attention="gatv2"),
 }
 
 
@@ -55,6 +59,12 @@ def test_options_are_wired():
     assert p.message_encoder is not None and p.message_decoder is not None
     assert p.comm.graph_kinds == ["learned", "shared"] and p.comm.heads == (1, 1)
     assert p.heads.policy_head.in_features == 2 * p.hidden_size  # heads read [h || m]
+    v2 = build("magic", **VARIANTS["tj_gatv2"])
+    assert all(c.attention == "gatv2" and hasattr(c, "lin_dst") for c in v2.comm.convs)
+    assert "attention='gatv2'" in repr(v2) and "attention" not in repr(p)
+    t = build("magic", head_hidden=16)
+    assert t.heads.policy_head.in_features == 16 and t.head_trunk[0].in_features == 2 * t.hidden_size
+    assert "head_hidden=16" in repr(t)
     q = build("magic", scheduler_encoder=False)
     assert all(s.encoder is None for s in q.comm.schedulers.values())
     d = make("magic", 10, 5)
@@ -72,6 +82,8 @@ def test_options_are_wired():
     (dict(self_loops="force"), "self_loops"),
     (dict(scheduler_input="obs"), "scheduler_input"),
     (dict(message_encoder="yes"), "message_encoder"),
+    (dict(attention="dot"), "attention"),
+    (dict(head_hidden=0), "head_hidden"),
 ])
 def test_bad_options(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -99,7 +111,8 @@ def test_complete_graph_magic_matches_manual_gat():
     torch.testing.assert_close(out.logits, logits, rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("variant", ["pp", "no_encoder", "grf", "first_complete", "three_rounds"])
+@pytest.mark.parametrize("variant", ["pp", "no_encoder", "grf", "first_complete", "three_rounds",
+                                     "gatv2"])
 def test_policy_gradient_reaches_every_scheduler_parameter(variant):
     """The paper's central claim (§4.3): a policy-gradient loss on *sampled actions* gives a
     non-zero gradient to every scheduler parameter. The scheduler's output is used only as the
