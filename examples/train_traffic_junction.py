@@ -2,9 +2,14 @@
 success rate (no collision in an episode) with the untrained policy.
 
     python examples/train_traffic_junction.py [--preset tj_easy|tj_medium|tj_hard]
-        [--total-steps 300000] [--run-dir runs/example_tj] [--seed 0]
+        [--total-steps 300000] [--run-dir runs/example_tj] [--seed 0] [--improved]
 
 The same run from the command line: ``magicgnn train --preset tj_easy --total-steps 3e5``.
+``--improved`` adds the two changes that took MAGIC from "always gas" (the paper's settings on
+this budget) to 99% success in 20 minutes (docs/results.md, Traffic Junction easy): the
+exploration floor ``min_action_prob=0.05`` and a tanh layer before the heads
+(``head_hidden=128``); ``magicgnn train --preset tj_easy --set min_action_prob=0.05
+--policy-opt head_hidden=128``.
 """
 import argparse
 
@@ -20,13 +25,16 @@ ap.add_argument("--seed", type=int, default=0)
 ap.add_argument("--num-envs", type=int, default=64, help="environments stepped together")
 ap.add_argument("--threads", type=int, default=1, help="torch threads")
 ap.add_argument("--eval-episodes", type=int, default=100)
+ap.add_argument("--improved", action="store_true",
+                help="exploration floor 0.05 and head_hidden=128 (not the paper's settings)")
 args = ap.parse_args()
+improved = dict(min_action_prob=0.05, policy_options={"head_hidden": 128}) if args.improved else {}
 
 torch.set_num_threads(args.threads)
 # the preset's settings with a smaller batch (the paper's batch is 200 envs x 40 steps)
 run = from_preset(args.preset, num_envs=args.num_envs, seed=args.seed,
                   eval_envs=min(20, args.eval_episodes), eval_seed=1234,
-                  total_steps=int(args.total_steps), rollout_steps=20)
+                  total_steps=int(args.total_steps), rollout_steps=20, **improved)
 # evaluate, train (logs, checkpoint and run.json in --run-dir), evaluate on the same episodes
 before, after, trainer = train_and_compare(run.env, run.policy, run.config, run.test_env,
                                            episodes=args.eval_episodes, seed=1234,

@@ -116,14 +116,19 @@ _MAGIC_1ROUND = Method("magic", dict(rounds=1, heads=[1], graphs=["learned"], sc
 # MAGIC with GATv2 scores in its Sub-Processors (not in the paper): per-receiver attention, so
 # agents on a complete graph can each listen to a different sender (docs/results.md)
 _MAGIC_GATV2 = Method("magic", dict(attention="gatv2"))
+# MAGIC with a tanh layer of 128 before its heads (not in the paper): the action can depend on
+# products of the agent's own state and its message, as the baselines' LSTM gives them
+_MAGIC_HIDDEN_HEAD = Method("magic", dict(head_hidden=128))
 
 EXPERIMENTS: Dict[str, Experiment] = {
-    "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2, **{
+    "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2,
+                                                "magic_hidden_head": _MAGIC_HIDDEN_HEAD, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
         preset="pp5", variant="paper",
         note="Table 1, 10x10, 5 predators; target <= 13.0 steps in 30 min"),
     "tj_easy": Experiment("traffic_junction_easy", 1800, {"magic": Method("magic"),
-                                                          "magic_gatv2": _MAGIC_GATV2, **{
+                                                          "magic_gatv2": _MAGIC_GATV2,
+                                                          "magic_hidden_head": _MAGIC_HIDDEN_HEAD, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net")}}, preset="tj_easy",
         variant="paper_floor", eval_episodes=1000, note="Table 2, easy; target >= 99% success in 30 min"),
     "tj_medium": Experiment("traffic_junction_medium", 7200, {"magic": Method("magic")},

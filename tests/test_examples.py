@@ -13,7 +13,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = {
     "train_predator_prey.py": ["--total-steps", "1", "--eval-episodes", "4", "--threads", "1",
                                "--num-envs", "4"],
-    "train_traffic_junction.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4"],
+    "train_traffic_junction.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4",
+                                  "--improved"],
     "train_soccer.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4"],
     "train_highway_junction.py": ["--total-steps", "1", "--eval-episodes", "1", "--num-envs", "2"],
     "custom_policy.py": ["--total-steps", "1", "--num-envs", "4"],

@@ -36,7 +36,8 @@ class PresetRun:
 
 
 def from_preset(name: str, *, num_envs: int, seed: int = 0, eval_envs: int = 20,
-                eval_seed: int = 1234, **config_overrides) -> PresetRun:
+                eval_seed: int = 1234, policy_options: Optional[dict] = None,
+                **config_overrides) -> PresetRun:
     """Build the run of preset ``name`` (see :mod:`magicgnn.rl.presets`).
 
     Args:
@@ -47,6 +48,8 @@ def from_preset(name: str, *, num_envs: int, seed: int = 0, eval_envs: int = 20,
             (default: :obj:`0`)
         eval_envs (int, optional): environments of the test env. (default: :obj:`20`)
         eval_seed (int, optional): seed of the test env. (default: :obj:`1234`)
+        policy_options (dict, optional): policy options on top of the preset's, e.g.
+            ``{"head_hidden": 128}``. (default: :obj:`None`)
         **config_overrides: other :class:`TrainConfig` fields, e.g. ``total_steps``.
     """
     from .. import envs, policies  # (here: importing magicgnn.rl loads no simulator)
@@ -55,10 +58,11 @@ def from_preset(name: str, *, num_envs: int, seed: int = 0, eval_envs: int = 20,
     config = preset.config(num_envs=num_envs, seed=seed, **config_overrides)
     env = envs.make(preset.env, num_envs=config.num_envs, seed=seed, **preset.env_options)
     torch.manual_seed(seed)
-    policy = policies.make(preset.policy, env.obs_dim, env.num_actions, **preset.policy_options)
+    policy_options = {**preset.policy_options, **(policy_options or {})}
+    policy = policies.make(preset.policy, env.obs_dim, env.num_actions, **policy_options)
     test_env = envs.make(preset.env, num_envs=eval_envs, seed=eval_seed, **preset.env_options)
     run_spec = {"env": preset.env, "env_options": preset.env_options, "policy": preset.policy,
-                "policy_options": preset.policy_options}
+                "policy_options": policy_options}
     return PresetRun(preset, env, policy, config, test_env, run_spec)
 
 

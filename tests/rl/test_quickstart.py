@@ -70,6 +70,13 @@ def test_from_preset_builds_a_seeded_run():
     assert not torch.equal(params(run.policy), params(other.policy))
 
 
+def test_from_preset_policy_options_go_on_top_of_the_preset():
+    run = from_preset("tj_easy", num_envs=2, eval_envs=2, policy_options={"head_hidden": 8})
+    assert run.policy.head_trunk[0].out_features == 8
+    assert run.policy.comm.graph_kinds == ["complete", "complete"]  # the preset's options stay
+    assert run.run_spec["policy_options"] == {**run.preset.policy_options, "head_hidden": 8}
+
+
 def test_from_preset_rejects_an_unknown_name():
     with pytest.raises(ValueError, match="unknown preset"):
         from_preset("no_such_preset", num_envs=2)
