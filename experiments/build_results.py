@@ -2,6 +2,12 @@
 
     python experiments/build_results.py                # every experiment found under $MAGICGNN_RUNS
     python experiments/build_results.py pp5 table4     # some of them
+    python experiments/build_results.py tj_easy --keep-csv --figure tj_easy_hidden_head_curves
+
+``--keep-csv`` keeps the rows of an existing ``docs/results/<exp>_runs.csv`` whose run folder is
+no longer under ``$MAGICGNN_RUNS`` (their numbers stay in the tables; their curves are gone, so
+the figure shows only the runs present, and ``--figure`` names it so that the earlier figure
+is not overwritten).
 
 For each experiment it writes
 
@@ -115,6 +121,31 @@ def collect(exp: str) -> list:
     return out
 
 
+def _number(v: str):
+    """A CSV cell back to int / float / str (the inverse of write_csv's formatting)."""
+    if v in ("", None):
+        return math.nan
+    for cast in (int, float):
+        try:
+            return cast(v)
+        except ValueError:
+            pass
+    return v
+
+
+def kept_rows(csv_path: str, present: list) -> list:
+    """The rows of an earlier ``<exp>_runs.csv`` whose run is not among ``present`` (their
+    folders are gone): numbers only, no curves (no ``_metrics``)."""
+    if not os.path.isfile(csv_path):
+        return []
+    have = {r["run"] for r in present}
+    with open(csv_path, newline="") as f:
+        rows = [{k: _number(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    for r in rows:
+        r["run"], r["method"], r["variant"] = str(r["run"]), str(r["method"]), str(r["variant"])
+    return [r for r in rows if r["run"] not in have]
+
+
 def mean_se(xs) -> str:
     xs = np.array([x for x in xs if x is not None and np.isfinite(x)], dtype=float)
     if not xs.size:
@@ -142,12 +173,13 @@ def write_csv(exp: str, rows: list) -> str:
     return path
 
 
-def plot(exp: str, rows: list) -> str:
+def plot(exp: str, rows: list, name: str = None) -> str:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    rows = [r for r in rows if "_metrics" in r]  # rows kept from an earlier CSV have no curve
     metric = rows[0]["metric"]
     groups = defaultdict(list)
     for r in rows:
@@ -182,7 +214,7 @@ def plot(exp: str, rows: list) -> str:
     fig.suptitle(f"{exp}: {rows[0]['env']}", fontsize=9)
     fig.tight_layout()
     os.makedirs(os.path.join(DOCS, "figures"), exist_ok=True)
-    path = os.path.join(DOCS, "figures", f"{exp}_curves.png")
+    path = os.path.join(DOCS, "figures", f"{name or exp + '_curves'}.png")
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return path
@@ -270,10 +302,25 @@ def headline(rows: list, paper: dict, key: str) -> str:
 
 
 def main(argv=None) -> int:
-    exps = (argv if argv is not None else sys.argv[1:]) or sorted(
-        d for d in os.listdir(RUNS) if os.path.isdir(os.path.join(RUNS, d)) and d != "pilot")
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("experiments", nargs="*", help="default: every experiment under $MAGICGNN_RUNS")
+    ap.add_argument("--keep-csv", action="store_true",
+                    help="keep the rows of docs/results/<exp>_runs.csv whose run folder is gone")
+    ap.add_argument("--figure", metavar="NAME", help="figure file name without .png "
+                    "(default <exp>_curves; only with one experiment)")
+    args = ap.parse_args(argv)
+    exps = args.experiments or sorted(
+        d for d in os.listdir(RUNS) if os.path.isdir(os.path.join(RUNS, d)) and not d.startswith(("pilot", "snap", "logs")))
+    if args.figure and len(exps) != 1:
+        ap.error(f"--figure names one figure, but {len(exps)} experiments were given")
     for exp in exps:
-        rows = collect(exp)
+        rows = collect(exp) if os.path.isdir(os.path.join(RUNS, exp)) else []
+        fresh = bool(rows)
+        if args.keep_csv:
+            rows = sorted(rows + kept_rows(os.path.join(DOCS, "results", f"{exp}_runs.csv"), rows),
+                          key=lambda r: r["run"])
         if not rows:
             print(f"{exp}: no runs", file=sys.stderr)
             continue
@@ -286,7 +333,8 @@ def main(argv=None) -> int:
         elif exp == "tj_easy":
             print(headline(rows, PAPER_TJ_EASY, "success"))
         print(f"wrote {write_csv(exp, rows)}", file=sys.stderr)
-        print(f"wrote {plot(exp, rows)}", file=sys.stderr)
+        if fresh:
+            print(f"wrote {plot(exp, rows, args.figure)}", file=sys.stderr)
     return 0
 
 

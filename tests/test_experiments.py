@@ -1,0 +1,73 @@
+"""experiments/: build_results keeps the rows of runs whose folders are gone; snapshot_curve reads
+snapshot evaluations in env-step order."""
+import csv
+import json
+import math
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "experiments"))
+build_results = pytest.importorskip("build_results")
+snapshot_curve = pytest.importorskip("snapshot_curve")
+
+
+def _write(path, rows):
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def test_kept_rows_are_the_missing_runs_with_numbers_restored(tmp_path):
+    path = tmp_path / "tj_easy_runs.csv"
+    _write(path, [
+        {"run": "magic_paper_floor_seed0", "method": "magic", "variant": "paper_floor", "seed": "0",
+         "env_steps": "11368000", "deterministic_success": "0.91", "stochastic_blocked_success": "nan"},
+        {"run": "commnet_paper_floor_seed0", "method": "commnet", "variant": "paper_floor", "seed": "0",
+         "env_steps": "19264000", "deterministic_success": "0.956", "stochastic_blocked_success": ""},
+    ])
+    kept = build_results.kept_rows(str(path), [{"run": "magic_paper_floor_seed0"}])
+    assert [r["run"] for r in kept] == ["commnet_paper_floor_seed0"]
+    r = kept[0]
+    assert r["seed"] == 0 and r["env_steps"] == 19264000 and r["deterministic_success"] == 0.956
+    assert math.isnan(r["stochastic_blocked_success"]) and "_metrics" not in r
+
+
+def test_kept_rows_of_a_missing_csv_is_empty(tmp_path):
+    assert build_results.kept_rows(str(tmp_path / "none.csv"), []) == []
+
+
+def test_kept_rows_go_into_the_headline_table(tmp_path):
+    path = tmp_path / "pp5_runs.csv"
+    _write(path, [{"run": f"magic_paper_seed{s}", "method": "magic", "variant": "paper", "seed": str(s),
+                   "env_steps": "8000000", "train_wall_s": "1800", "final_train": "13.0",
+                   "stochastic_steps": str(v), "deterministic_steps": str(v)} for s, v in enumerate((12.0, 14.0))])
+    table = build_results.headline(build_results.kept_rows(str(path), []), build_results.PAPER_PP5, "steps")
+    assert "| magic (paper) | 2 |" in table and "13.00 ± 1.00 (n=2)" in table
+
+
+def _snapshot(root, name, step, success, blocked):
+    d = root / "magic_run" / name
+    d.mkdir(parents=True)
+    (d / "checkpoint.pt").write_bytes(b"")  # evaluate() reuses the eval.json beside it
+    (d / "eval.json").write_text(json.dumps({
+        "env": "traffic_junction_easy", "global_step": step, "deterministic": {"success": success, "steps_taken": 20.0},
+        "efficiency_deterministic": {"blocked_success": blocked, "blocked_steps": 20.0}}))
+
+
+def test_snapshot_points_are_in_env_step_order_and_tabled(tmp_path):
+    # folder names (wall-clock times) need not sort like env steps
+    _snapshot(tmp_path, "140000", 4_000_000, 0.94, 0.89)
+    _snapshot(tmp_path, "090000", 2_000_000, 0.902, 0.884)
+    pts = snapshot_curve.points(str(tmp_path / "magic_run"), episodes=10, num_envs=2)
+    assert pts == [(2_000_000, 0.902, 0.884, "success"), (4_000_000, 0.94, 0.89, "success")]
+    t = snapshot_curve.table("magic_run", pts)
+    assert "| env steps | 2.0M | 4.0M |" in t and "| success | 90.2% | 94.0% |" in t
+    assert "| success, messages blocked | 88.4% | 89.0% |" in t
+
+
+def test_snapshot_curve_rejects_a_missing_root(tmp_path):
+    with pytest.raises(SystemExit):
+        snapshot_curve.main([str(tmp_path / "nope")])
