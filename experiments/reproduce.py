@@ -38,6 +38,8 @@ Variants (training settings; both use the same models and environments):
 * ``paper_entdecay`` — ``paper`` plus the entropy bonus 0.01 decayed linearly to 0 over the first
   6M env steps (``entropy_coef_decay_steps``): early exploration as ``paper_ent``, a sharp
   policy by the end of a 30-minute PP-5 run (about 8-9M env steps for MAGIC here).
+* ``paper_entdecay_lrdecay`` — ``paper_entdecay`` plus the learning rate decayed linearly to 0
+  over 12M env steps (``lr_decay_steps``).
 
 Defaults: ``paper`` for PP-5 and Table 4, ``paper_floor`` for TJ easy, ``a2c`` elsewhere.
 """
@@ -73,6 +75,11 @@ VARIANTS: Dict[str, List[str]] = {
     "paper_floordecay": ["--set", "min_action_prob=0.05", "min_action_prob_decay_steps=10000000"],
     "paper_ent": ["--set", "entropy_coef=0.01"],
     "paper_entdecay": ["--set", "entropy_coef=0.01", "entropy_coef_decay_steps=6000000"],
+    # the same plus the learning rate decayed linearly to 0 over 12M env steps (a 30-minute PP-5
+    # run is ~9M): late updates move a sharpened policy less, where the constant lr let it
+    # fall back from 13 to 20+ steps for a few hundred thousand env steps (docs/results.md)
+    "paper_entdecay_lrdecay": ["--set", "entropy_coef=0.01", "entropy_coef_decay_steps=6000000",
+                               "lr_decay_steps=12000000"],
     # The a2c / ppo values are spelled out: with --preset, the preset's paper values (gamma 1,
     # lr 1e-3, value_coef 0.01 / 0.015) would otherwise override the algorithm's (see
     # docs/results.md, "Bugs found").

@@ -79,6 +79,9 @@ class TrainConfig:
     """``"rmsprop"`` (the paper) or ``"adam"``."""
     lr: float = 1e-3
     """Learning rate (the paper: 1e-3, 3e-4 for PP-10)."""
+    lr_decay_steps: Optional[int] = None
+    """Decay ``lr`` linearly to 0 over this many env steps (``None``: constant, the paper), so
+    the last updates of a fixed budget move the policy less (it stops changing at the horizon)."""
     rmsprop_alpha: float = 0.97
     """RMSprop smoothing constant (the paper: 0.97)."""
     eps: float = 1e-6
@@ -148,7 +151,7 @@ class TrainConfig:
             bad("time_limit_s", "None or a positive number of seconds")
         if not 0.0 <= self.min_action_prob < 0.5:
             bad("min_action_prob", "a float in [0, 0.5) (and below 1 / number of actions)")
-        for name in ("min_action_prob_decay_steps", "entropy_coef_decay_steps"):
+        for name in ("min_action_prob_decay_steps", "entropy_coef_decay_steps", "lr_decay_steps"):
             if getattr(self, name) is not None and not _positive_int(getattr(self, name)):
                 bad(name, "None or a positive int")
         for name in ("value_coef", "entropy_coef", "min_action_prob_coef"):
@@ -167,6 +170,10 @@ class TrainConfig:
     def entropy_coef_at(self, global_step: int) -> float:
         """The entropy bonus weight ``entropy_coef`` after ``global_step`` env steps."""
         return _linear_decay(self.entropy_coef, self.entropy_coef_decay_steps, global_step)
+
+    def lr_at(self, global_step: int) -> float:
+        """The learning rate after ``global_step`` env steps."""
+        return _linear_decay(self.lr, self.lr_decay_steps, global_step)
 
     @property
     def num_updates(self) -> int:

@@ -211,6 +211,9 @@ class Trainer:
         ppo = c.algo == "ppo"
         self.collector.min_prob = c.min_action_prob_at(self.global_step)
         entropy_coef = c.entropy_coef_at(self.global_step)
+        if c.lr_decay_steps is not None:  # from global_step, so a resumed run continues the schedule
+            for group in self.optimizer.param_groups:
+                group["lr"] = c.lr_at(self.global_step)
         batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not ppo)
         t_collect = time.perf_counter() - t_start
         adv, returns = self._advantages(batch)
@@ -267,6 +270,8 @@ class Trainer:
         }
         if c.entropy_coef_decay_steps is not None:
             m["charts/entropy_coef"] = entropy_coef
+        if c.lr_decay_steps is not None:
+            m["charts/lr"] = self.optimizer.param_groups[0]["lr"]
         if c.min_action_prob > 0:
             m["charts/min_action_prob"] = batch.min_prob
             m["losses/prob_floor"] = float(terms.floor_penalty) if terms.floor_penalty is not None else 0.0

@@ -102,3 +102,11 @@ def test_entropy_coef_decays_linearly_to_zero():
     assert TrainConfig(entropy_coef=0.01).entropy_coef_at(10**9) == 0.01
     with pytest.raises(ValueError, match="entropy_coef_decay_steps"):
         TrainConfig(entropy_coef=0.01, entropy_coef_decay_steps=-5)
+
+
+def test_lr_decays_linearly_to_zero():
+    c = TrainConfig(lr=1e-3, lr_decay_steps=1000)
+    assert c.lr_at(0) == 1e-3 and abs(c.lr_at(600) - 4e-4) < 1e-15 and c.lr_at(2000) == 0.0
+    assert TrainConfig(lr=1e-3).lr_at(10**9) == 1e-3
+    with pytest.raises(ValueError, match="lr_decay_steps"):
+        TrainConfig(lr_decay_steps=0)

@@ -161,3 +161,24 @@ def test_entropy_coef_decay_reaches_the_loss():
     assert d1["charts/entropy_coef"] == 5.0 and d2["charts/entropy_coef"] == 0.0
     assert "charts/entropy_coef" not in c1
     assert torch.equal(dp1, cp1) and not torch.equal(dp2, cp2)
+
+
+def test_lr_decay_reaches_the_optimizer():
+    # decay over two updates' env steps: update 1 at the full lr, update 2 at half, update 3 at 0
+    # (the parameters stop moving); without decay they keep moving
+    def three_updates(**kw):
+        t = trainer(cfg(**kw))
+        t._seed_everything()
+        t.collector.reset(seed=t.seed)
+        ms, ps = [], []
+        for _ in range(3):
+            ms.append(t.train_one_update())
+            ps.append(params(t))
+        return ms, ps
+
+    ms, ps = three_updates(lr_decay_steps=48)
+    lr = cfg().lr
+    assert [m["charts/lr"] for m in ms] == [lr, lr / 2, 0.0]
+    assert not torch.equal(ps[0], ps[1]) and torch.equal(ps[1], ps[2])
+    cms, cps = three_updates()
+    assert "charts/lr" not in cms[0] and torch.equal(ps[0], cps[0]) and not torch.equal(cps[1], cps[2])
