@@ -283,6 +283,13 @@ def table4(rows: list, mode: str = "stochastic") -> str:
     return "\n".join(lines) + "\n"
 
 
+def _paper_key(method: str, paper: dict):
+    """The paper's entry for a method or a named variant of it (``magic_hidden_head`` ->
+    ``magic``): the longest key the method name starts with."""
+    keys = [k for k in paper if method == k or method.startswith(k + "_")]
+    return max(keys, key=len) if keys else None
+
+
 def headline(rows: list, paper: dict, key: str) -> str:
     """Ours (mean ± SE over seeds, eval stochastic and deterministic) beside the paper's."""
     lines = [f"| method (variant) | seeds | env steps | trainer wall time | eval stochastic {key} | "
@@ -291,13 +298,13 @@ def headline(rows: list, paper: dict, key: str) -> str:
     for r in rows:
         groups[(r["method"], r["variant"])].append(r)
     scale = 100.0 if key == "success" else 1.0
-    for (m, v), rs in sorted(groups.items(), key=lambda kv: (kv[0][0] != "magic", kv[0])):
+    for (m, v), rs in sorted(groups.items(), key=lambda kv: (_paper_key(kv[0][0], paper) != "magic", kv[0])):
         unit = " %" if key == "success" else ""
         lines.append(f"| {m} ({v}) | {len(rs)} | {mean_se(r['env_steps'] / 1e6 for r in rs)}M | "
                      f"{mean_se(r['train_wall_s'] / 60 for r in rs)} min | "
                      f"{mean_se((r.get('stochastic_' + key) or math.nan) * scale for r in rs)}{unit} | "
                      f"{mean_se((r.get('deterministic_' + key) or math.nan) * scale for r in rs)}{unit} | "
-                     f"{mean_se(r['final_train'] * scale for r in rs)}{unit} | {paper.get(m, '-')} |")
+                     f"{mean_se(r['final_train'] * scale for r in rs)}{unit} | {paper.get(_paper_key(m, paper), '-')} |")
     return "\n".join(lines) + "\n"
 
 

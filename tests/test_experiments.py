@@ -71,3 +71,10 @@ def test_snapshot_points_are_in_env_step_order_and_tabled(tmp_path):
 def test_snapshot_curve_rejects_a_missing_root(tmp_path):
     with pytest.raises(SystemExit):
         snapshot_curve.main([str(tmp_path / "nope")])
+
+
+def test_a_named_variant_of_a_method_gets_the_papers_number():
+    assert build_results._paper_key("magic_hidden_head", build_results.PAPER_PP5) == "magic"
+    assert build_results._paper_key("tarmac_ic3net", build_results.PAPER_PP5) == "tarmac_ic3net"
+    assert build_results._paper_key("ic3net", build_results.PAPER_PP5) == "ic3net"
+    assert build_results._paper_key("no_comm", build_results.PAPER_PP5) is None
