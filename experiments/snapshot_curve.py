@@ -17,21 +17,27 @@ communication) and plots them, one line per run::
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
-import subprocess
 import sys
 
-PYTHON = sys.executable
+from build_results import _metric  # same folder: what the paper reports per environment
 
 
 def evaluate(snapshot: str, episodes: int, num_envs: int) -> dict:
-    """``magicgnn eval`` on one snapshot folder, once; its ``eval.json``."""
+    """``magicgnn eval`` on one snapshot folder, once (in this process: no torch start-up per
+    snapshot); its ``eval.json``."""
     path = os.path.join(snapshot, "eval.json")
     if not os.path.isfile(path):
-        subprocess.run([PYTHON, "-m", "magicgnn", "eval", snapshot, "--episodes", str(episodes),
-                        "--num-envs", str(num_envs), "--no-media"], check=True,
-                       stdout=subprocess.DEVNULL, env={**os.environ, "OMP_NUM_THREADS": "1"})
+        from magicgnn.cli import main as magicgnn_main
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = magicgnn_main(["eval", snapshot, "--episodes", str(episodes),
+                                "--num-envs", str(num_envs), "--no-media"])
+        if rc:
+            raise RuntimeError(f"magicgnn eval {snapshot} failed (exit status {rc})")
     with open(path) as f:
         return json.load(f)
 
@@ -46,7 +52,7 @@ def points(run: str, episodes: int, num_envs: int) -> list:
         if not os.path.isfile(os.path.join(snap, "checkpoint.pt")):
             continue
         ev = evaluate(snap, episodes, num_envs)
-        key = "steps" if ev["env"].startswith("predator_prey") else "success"
+        key = "steps" if _metric(ev["env"]) == "charts/steps_taken" else "success"
         det, eff = ev["deterministic"], ev.get("efficiency_deterministic") or {}
         value = det["steps_taken"] if key == "steps" else det["success"]
         blocked = eff.get("blocked_steps" if key == "steps" else "blocked_success", float("nan"))
@@ -97,6 +103,9 @@ def main(argv=None) -> int:
     ap.add_argument("--num-envs", type=int, default=100)
     ap.add_argument("--out", help="figure path (PNG); no figure without it")
     args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)  # one core per evaluation, as the trainings
     if not os.path.isdir(args.root):
         ap.error(f"root: {args.root!r} is not a folder")
     if args.episodes < 1:
