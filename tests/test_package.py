@@ -1,0 +1,51 @@
+"""``import magicgnn`` is cheap and its subpackages load on first use (PEP 562).
+
+Each check runs in a fresh interpreter: this test session has long imported torch.
+"""
+import os
+import subprocess
+import sys
+
+import pytest
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+
+def run(code: str) -> str:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_import_magicgnn_and_the_cli_parser_do_not_import_torch():
+    code = ("import sys, magicgnn, magicgnn.cli; magicgnn.cli.build_parser(); "
+            "print(sorted(m for m in ('torch', 'numpy', 'magicgnn.envs') if m in sys.modules))")
+    assert run(code).strip() == "[]"
+
+
+def test_help_does_not_import_torch():
+    code = ("import sys, contextlib, io, magicgnn.cli\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try: magicgnn.cli.main(['--help'])\n"
+            "    except SystemExit: pass\n"
+            "print('torch' in sys.modules)")
+    assert run(code).strip() == "False"
+
+
+@pytest.mark.parametrize("expr", [
+    "magicgnn.policies.make('no_comm', 4, 3).num_actions",
+    "magicgnn.envs.make('predator_prey', num_envs=2).num_envs",
+    "magicgnn.rl.TrainConfig().num_envs",
+    "magicgnn.nn.CommStack.__name__",
+])
+def test_subpackages_are_attributes_of_the_package(expr):
+    assert run(f"import magicgnn; print({expr})").strip()
+
+
+def test_layers_import_from_the_package_and_unknown_names_raise():
+    run("from magicgnn import DiffGATConv, Scheduler, CommStack, __version__\n"
+        "import magicgnn\n"
+        "assert 'DiffGATConv' in dir(magicgnn)\n"
+        "try:\n    magicgnn.no_such_thing\nexcept AttributeError: pass\n"
+        "else: raise SystemExit('no AttributeError')")
