@@ -1,6 +1,13 @@
-"""Input checks shared by the layers: each raises a ``ValueError`` naming the argument and shapes."""
+"""Input checks shared by the layers: each raises a ``ValueError`` naming the argument and shapes.
+
+Value checks (finite features, graph weights in [0, 1]) cost a host sync each; the private
+``_trusted=True`` of the layers' ``forward`` skips them for inputs the library built itself (the
+policies' hot path), the same switch that already skipped the range check of their own graphs.
+Dtype and shape checks are free and always run.
+"""
 from __future__ import annotations
 
+import numbers
 from typing import Optional, Sequence
 
 import torch
@@ -21,6 +28,30 @@ def check_attention(attention: str) -> str:
     if attention not in ATTENTION_KINDS:
         raise ValueError(f"attention must be one of {ATTENTION_KINDS}, got {attention!r}")
     return attention
+
+
+def check_size(name: str, value) -> int:
+    """A layer size: a positive whole number (``int`` or a numpy integer), not a bool or float."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    return int(value)
+
+
+def check_features(name: str, x: Tensor, module: torch.nn.Module, trusted: bool = False) -> None:
+    """``x`` must be floating point, of the dtype of ``module``'s parameters (a float64 or int
+    input used to fail inside a matmul with "expected m1 and m2 to have the same dtype"), and
+    finite unless ``trusted`` (NaN or inf features gave NaN 0/1 graphs without a word)."""
+    if not torch.is_floating_point(x):
+        raise ValueError(f"{name} must be a floating-point tensor, got dtype {x.dtype} "
+                         f"(convert it with {name}.float())")
+    param = next(module.parameters(), None)
+    if param is not None and x.dtype != param.dtype:
+        raise ValueError(f"{name} has dtype {x.dtype} but the layer's parameters are {param.dtype}; "
+                         f"convert one of them ({name}.to({param.dtype}) or layer.to({x.dtype}))")
+    if not trusted and x.numel() and not bool(torch.isfinite(x).all()):
+        bad = int((~torch.isfinite(x)).sum())
+        raise ValueError(f"{name} must be finite, got {bad} NaN or inf value(s) in shape "
+                         f"{tuple(x.shape)}")
 
 
 def check_rank(name: str, t: Tensor, rank: int, layout: str) -> None:
@@ -47,14 +78,20 @@ def check_unit_interval(name: str, t: Tensor) -> None:
 
 
 def check_mask(mask: Optional[Tensor], batch: int, num_nodes: int) -> Optional[Tensor]:
-    """Returns the mask as bool [B, N] (or None)."""
+    """Returns the mask as bool [B, N] (or None). A non-bool mask must hold only 0 and 1 (0.5
+    used to count as alive)."""
     if mask is None:
         return None
     check_rank("mask", mask, 2, "[B, N]")
     if tuple(mask.shape) != (batch, num_nodes):
         raise ValueError(
             f"mask must have shape [B, N] = {(batch, num_nodes)}, got {tuple(mask.shape)}")
-    return mask if mask.dtype == torch.bool else mask != 0
+    if mask.dtype == torch.bool:
+        return mask
+    if mask.numel() and not bool(((mask == 0) | (mask == 1)).all()):
+        odd = mask[(mask != 0) & (mask != 1)].flatten()[:3].tolist()
+        raise ValueError(f"mask must be bool or hold only 0 and 1, got values such as {odd}")
+    return mask != 0
 
 
 def check_dense_graph(name: str, adj: Tensor, batch: int, num_nodes: int,

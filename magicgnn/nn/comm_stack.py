@@ -7,8 +7,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ._validation import (check_attention, check_mask, check_per_round, check_rank,
-                          check_self_loops)
+from ._validation import (check_attention, check_features, check_mask, check_per_round, check_rank,
+                          check_self_loops, check_size)
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .diff_gat_conv import DiffGATConv
 from .graph_schedulers import CompleteScheduler, FixedScheduler
@@ -109,6 +109,9 @@ class CommStack(torch.nn.Module):
                  form: str = "dense", scheduler_in_channels: Optional[int] = None,
                  attention: str = "gat"):
         super().__init__()
+        in_channels = check_size("in_channels", in_channels)
+        out_channels = check_size("out_channels", out_channels)
+        hidden_channels = check_size("hidden_channels", hidden_channels)
         if not isinstance(rounds, int) or rounds < 1:
             raise ValueError(f"rounds must be an int >= 1, got {rounds!r}")
         if form not in ("dense", "sparse"):
@@ -193,12 +196,15 @@ class CommStack(torch.nn.Module):
 
     def forward(self, x: Tensor, mask: Optional[Tensor] = None,
                 scheduler_input: Optional[Tensor] = None,
-                deterministic: Optional[bool] = None) -> Tuple[Tensor, Tensor]:
+                deterministic: Optional[bool] = None, *, _trusted: bool = False) -> Tuple[Tensor, Tensor]:
+        # ``_trusted`` is private (the policies pass it for inputs they built): skips the
+        # finiteness checks of ``x`` and ``scheduler_input`` (a host sync each)
         check_rank("x", x, 3, "[B, N, C]")
         B, N, C = x.shape
         if C != self.in_channels:
             raise ValueError(f"x must have shape [B, N, {self.in_channels}] (in_channels), "
                              f"got {tuple(x.shape)}")
+        check_features("x", x, self, trusted=_trusted)
         mask = check_mask(mask, B, N)
         s = x if scheduler_input is None else scheduler_input
         check_rank("scheduler_input", s, 3, "[B, N, C_s]")
@@ -206,11 +212,13 @@ class CommStack(torch.nn.Module):
             raise ValueError(f"scheduler_input must have shape [B, N, C_s] = "
                              f"{(B, N, self.scheduler_in_channels)} (from x {tuple(x.shape)}), "
                              f"got {tuple(s.shape)}")
+        if scheduler_input is not None:
+            check_features("scheduler_input", s, self, trusted=_trusted)
 
-        # the shared encoder output, computed once for all learned heads
+        # the shared encoder output, computed once for all learned heads (inputs checked above)
         z = None
         if self._first_learned is not None:
-            z = self.schedulers[self._first_learned].encode(s, mask)
+            z = self.schedulers[self._first_learned].encode(s, mask, _trusted=True)
 
         graphs = []
         pairs = edge_index = None
@@ -229,7 +237,8 @@ class CommStack(torch.nn.Module):
             if kind == "shared":
                 adj = graphs[-1]
             elif kind == "learned":
-                adj = self.schedulers[str(l)].forward_from_encoding(z, mask, deterministic)
+                adj = self.schedulers[str(l)].forward_from_encoding(z, mask, deterministic,
+                                                                    _trusted=True)
             else:
                 adj = self.schedulers[str(l)](s, mask)
             adj = adj.to(x.dtype)
@@ -238,7 +247,8 @@ class CommStack(torch.nn.Module):
                 # private flag: skips only the conv's range check of adj (a host sync per call)
                 h = self.convs[l](h, adj, mask, _trusted=trusted)
             else:
-                h = self.convs[l](h.reshape(B * N, -1), edge_index, adj[pairs]).view(B, N, -1)
+                h = self.convs[l](h.reshape(B * N, -1), edge_index, adj[pairs],
+                                  _trusted=trusted).view(B, N, -1)
                 if mask is not None:
                     h = h * mask.unsqueeze(-1).to(h.dtype)  # as dense: masked rows are zero
             if l < self.rounds - 1:

@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ._validation import check_dense_graph, check_mask, check_rank
+from ._validation import check_dense_graph, check_features, check_mask, check_rank
 from .diff_gat_conv import _MAX_EXPONENT, GATParameters
 
 
@@ -84,13 +84,14 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
 
     def forward(self, x: Tensor, adj: Tensor, mask: Optional[Tensor] = None, *,
                 _trusted: bool = False) -> Tensor:
-        # ``_trusted`` is private: only CommStack / Scheduler internals pass True, for graphs they
-        # built themselves (already in [0, 1]); it skips just the range check of ``adj``.
+        # ``_trusted`` is private: only CommStack / Scheduler internals pass True, for inputs they
+        # built themselves; it skips the value checks (``adj`` in [0, 1], finite ``x``).
         check_rank("x", x, 3, "[B, N, F]")
         B, N, Fin = x.shape
         if Fin != self.in_channels:
             raise ValueError(
                 f"x must have shape [B, N, {self.in_channels}] (in_channels), got {tuple(x.shape)}")
+        check_features("x", x, self, trusted=_trusted)
         adj = check_dense_graph("adj", adj, B, N, check_range=not _trusted).to(x.dtype)
         mask = check_mask(mask, B, N)
 

@@ -12,7 +12,8 @@ from torch_geometric.nn.dense.linear import Linear
 from torch_geometric.nn.inits import glorot, zeros
 from torch_geometric.utils import add_self_loops, remove_self_loops, scatter
 
-from ._validation import check_attention, check_rank, check_self_loops, check_unit_interval
+from ._validation import (check_attention, check_features, check_rank, check_self_loops, check_size,
+                          check_unit_interval)
 
 # Exponents above this are clamped. They only occur on zero-weight edges whose logit exceeds every
 # weighted one by > 60 nats; their forward value is 0 either way, only their gradient is capped.
@@ -59,10 +60,9 @@ class GATParameters:
     def _init_gat(self, in_channels: int, out_channels: int, heads: int, concat: bool,
                   negative_slope: float, dropout: float, bias: bool, self_loops: str,
                   attention: str = "gat") -> None:
-        if heads < 1 or in_channels < 1 or out_channels < 1:
-            raise ValueError(
-                f"in_channels, out_channels and heads must be >= 1, got "
-                f"({in_channels}, {out_channels}, heads={heads})")
+        in_channels = check_size("in_channels", in_channels)
+        out_channels = check_size("out_channels", out_channels)
+        heads = check_size("heads", heads)
         self.in_channels = in_channels
         self.out_channels = out_channels
         self.heads = heads
@@ -178,11 +178,14 @@ class DiffGATConv(GATParameters, MessagePassing):
         self._reset_gat()
 
     def forward(self, x: Tensor, edge_index: Tensor,
-                edge_weight: Optional[Tensor] = None) -> Tensor:
+                edge_weight: Optional[Tensor] = None, *, _trusted: bool = False) -> Tensor:
+        # ``_trusted`` is private (CommStack passes it for inputs it built): skips the value
+        # checks (finite x, edge weights in [0, 1]), which cost a host sync each
         check_rank("x", x, 2, "[N, F]")
         if x.size(-1) != self.in_channels:
             raise ValueError(
                 f"x must have shape [N, {self.in_channels}] (in_channels), got {tuple(x.shape)}")
+        check_features("x", x, self, trusted=_trusted)
         num_nodes = x.size(0)
         check_rank("edge_index", edge_index, 2, "[2, E]")
         if edge_index.size(0) != 2 or edge_index.dtype != torch.long:
@@ -203,7 +206,8 @@ class DiffGATConv(GATParameters, MessagePassing):
                 raise ValueError(
                     f"edge_weight must have shape [E] = [{edge_index.size(1)}] (from edge_index "
                     f"of shape {tuple(edge_index.shape)}), got {tuple(edge_weight.shape)}")
-            check_unit_interval("edge_weight", edge_weight)
+            if not _trusted:
+                check_unit_interval("edge_weight", edge_weight)
             edge_weight = edge_weight.to(x.dtype)
 
         if self.self_loops != "keep":

@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ._validation import check_mask, check_rank, check_self_loops
+from ._validation import check_features, check_mask, check_rank, check_self_loops, check_size
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .gumbel import gumbel_edge, sample_gumbel
 
@@ -90,8 +90,7 @@ class Scheduler(torch.nn.Module):
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
                  hard: bool = True, encoder: Optional[torch.nn.Module] = None):
         super().__init__()
-        if in_channels < 1:
-            raise ValueError(f"in_channels must be >= 1, got {in_channels}")
+        in_channels = check_size("in_channels", in_channels)
         if not tau > 0:
             raise ValueError(f"tau must be > 0, got {tau}")
         self.in_channels = in_channels
@@ -138,9 +137,10 @@ class Scheduler(torch.nn.Module):
             self.encoder.reset_parameters()
 
     # ------------------------------------------------------------------ encoding
-    def encode(self, x: Tensor, mask: Optional[Tensor] = None) -> Tensor:
-        """The per-agent encoding :math:`\\mathbf{z}` ``[B, N, D]`` (``x`` itself without encoder)."""
-        x, mask = self._check_input(x, mask, self.in_channels, "in_channels")
+    def encode(self, x: Tensor, mask: Optional[Tensor] = None, *, _trusted: bool = False) -> Tensor:
+        """The per-agent encoding :math:`\\mathbf{z}` ``[B, N, D]`` (``x`` itself without encoder).
+        (``_trusted``, private: ``x`` built by the library, skip its finiteness check.)"""
+        x, mask = self._check_input(x, mask, self.in_channels, "in_channels", trusted=_trusted)
         if self.encoder is None:
             return x
         B, N, _ = x.shape
@@ -166,20 +166,22 @@ class Scheduler(torch.nn.Module):
 
     # ------------------------------------------------------------------ sampling
     def forward(self, x: Tensor, mask: Optional[Tensor] = None,
-                deterministic: Optional[bool] = None, noise: Optional[Tensor] = None) -> Tensor:
+                deterministic: Optional[bool] = None, noise: Optional[Tensor] = None, *,
+                _trusted: bool = False) -> Tensor:
         """Samples a graph from agent states ``x`` ``[B, N, C]``; see the class docstring.
 
         ``noise`` (``[B, N, N, 2]``, optional) replaces the Gumbel draw (for tests).
         """
-        z = self.encode(x, mask)
-        return self.forward_from_encoding(z, mask, deterministic=deterministic, noise=noise)
+        z = self.encode(x, mask, _trusted=_trusted)
+        return self.forward_from_encoding(z, mask, deterministic=deterministic, noise=noise,
+                                          _trusted=True)
 
     def forward_from_encoding(self, z: Tensor, mask: Optional[Tensor] = None,
                               deterministic: Optional[bool] = None,
-                              noise: Optional[Tensor] = None) -> Tensor:
+                              noise: Optional[Tensor] = None, *, _trusted: bool = False) -> Tensor:
         """Samples a graph from an encoding ``z`` ``[B, N, D]`` (e.g. a shared encoder's output)."""
         dim = self.encoder_channels if self.encoder is not None else self.in_channels
-        z, mask = self._check_input(z, mask, dim, "the encoding size", name="z")
+        z, mask = self._check_input(z, mask, dim, "the encoding size", name="z", trusted=_trusted)
         if deterministic is None:
             deterministic = not self.training
         logits = self.pair_logits(z)  # [B, N, N, 2]
@@ -215,12 +217,12 @@ class Scheduler(torch.nn.Module):
         return (adj.detach() * valid).sum() / valid.sum().clamp(min=1)
 
     # ------------------------------------------------------------------ helpers
-    @staticmethod
-    def _check_input(x, mask, channels, what, name="x"):
+    def _check_input(self, x, mask, channels, what, name="x", trusted=False):
         check_rank(name, x, 3, "[B, N, C]")
         if x.size(-1) != channels:
             raise ValueError(f"{name} must have shape [B, N, {channels}] ({what}), "
                              f"got {tuple(x.shape)}")
+        check_features(name, x, self, trusted=trusted)
         return x, check_mask(mask, x.size(0), x.size(1))
 
     def __repr__(self) -> str:

@@ -162,8 +162,10 @@ class MAGIC(CommPolicy):
             sched_in = h * a if self.scheduler_input == "hidden" else None
             # absent agents receive nothing: the stack's last (dense) GAT round already zeroes
             # their output rows, so no extra ``m * a`` multiply (and its backward) is needed
+            # (_trusted: m0 and sched_in are this policy's own activations; the hot path skips
+            # the layers' finiteness checks, a host sync each)
             m, graphs = self.comm(m0, mask=alive, scheduler_input=sched_in,
-                                  deterministic=not self.training)  # [B, N, H], [L, B, N, N]
+                                  deterministic=not self.training, _trusted=True)  # [B, N, H], [L, B, N, N]
         if self.message_decoder is not None:
             m = self.message_decoder(m)
         z = torch.cat([h, m], dim=-1)  # [B, N, 2H]
