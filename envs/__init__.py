@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from .base import MultiAgentVectorEnv, configure, check_actions
+from .base import MultiAgentVectorEnv, check_actions, check_count, check_seed, configure
 
 # preset name -> (module, factory function, fixed overrides). The factory is called as
 # factory(num_envs=..., seed=..., **overrides) and imported lazily, so that an optional
@@ -39,8 +39,7 @@ def _factory(name: str):
 def make(name: str, num_envs: int = 1, seed: int | None = None, **overrides) -> MultiAgentVectorEnv:
     """Build the batched environment ``name`` with ``num_envs`` copies; ``overrides`` replace
     fields of the preset's config (an unknown field raises ``ValueError``)."""
-    if not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
+    num_envs, seed = check_count("num_envs", num_envs), check_seed(seed)
     factory, fixed = _factory(name)
     return factory(num_envs=num_envs, seed=seed, **{**fixed, **overrides})
 

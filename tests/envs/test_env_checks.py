@@ -1,0 +1,59 @@
+"""Environment arguments and life cycle: what used to pass silently or fail without a name."""
+import numpy as np
+import pytest
+
+from magicgnn import envs
+from magicgnn.envs.base import check_count, check_seed
+
+
+def test_num_envs_takes_numpy_integers_and_refuses_bools():
+    assert envs.make("predator_prey_5", num_envs=np.int64(4)).num_envs == 4
+    for bad in (True, False, 2.0, 0, "4"):
+        with pytest.raises(ValueError, match="num_envs: expected a positive int"):
+            envs.make("predator_prey_5", num_envs=bad)
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "3"])
+def test_a_bad_seed_is_named(seed):
+    with pytest.raises(ValueError, match="seed: expected None or an int >= 0"):
+        envs.make("traffic_junction_easy", num_envs=2, seed=seed)
+    assert check_seed(np.uint32(7)) == 7 and check_seed(None) is None
+    assert check_count("n", np.int16(3)) == 3
+
+
+@pytest.mark.parametrize("name", ["predator_prey_5", "traffic_junction_easy", "soccer_3v2"])
+def test_step_and_reset_after_close_raise(name):
+    env = envs.make(name, num_envs=2, seed=0)
+    env.reset(seed=0)
+    env.step(np.zeros((2, env.num_agents), dtype=np.int64))
+    env.close()
+    with pytest.raises(RuntimeError, match=r"step\(\) after close\(\)"):
+        env.step(np.zeros((2, env.num_agents), dtype=np.int64))
+    with pytest.raises(RuntimeError, match=r"reset\(\) after close\(\)"):
+        env.reset()
+
+
+def test_a_user_env_that_overrides_close_is_also_guarded():
+    class Mine(envs.MultiAgentVectorEnv):
+        num_envs, num_agents, obs_dim, num_actions = 1, 1, 1, 1
+
+        def reset(self, seed=None):
+            return np.zeros((1, 1, 1), np.float32), {"alive": np.ones((1, 1), bool)}
+
+        def close(self):  # does not call super().close()
+            self.released = True
+
+    env = Mine()
+    env.reset()
+    env.close()
+    assert env.released
+    with pytest.raises(RuntimeError, match="after close"):
+        env.reset()
+
+
+def test_parallel_step_needs_an_action_for_every_alive_agent():
+    env = envs.make_parallel("predator_prey_5", seed=0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"no action for alive agent\(s\) \['agent_4'\]"):
+        env.step({a: 0 for a in env.agents[:4]})
+    env.step({a: 4 for a in env.agents})
