@@ -2,8 +2,9 @@
 package in the way PettingZoo ships ``parallel_api_test`` and ``seed_test``.
 
 * ``check_batched_env(env, num_steps=...)``: spaces, shapes and dtypes, the ``info`` keys, the
-  alive mask (absent agents have zero observations), same-step autoreset and the ``final_*`` /
-  ``episode_*`` bookkeeping, and ``ValueError`` on bad actions.
+  alive mask (absent agents have zero observations), the arrivals (``arrived`` within ``alive``,
+  false in finished rows, true wherever an empty slot filled), same-step autoreset and the
+  ``final_*`` / ``episode_*`` bookkeeping, and ``ValueError`` on bad actions.
 * ``check_seeding(name, ...)``: the same seed gives the same trajectories; another seed, and
   another environment of the same batch, give different ones.
 * ``check_parallel_api(name, ...)``: PettingZoo's own ``parallel_api_test`` on
@@ -16,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-_REQUIRED_INFO = ("alive", "final_obs", "final_alive", "episode_done", "episode_success",
+_REQUIRED_INFO = ("alive", "arrived", "final_obs", "final_alive", "episode_done", "episode_success",
                   "episode_length", "episode_return")
 
 
@@ -35,7 +36,7 @@ def _check_obs(env, obs, alive, where: str) -> None:
 
 def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
     """Run ``env`` for ``num_steps`` random steps and check the contract. Returns counts
-    (``steps``, ``episodes``) so a caller can assert that episodes did finish."""
+    (``steps``, ``episodes``, ``arrivals``) so a caller can assert that episodes did finish."""
     B, N = env.num_envs, env.num_agents
     for attr in ("num_envs", "num_agents", "obs_dim", "num_actions"):
         value = getattr(env, attr)
@@ -69,7 +70,7 @@ def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     lengths = np.zeros(B, dtype=np.int64)
     returns = np.zeros(B, dtype=np.float64)
-    episodes = 0
+    episodes = arrivals = 0
     for step in range(num_steps):
         obs, rew, term, trunc, info = env.step(_random_actions(rng, env))
         where = f"step {step}"
@@ -81,6 +82,14 @@ def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
         assert np.isfinite(rew).all(), f"{where}: non-finite rewards"
         absent = ~prev_alive & ~info["final_alive"]  # absent before and after the step
         assert not np.any(rew[absent]), f"{where}: an agent absent before and after a step got a reward"
+        arrived = info["arrived"]
+        assert isinstance(arrived, np.ndarray) and arrived.shape == (B, N) and arrived.dtype == bool, f"{where}: arrived must be bool [B, N]"
+        assert not np.any(arrived & ~info["alive"]), f"{where}: arrived must be a subset of alive"
+        finished = info["episode_done"]
+        assert not np.any(arrived[finished]), f"{where}: arrived must be false in rows that finished (a new episode)"
+        entered = ~prev_alive & info["alive"] & ~finished[:, None]  # an empty slot filled
+        assert not np.any(entered & ~arrived), f"{where}: a slot that was empty and is alive now must be arrived"
+        arrivals += int(arrived.sum())
         prev_alive = info["alive"]
         for name, arr in (("terminated", term), ("truncated", trunc)):
             assert isinstance(arr, np.ndarray) and arr.shape == (B,) and arr.dtype == bool, f"{where}: {name} must be bool [B]"
@@ -105,7 +114,7 @@ def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
             episodes += int(done.sum())
             lengths[done] = 0
             returns[done] = 0.0
-    return {"steps": num_steps, "episodes": episodes}
+    return {"steps": num_steps, "episodes": episodes, "arrivals": arrivals}
 
 
 def check_seeding(name: str, num_envs: int = 2, num_steps: int = 50, seed: int = 123, **overrides) -> None:

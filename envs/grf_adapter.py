@@ -168,7 +168,8 @@ class GRFEnv(MultiAgentVectorEnv):
         reason[goal] = GOAL
         alive = np.ones((B, N), bool)
         info = {
-            "alive": alive, "final_obs": obs.copy(), "final_alive": alive.copy(),
+            "alive": alive, "arrived": np.zeros_like(alive), "final_obs": obs.copy(),
+            "final_alive": alive.copy(),
             "episode_done": done, "episode_success": goal,
             "episode_length": np.where(done, self.t, 0).astype(np.int64),
             "episode_return": np.where(done, self.ep_return, 0.0).astype(np.float32),

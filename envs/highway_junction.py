@@ -15,6 +15,8 @@ at ``entry_speed`` with a uniformly drawn route (0 left, 1 straight, 2 right). A
 is ``exit_distance`` m down its exit lane, or when it crashes; its slot is then masked
 (``info["alive"]`` false, zero observation, zero reward) and can take a new car from the next
 step on (never in the step it was freed, so a slot's mask always drops between two cars).
+``info["arrived"]`` marks the slots that received a car in the step (cars put in by hand with
+``place_car`` between steps are not reported).
 
 **Actions** (``Discrete(len(action_speeds))``, longitudinal only). Action ``k`` sets the car's
 target speed to ``action_speeds[k]``; the default ``(9.0, 0.0)`` m/s gives 0 = gas, 1 = brake,
@@ -300,6 +302,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         actions = check_actions(actions, B, N, self.num_actions)
         rewards = np.zeros((B, N), dtype=np.float32)
         collisions = np.zeros(B, dtype=np.int64)
+        was_alive = self.alive.copy()  # a freed slot is refilled a step later at the earliest
         for b in range(B):
             sim, cars = self.sims[b], self.vehicles[b]
             idx = np.flatnonzero(self.alive[b])
@@ -339,6 +342,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
             "episode_return": np.where(done, self._ep_return, 0.0).astype(np.float32),
             "collisions": collisions,
         }
+        info["arrived"] = self.alive & ~was_alive & ~done[:, None]  # (before the resets below)
         for b in np.flatnonzero(done):  # same-step autoreset
             self._reset_env(b)
             obs[b] = self._observe(b)

@@ -330,7 +330,7 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         # wrote (ArrayPool.zeros): ~20 nonzeros per row of 936 or more, measured 0.34 ms per step
         # against 0.46 ms with the table gather (predator_prey_5, B = 256).
         obs, final_obs, any_done = pooled_step_obs(self._pool, self._write_obs, done)
-        info = {"alive": self._alive.copy(),
+        info = {"alive": self._alive.copy(), "arrived": np.zeros_like(self._alive),  # fixed agents
                 **episode_info(final_obs, self._alive.copy(), done, terminated.copy(), self.t,
                                self.episode_return)}
         if any_done:

@@ -163,6 +163,7 @@ class LoopTrafficJunction:
 
     def step(self, actions, u_arrive=None, u_route=None):
         cfg = self.cfg
+        self.arrived = [False] * self.n  # slots a car entered in this step
         for i, a in enumerate(actions):
             if not self.alive[i]:
                 continue
@@ -182,6 +183,7 @@ class LoopTrafficJunction:
             if ua < cfg.p_arrive:
                 i = self.alive.index(False)
                 self.alive[i] = True
+                self.arrived[i] = True
                 self.route[i] = ids[min(int(ur * len(ids)), len(ids) - 1)]
                 self.pos[i], self.wait[i], self.last[i] = 0, 0, 0
         rewards = np.zeros(self.n, dtype=np.float32)
@@ -210,7 +212,7 @@ class LoopBatch:
         return np.stack([e.reset() for e in self.envs])
 
     def step(self, actions, **per_env_kwargs):
-        obs, rews, terms, truncs, finals, success, length, ret, alive = [], [], [], [], [], [], [], [], []
+        obs, rews, terms, truncs, finals, success, length, ret, alive, arrived = [], [], [], [], [], [], [], [], [], []
         for b, env in enumerate(self.envs):
             kwargs = {k: v[b] for k, v in per_env_kwargs.items()}
             o, r, te, tr, ok, al = env.step(actions[b], **kwargs)
@@ -219,9 +221,12 @@ class LoopBatch:
             success.append(ok if done else False)
             length.append(env.t if done else 0)
             ret.append(env.ret if done else 0.0)
+            new = list(getattr(env, "arrived", [False] * len(al)))  # Predator-Prey: none
             if done:
                 o = env.reset()
                 al = [bool(x) for x in getattr(env, "alive", al)]
+                new = [False] * len(al)  # a new episode, marked by the done flags
+            arrived.append(new)
             obs.append(o)
             rews.append(r)
             terms.append(te)
@@ -232,6 +237,7 @@ class LoopBatch:
             # like the batched envs: no separate final_obs array when no episode finished
             "final_obs": np.stack(finals) if any(te or tr for te, tr in zip(terms, truncs)) else obs,
             "alive": np.array(alive, dtype=bool),
+            "arrived": np.array(arrived, dtype=bool),
             "episode_done": np.array(terms) | np.array(truncs),
             "episode_success": np.array(success, dtype=bool),
             "episode_length": np.array(length, dtype=np.int64),

@@ -425,6 +425,7 @@ class SoccerEnv(MultiAgentVectorEnv):
         alive = np.ones((B, self.num_agents), bool)
         info = {
             "alive": alive,
+            "arrived": np.zeros_like(alive),  # the same three attackers all episode
             "final_obs": obs.copy(),
             "final_alive": alive.copy(),
             "episode_done": done,

@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     from magicgnn.cli import load_trained
-    from magicgnn.rl.rollout import act
+    from magicgnn.rl.rollout import act, env_arrivals, restart_mask, restart_state
 
     spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed)
     if not spec["env"].startswith("predator_prey"):
@@ -61,7 +61,7 @@ def main(argv=None) -> int:
             reached = env.get_state()["reached"].any(-1)  # after the step (already reset if done)
             any_reached = np.where(done, False, any_reached | reached)
             episodes += int(np.asarray(info["episode_done"]).sum())
-            state = policy.reset_state(res.state, torch.as_tensor(done))
+            state = restart_state(policy, res.state, restart_mask(done, env_arrivals(info)))
             obs = torch.as_tensor(nobs, dtype=torch.float32)
             alive = torch.as_tensor(info["alive"], dtype=torch.bool)
     import matplotlib

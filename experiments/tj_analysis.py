@@ -159,6 +159,8 @@ def _rollout(policy, env, steps: int, seed: int, choose):
     then steps with the actions ``choose(out)``."""
     import torch
 
+    from magicgnn.rl.rollout import env_arrivals, restart_mask, restart_state
+
     obs, info = env.reset(seed=seed)
     state = policy.initial_state(env.num_envs, env.num_agents)
     with torch.no_grad():
@@ -167,8 +169,9 @@ def _rollout(policy, env, steps: int, seed: int, choose):
             out = policy(torch.as_tensor(obs, dtype=torch.float32), state, torch.as_tensor(alive))
             yield out, alive
             obs, _, term, trunc, info = env.step(choose(out).numpy())
-            done = torch.as_tensor(np.logical_or(term, trunc))
-            state = policy.reset_state(out.state, done) if done.any() else out.state
+            # finished envs and new cars (info["arrived"]) start from initial_state
+            restart = restart_mask(np.logical_or(term, trunc), env_arrivals(info))
+            state = restart_state(policy, out.state, restart)
 
 
 def cmd_probe(args) -> int:

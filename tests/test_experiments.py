@@ -78,3 +78,12 @@ def test_a_named_variant_of_a_method_gets_the_papers_number():
     assert build_results._paper_key("tarmac_ic3net", build_results.PAPER_PP5) == "tarmac_ic3net"
     assert build_results._paper_key("ic3net", build_results.PAPER_PP5) == "ic3net"
     assert build_results._paper_key("no_comm", build_results.PAPER_PP5) is None
+
+
+def test_credit_leak_reports_handovers_and_the_per_slot_error(capsys):
+    import credit_leak  # a broken import fails here, not a skip
+    assert credit_leak.main(["--num-envs", "16", "--batches", "2"]) == 0
+    row = capsys.readouterr().out.strip().splitlines()[-1].strip("|").split("|")
+    handovers, agent_steps, worst = int(row[2]), int(row[3]), float(row[4])
+    assert handovers > 0 and agent_steps > handovers
+    assert worst > 1.0  # per-slot returns include a later car's penalties

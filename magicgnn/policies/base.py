@@ -8,8 +8,9 @@ environments (B) and agent slots (N), float32::
     out.logits [B, N, A], out.value [B, N], out.state, out.graphs [R, B, N, N]
 
 * ``state`` is a tuple of tensors, each with leading dims [B, N] (recurrent memory and, for
-  gated policies, the previous gate decision). ``reset_state`` zeroes the rows of finished
-  environments; ``detach_state`` cuts backpropagation through time.
+  gated policies, the previous gate decision). ``reset_state`` restarts the slots of finished
+  environments, or single slots that a new agent took, from ``initial_state``;
+  ``detach_state`` cuts backpropagation through time.
 * ``graphs`` holds the R communication graphs actually used this step (R = rounds; R = 0 for a
   policy that does not communicate), ``graphs[r, b, i, j] = 1`` meaning agent j sent to agent i
   (row = receiver, column = sender). Absent agents have all-zero rows and columns.
@@ -63,11 +64,24 @@ class CommPolicy(nn.Module):
                 aux_actions: Optional[Tensor] = None) -> PolicyOutput:  # pragma: no cover
         raise NotImplementedError
 
-    @staticmethod
-    def reset_state(state: State, done: Tensor) -> State:
-        """Zero the state rows of environments where ``done`` [B] is true."""
-        keep = (~done.bool()).to(torch.float32)
-        return tuple(s * keep.view(-1, *([1] * (s.dim() - 1))).to(s.dtype) for s in state)
+    def reset_state(self, state: State, done: Tensor) -> State:
+        """Restart the state from ``initial_state`` where ``done`` is true.
+
+        ``done`` is either [B] (every agent slot of a finished environment) or [B, N] (single
+        slots, e.g. a new car that took the slot of one that left: ``info["arrived"]``). The
+        other entries are returned as they are, gradient included:
+        ``s' = where(done, s_0, s)``."""
+        if not state:
+            return state
+        B, N = state[0].shape[:2]
+        mask = done.bool()
+        if mask.shape not in ((B,), (B, N)):
+            raise ValueError(f"done: expected shape [{B}] or [{B}, {N}], got {list(mask.shape)}")
+        if mask.dim() == 1:
+            mask = mask.unsqueeze(1).expand(B, N)
+        initial = self.initial_state(B, N)
+        return tuple(torch.where(mask.view(B, N, *([1] * (s.dim() - 2))), s0.to(s), s)
+                     for s, s0 in zip(state, initial))
 
     @staticmethod
     def detach_state(state: State) -> State:

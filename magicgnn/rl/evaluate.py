@@ -24,7 +24,7 @@ from typing import List, Optional
 import numpy as np
 import torch
 
-from .rollout import act
+from .rollout import act, env_arrivals, restart_mask, restart_state
 
 
 @dataclass
@@ -104,8 +104,9 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
                 lens.append(float(info["episode_length"][b]))
                 rets.append(float(info["episode_return"][b]))
             done_count += ep
-            done = torch.as_tensor(np.logical_or(term, trunc), device=device)
-            state = policy.reset_state(res.state, done)
+            # finished envs and new agents (info["arrived"]) start from initial_state
+            restart = restart_mask(np.logical_or(term, trunc), env_arrivals(info))
+            state = restart_state(policy, res.state, restart, device)
             obs = torch.as_tensor(nobs, dtype=torch.float32, device=device)
             alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
     n = len(lens)
@@ -170,8 +171,9 @@ def record_episode(policy, env, seed: int = 0, deterministic: bool = True, frame
                 out["length"] = int(info["episode_length"][0])
                 out["success"] = bool(info["episode_success"][0])
                 break
-            done = torch.as_tensor(np.logical_or(term, trunc), device=device)
-            state = policy.reset_state(res.state, done)
+            # finished envs and new agents (info["arrived"]) start from initial_state
+            restart = restart_mask(np.logical_or(term, trunc), env_arrivals(info))
+            state = restart_state(policy, res.state, restart, device)
             obs = torch.as_tensor(nobs, dtype=torch.float32, device=device)
             alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
     out["graphs"] = np.stack(out["graphs"]) if out["graphs"] else np.zeros((0, 0, N, N))

@@ -3,6 +3,12 @@
 All tensors are time-major and batched: ``[T, B, N]`` (steps, environments, agent slots), with
 ``mask`` [T, B, N] the alive agents (those that acted). Every sum runs over alive agent-steps only.
 
+Credit is per agent, not per slot. A slot changes hands inside an episode where ``arrived[t]``
+([T, B, N], ``info["arrived"]`` of step t) is true: the agent that acted at t left and a new
+one acts from t + 1. Returns, advantages and bootstraps stop there, and the step's reward in
+that slot (the new agent's entry reward; the leaving one earns nothing, ``magicgnn.envs.base``)
+is credited to no one, so an agent's return is the sum of its own rewards only.
+
 The paper's loss (MAGIC §4.4, eq. 10), with ``A = R - V`` and V detached in A:
 
 .. math::
@@ -26,52 +32,70 @@ import torch
 from torch import Tensor
 
 
-def discounted_returns(rewards: Tensor, dones: Tensor, next_value: Tensor, gamma: float) -> Tensor:
-    """Monte-Carlo returns per agent slot within each episode, bootstrapped at the batch end.
+def _own_rewards(rewards: Tensor, dones: Tensor, arrived: Optional[Tensor]):
+    """(rewards of the agent that acted, continuation mask ``(1 - d^t)(1 - arrived^t)``)."""
+    notdone = (~dones.bool()).to(rewards.dtype).unsqueeze(-1)  # [T, B, 1]
+    if arrived is None:
+        return rewards, notdone
+    stay = (~arrived.bool()).to(rewards.dtype)  # [T, B, N]
+    return rewards * stay, notdone * stay
+
+
+def discounted_returns(rewards: Tensor, dones: Tensor, next_value: Tensor, gamma: float,
+                       arrived: Optional[Tensor] = None) -> Tensor:
+    """Monte-Carlo returns per agent within each episode, bootstrapped at the batch end.
 
     .. math::
-        R^t = r^t + \\gamma (1 - d^t) R^{t+1}, \\qquad R^{T} = \\text{next\\_value}
+        R^t = (1 - a^t)\\, r^t + \\gamma (1 - d^t)(1 - a^t) R^{t+1}, \\qquad
+        R^{T} = \\text{next\\_value}
+
+    with :math:`a^t` = ``arrived[t]``: the slot's agent left in step t and a new one took it.
 
     Args:
         rewards: [T, B, N] rewards of the step's actions.
         dones: [T, B] bool, the episode of that environment ended at step t.
         next_value: [B, N] value of the observation after the last step (zeros: no bootstrap).
         gamma: discount factor.
+        arrived: [T, B, N] bool, a new agent took the slot in step t (``None``: never).
 
     Returns:
         [T, B, N] returns (no gradient).
     """
-    notdone = (~dones.bool()).to(rewards.dtype).unsqueeze(-1)  # [T, B, 1]
+    own, cont = _own_rewards(rewards, dones, arrived)
+    cont = cont.expand_as(rewards)
     out = torch.empty_like(rewards)
     running = next_value.to(rewards.dtype)
     for t in range(rewards.shape[0] - 1, -1, -1):
-        running = rewards[t] + gamma * notdone[t] * running
+        running = own[t] + gamma * cont[t] * running
         out[t] = running
     return out
 
 
 def gae_advantages(rewards: Tensor, values: Tensor, dones: Tensor, alive: Tensor,
-                   next_value: Tensor, next_alive: Tensor, gamma: float, lam: float) -> Tensor:
-    """Generalised advantage estimation (Schulman et al., 2016) per agent slot.
+                   next_value: Tensor, next_alive: Tensor, gamma: float, lam: float,
+                   arrived: Optional[Tensor] = None) -> Tensor:
+    """Generalised advantage estimation (Schulman et al., 2016) per agent.
 
     .. math::
-        \\delta^t = r^t + \\gamma\\, m^{t+1} V^{t+1} - V^t, \\qquad
+        \\delta^t = (1 - a^t)\\, r^t + \\gamma\\, m^{t+1} V^{t+1} - V^t, \\qquad
         A^t = \\delta^t + \\gamma \\lambda\\, m^{t+1} A^{t+1}
 
-    with ``m^{t+1} = (1 - d^t) alive^{t+1}``: the chain stops at an episode end and where the
-    agent slot is empty next step (a car that left the junction).
+    with ``m^{t+1} = (1 - d^t)(1 - a^t) alive^{t+1}``: the chain stops at an episode end, where
+    the agent slot is empty next step (a car that left the junction) and where a new agent took
+    the slot in step t (:math:`a^t` = ``arrived[t]``).
 
     Args:
         rewards, values: [T, B, N] (values detached).
         dones: [T, B] bool; alive: [T, B, N] bool.
         next_value, next_alive: [B, N] after the last step.
+        arrived: [T, B, N] bool (``None``: no agent ever takes over a slot).
     """
     T = rewards.shape[0]
-    notdone = (~dones.bool()).to(rewards.dtype).unsqueeze(-1)
+    own, cont = _own_rewards(rewards, dones, arrived)
     alive_next = torch.cat([alive[1:], next_alive.unsqueeze(0)], 0).to(rewards.dtype)
     value_next = torch.cat([values[1:], next_value.unsqueeze(0)], 0)
-    m = notdone * alive_next  # [T, B, N]
-    delta = rewards + gamma * m * value_next - values
+    m = cont * alive_next  # [T, B, N]
+    delta = own + gamma * m * value_next - values
     out = torch.empty_like(rewards)
     running = torch.zeros_like(next_value, dtype=rewards.dtype)
     for t in range(T - 1, -1, -1):

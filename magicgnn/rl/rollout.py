@@ -2,9 +2,14 @@
 
 One call of :meth:`Collector.collect` steps the B environments of this process ``T`` times in
 lockstep (``T x B`` env steps). Episodes end at different times: the env resets a finished row
-inside the step (same-step autoreset), the collector zeroes that row's recurrent state and
-records ``dones[t, b]`` so that returns stop there. Episodes still running at the end of a batch
-continue in the next one; ``next_value`` (V of the next observation) bootstraps them.
+inside the step (same-step autoreset), the collector restarts that row's recurrent state and
+records ``dones[t, b]`` so that returns stop there. Agents come and go inside an episode too (a
+car leaves the junction, a new one takes its slot, maybe in the same step): the env reports the
+slots a new agent entered (``info["arrived"]``), the collector restarts those slots' state from
+``policy.initial_state`` and records ``arrived[t, b, i]``, so that an agent's return, advantage
+and bootstrap never reach into the next agent's rewards (:mod:`magicgnn.rl.losses`). Episodes
+still running at the end of a batch continue in the next one; ``next_value`` (V of the next
+observation) bootstraps them.
 
 With ``grad=True`` the policy runs with autograd on, so the batch's ``log_prob`` / ``value`` /
 ``entropy`` carry the graph for one backward pass (the paper's single gradient per batch), and
@@ -28,6 +33,34 @@ import torch
 from torch import Tensor
 
 from ..policies.base import CommPolicy, State
+
+
+def env_arrivals(info: dict) -> np.ndarray:
+    """``info["arrived"]`` of an env step as a bool array [B, N], with a clear error for an env
+    that does not report it (``magicgnn.envs.base``: required, so that credit never leaks from
+    one agent to the next one in its slot)."""
+    if "arrived" not in info:
+        raise ValueError("env: step()'s info lacks 'arrived' (bool [B, N], the slots a new agent "
+                         "entered in the step; see magicgnn.envs.base). An env whose agents never "
+                         "change reports np.zeros((num_envs, num_agents), bool)")
+    return np.asarray(info["arrived"], dtype=bool)
+
+
+def restart_mask(done: np.ndarray, arrived: np.ndarray) -> Optional[np.ndarray]:
+    """Agent slots [B, N] whose recurrent state restarts after a step: every slot of a finished
+    environment (``done`` [B]) and every slot a new agent entered (``arrived`` [B, N]); ``None``
+    where there is none (most steps of most envs), so the caller can skip the no-op."""
+    if not (done.any() or arrived.any()):
+        return None
+    return arrived | done[:, None]
+
+
+def restart_state(policy: CommPolicy, state: State, restart: Optional[np.ndarray], device="cpu") -> State:
+    """``state`` with the slots of ``restart`` (from :func:`restart_mask`; ``None``: none)
+    started again from ``policy.initial_state``."""
+    if restart is None:
+        return state
+    return policy.reset_state(state, torch.as_tensor(restart, device=device))
 
 
 @dataclass
@@ -83,6 +116,7 @@ class Batch:
     actions: Tensor  # [T, B, N] long
     rewards: Tensor  # [T, B, N]
     dones: Tensor  # [T, B] bool: the env's episode ended at step t
+    arrived: Tensor  # [T, B, N] bool: a new agent took the slot in step t (acts from t + 1)
     log_prob: Tensor  # [T, B, N]
     entropy: Tensor  # [T, B, N]
     value: Tensor  # [T, B, N]
@@ -146,8 +180,8 @@ class Collector:
         if self.obs is None:
             raise RuntimeError("Collector.collect: call reset() first")
         env, policy = self.env, self.policy
-        cols = {k: [] for k in ("alive", "actions", "rewards", "dones", "log_prob", "entropy",
-                                "value", "aux", "obs", "floor")}
+        cols = {k: [] for k in ("alive", "actions", "rewards", "dones", "arrived", "log_prob",
+                                "entropy", "value", "aux", "obs", "floor")}
         edges = None
         pairs = torch.zeros((), device=self.device)
         succ, lens, rets = [], [], []
@@ -167,6 +201,8 @@ class Collector:
             t_env += t2 - t1
             done_np = np.logical_or(term, trunc)
             done = self._to_torch(done_np, torch.bool)
+            arrived_np = env_arrivals(info)
+            restart = restart_mask(done_np, arrived_np)
             with torch.no_grad():
                 g = res.graphs.detach()
                 pair = (alive.unsqueeze(-1) & alive.unsqueeze(-2)).to(g.dtype)  # [B, N, N]
@@ -174,6 +210,7 @@ class Collector:
                 edges = e if edges is None else edges + e
                 pairs = pairs + pair.sum()
             for k, v in (("alive", alive), ("actions", res.actions), ("dones", done),
+                         ("arrived", self._to_torch(arrived_np, torch.bool)),
                          ("log_prob", res.log_prob), ("entropy", res.entropy), ("value", res.value),
                          ("rewards", self._to_torch(rew, torch.float32))):
                 cols[k].append(v)
@@ -188,9 +225,8 @@ class Collector:
                 succ.extend(np.asarray(info["episode_success"])[ep].astype(float).tolist())
                 lens.extend(np.asarray(info["episode_length"])[ep].astype(float).tolist())
                 rets.extend(np.asarray(info["episode_return"])[ep].astype(float).tolist())
-            # reset_state multiplies every state row by 1 - done; with no episode ending this
-            # step (most steps: episodes end together) that is an exact no-op, so skip it
-            state = policy.reset_state(res.state, done) if done_np.any() else res.state
+            # finished envs and new agents restart their memory; skip the no-op on other steps
+            state = restart_state(policy, res.state, restart, self.device)
             if (t + 1) % tbptt == 0:
                 state = policy.detach_state(state)
             obs = self._to_torch(nobs, torch.float32)
@@ -204,6 +240,7 @@ class Collector:
         return Batch(
             alive=torch.stack(cols["alive"]), actions=torch.stack(cols["actions"]),
             rewards=torch.stack(cols["rewards"]), dones=torch.stack(cols["dones"]),
+            arrived=torch.stack(cols["arrived"]),
             log_prob=torch.stack(cols["log_prob"]), entropy=torch.stack(cols["entropy"]),
             value=torch.stack(cols["value"]), next_value=next_value, next_alive=alive,
             graph_edges=edges if edges is not None else torch.zeros(0), graph_pairs=pairs,
@@ -229,7 +266,8 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int):
     try:
         state = batch.initial_state
         lps, ents, vals, floors = [], [], [], []
-        any_done = batch.dones.reshape(batch.dones.shape[0], -1).any(1).tolist()  # one sync
+        restarts = batch.arrived | batch.dones.unsqueeze(-1)  # [T, B, N], as in collect
+        any_restart = restarts.reshape(restarts.shape[0], -1).any(1).tolist()  # one sync
         for t in range(batch.obs.shape[0]):
             aux = batch.aux_actions[t] if batch.aux_actions is not None else None
             res = act(policy, batch.obs[t], state, batch.alive[t], actions=batch.actions[t],
@@ -239,8 +277,8 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int):
             lps.append(res.log_prob)
             ents.append(res.entropy)
             vals.append(res.value)
-            # as in collect: skip the exact no-op reset when no episode ended at t
-            state = policy.reset_state(res.state, batch.dones[t]) if any_done[t] else res.state
+            # as in collect: skip the no-op reset when no env finished and no agent arrived at t
+            state = policy.reset_state(res.state, restarts[t]) if any_restart[t] else res.state
             if (t + 1) % tbptt == 0:
                 state = policy.detach_state(state)
     finally:

@@ -52,6 +52,20 @@ def test_pettingzoo_parallel_api(name):
 def test_grid_presets_finish_episodes(name):
     counts = check_batched_env(make(name, num_envs=4, seed=1), num_steps=100)
     assert counts["episodes"] >= 4  # autoreset paths were exercised
+    if name.startswith("traffic_junction"):
+        assert counts["arrivals"] > 0  # cars came: the arrival checks were exercised
+    else:
+        assert counts["arrivals"] == 0  # Predator-Prey's agents never change
+
+
+@pytest.mark.parametrize("name", ["soccer_3v2", "highway_junction"])
+def test_arrivals_of_the_other_presets(name):
+    steps, _, _ = BUDGET.get(name, DEFAULT_BUDGET)
+    counts = check_batched_env(_make_or_skip(name, num_envs=2, seed=0), num_steps=steps)
+    if name == "soccer_3v2":
+        assert counts["arrivals"] == 0
+    else:
+        assert counts["arrivals"] > 0  # the first cars enter within a few steps
 
 
 class _Broken:
@@ -76,12 +90,22 @@ class _Broken:
             info = {k: v for k, v in info.items() if k != "final_obs"}
         if self.flaw == "wrong_length":
             info["episode_length"] = np.where(info["episode_done"], info["episode_length"] + 1, 0)
+        if self.flaw == "no_arrived":
+            info = {k: v for k, v in info.items() if k != "arrived"}
+        if self.flaw == "arrived_not_alive":
+            info["arrived"] = np.ones_like(info["alive"])
+        if self.flaw == "missed_arrivals":
+            info["arrived"] = np.zeros_like(info["alive"])
         return obs, rew, term, trunc, info
 
 
-@pytest.mark.parametrize("flaw", ["accepts_floats", "float64_obs", "no_final_obs", "wrong_length"])
+@pytest.mark.parametrize("flaw", ["accepts_floats", "float64_obs", "no_final_obs", "wrong_length",
+                                  "no_arrived", "arrived_not_alive", "missed_arrivals"])
 def test_checks_catch_a_broken_env(flaw):
-    env = _Broken(make("predator_prey", num_envs=2, seed=0, dim=3, n_predators=2, max_steps=5), flaw)
+    if flaw == "missed_arrivals":  # an env whose agents come and go
+        env = _Broken(make("traffic_junction_easy", num_envs=2, seed=0), flaw)
+    else:
+        env = _Broken(make("predator_prey", num_envs=2, seed=0, dim=3, n_predators=2, max_steps=5), flaw)
     with pytest.raises(AssertionError):
         check_batched_env(env, num_steps=30)
 

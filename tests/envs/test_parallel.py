@@ -42,6 +42,7 @@ class CountdownEnv(MultiAgentVectorEnv):
             self.t[done] = 0
             obs, alive = self._obs()
         info["alive"] = alive
+        info["arrived"] = np.zeros_like(alive)  # agents only leave
         return obs, rewards, done, np.zeros_like(done), info
 
     def render(self, mode="rgb_array", index=0):
@@ -118,3 +119,20 @@ def test_adapter_rejects_batches_and_bad_input():
         env.step({"agent_0": 7})
     img = env.render()
     assert img.ndim == 3 and img.dtype == np.uint8
+
+
+def test_adapter_reports_a_handover_as_an_arrival():
+    """A car leaves and a new one takes its slot in the same step: ``alive`` stays true, and
+    ``infos[agent]["arrived"]`` says the name now stands for another car."""
+    env = make_parallel("traffic_junction_easy", seed=0, p_arrive=0.0)
+    env.reset(seed=0)
+    tj = env.env
+    last = tj.route_len[0] - 1
+    tj.set_state(alive=[[True, False, False, False, False]], route=[[0, 0, 0, 0, 0]],
+                 route_pos=[[last, 0, 0, 0, 0]])
+    tj.config = type(tj.config)(**{**tj.config.__dict__, "p_arrive": 1.0})  # cars at both entries
+    obs, rew, term, trunc, infos = env.step({a: 0 for a in env.agents})  # agent_0 drives out
+    assert infos["agent_0"]["alive"] and infos["agent_0"]["arrived"]  # refilled in the same step
+    assert infos["agent_1"]["arrived"] and not infos["agent_2"]["arrived"]
+    obs, rew, term, trunc, infos = env.step({a: 1 for a in env.agents})  # everyone brakes
+    assert [infos[a]["arrived"] for a in env.agents] == [False, False, True, True, False]

@@ -184,21 +184,25 @@ def test_matches_the_loop_reference(level, vision):
     ref.reset()
     env._rng = _Recorder(env._rng)
     rng = np.random.default_rng(1)
-    collisions = 0
+    collisions = handovers = 0
+    alive = np.zeros((B, env.num_agents), bool)
     for _ in range(50):
         actions = (rng.random((B, env.num_agents)) < 0.3).astype(np.int64)  # mostly gas
         obs, rew, term, trunc, info = env.step(actions)
+        handovers += int((info["arrived"] & alive).sum())  # alive before and after, a new car
+        alive = info["alive"]
         u_arrive, u_route = env._rng.draws[-2:]
         r_obs, r_rew, r_term, r_trunc, r_info = ref.step(actions, u_arrive=u_arrive, u_route=u_route)
         np.testing.assert_array_equal(info["final_obs"], r_info["final_obs"])
         np.testing.assert_array_equal(obs, r_obs)
         np.testing.assert_allclose(rew, r_rew, rtol=1e-6)
         np.testing.assert_array_equal(trunc, r_trunc)
-        for key in ("alive", "episode_done", "episode_success", "episode_length"):
+        for key in ("alive", "arrived", "episode_done", "episode_success", "episode_length"):
             np.testing.assert_array_equal(info[key], r_info[key])
         np.testing.assert_allclose(info["episode_return"], r_info["episode_return"], rtol=1e-5, atol=1e-4)
         collisions += int(info["collisions"].sum())
     assert collisions > 0  # the comparison covered collisions
+    assert handovers > 0  # ... and slots handed from one car to the next in a step
 
 
 def test_render_text_and_rgb():

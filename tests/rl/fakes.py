@@ -12,7 +12,7 @@ from magicgnn.policies.base import CommPolicy, PolicyOutput
 
 class FakeEnv(MultiAgentVectorEnv):
     """N=3 agents, 2 actions. Episodes last 3..7 steps (drawn per episode). Agent 2 is absent on
-    odd steps. Reward of an alive agent: -0.1 + 0.2 * action. Success: return > -0.3."""
+    odd steps (and a new agent each time it comes back: ``info["arrived"]``). Reward of an alive agent: -0.1 + 0.2 * action. Success: return > -0.3."""
 
     name = "fake"
     num_agents, obs_dim, num_actions = 3, 4, 2
@@ -52,6 +52,7 @@ class FakeEnv(MultiAgentVectorEnv):
     def step(self, actions):
         a = check_actions(actions, self.num_envs, 3, 2)
         alive = self._alive()
+        before = alive
         rew = ((-0.1 + 0.2 * a) * alive).astype(np.float32)
         self.ret += rew.sum(1)
         self.t += 1
@@ -62,7 +63,8 @@ class FakeEnv(MultiAgentVectorEnv):
         if done.any():
             self._new(done)
         obs, alive = self._obs()
-        info.update(alive=alive, final_obs=np.where(done[:, None, None], final_obs, obs),
+        # agent 2 comes back on even steps as a new agent (never in a finished row)
+        info.update(alive=alive, arrived=alive & ~before & ~done[:, None], final_obs=np.where(done[:, None, None], final_obs, obs),
                     final_alive=np.where(done[:, None], final_alive, alive))
         return obs, rew, done.copy(), np.zeros(self.num_envs, bool), info
 
