@@ -45,6 +45,8 @@ and rejects unknown fields with a ``ValueError`` naming them.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import numbers
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
@@ -68,6 +70,24 @@ def configure(config_cls: type, overrides: Mapping[str, Any] | None = None, base
     if base is None:
         return config_cls(**overrides)
     return dataclasses.replace(base, **overrides)
+
+
+def check_count(name: str, value: Any) -> int:
+    """A positive whole number (``int`` or a numpy integer such as ``np.int64(4)``) as ``int``;
+    ``True`` / ``False`` are refused (``num_envs=True`` must not quietly build one env)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name}: expected a positive int, got {value!r}")
+    return int(value)
+
+
+def check_seed(seed: Any) -> int | None:
+    """``None`` or a non-negative whole number (numpy's generators refuse negative seeds with an
+    error that does not name the argument)."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ValueError(f"seed: expected None or an int >= 0, got {seed!r}")
+    return int(seed)
 
 
 def check_actions(actions: Any, num_envs: int, num_agents: int, num_actions: int) -> np.ndarray:
@@ -154,13 +174,53 @@ def pooled_write_rows(pool: "ArrayPool", write_obs: WriteObs, obs: np.ndarray, r
         pool.record(obs, index)
 
 
+def _refused_after_close(method):
+    @functools.wraps(method)
+    def guarded(self, *args, **kwargs):
+        if getattr(self, "_closed", False):
+            raise RuntimeError(f"{type(self).__name__}.{method.__name__}() after close(); "
+                               f"build a new environment")
+        return method(self, *args, **kwargs)
+
+    guarded._refuses_after_close = True
+    return guarded
+
+
+def _marks_closed(method):
+    @functools.wraps(method)
+    def close(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        finally:
+            self._closed = True
+
+    close._marks_closed = True
+    return close
+
+
 class MultiAgentVectorEnv:
     """Base class of the batched environments. See the module docstring for the contract.
 
     Subclasses set ``name``, ``num_envs``, ``num_agents``, ``obs_dim``, ``num_actions`` and
     implement ``reset``, ``step`` and ``render``. ``action_names`` lists the meaning of each
-    discrete action.
+    discrete action; ``render_legend()`` what the colours of ``render("rgb_array")`` mean.
+
+    After ``close()``, ``reset`` and ``step`` raise ``RuntimeError``: a closed simulator (an
+    external process, a released pool) used to keep stepping on stale state. Why a class hook
+    (``__init_subclass__`` wraps each subclass's own ``reset`` / ``step`` / ``close``) rather than
+    a check in every ``step``: it holds for every env, including user envs, and costs one
+    attribute look-up per call.
     """
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for name in ("reset", "step"):
+            method = cls.__dict__.get(name)
+            if callable(method) and not getattr(method, "_refuses_after_close", False):
+                setattr(cls, name, _refused_after_close(method))
+        method = cls.__dict__.get("close")
+        if callable(method) and not getattr(method, "_marks_closed", False):
+            setattr(cls, "close", _marks_closed(method))
 
     name: str = "env"
     metadata: dict = {"render_modes": ["ansi", "rgb_array"]}
@@ -189,8 +249,13 @@ class MultiAgentVectorEnv:
         both of environment ``index`` of the batch."""
         raise NotImplementedError
 
+    def render_legend(self) -> tuple:
+        """``(label, (r, g, b))`` pairs: what the colours of ``render("rgb_array")`` mean
+        (``magicgnn eval`` draws them under the GIF). Default: none."""
+        return ()
+
     def close(self) -> None:
-        pass
+        self._closed = True
 
     def __repr__(self) -> str:
         return (

@@ -13,7 +13,9 @@ The adapter relies only on the contract of ``magicgnn.envs.base``:
   last (``info["final_obs"]``), ``infos[agent]`` carries ``episode_success``, ``episode_length``
   and ``episode_return``, and ``env.agents`` becomes empty. The batched env has already reset
   itself (same-step autoreset); ``reset()`` resets it again with the given seed.
-* a missing action (an agent left out of the dict) counts as action 0.
+* every agent that is alive in the last observation needs an action: one left out of the dict
+  raises ``ValueError`` naming it (it used to count as action 0, a silent "up" or "gas"). An
+  absent agent's action may be left out (it is ignored).
 * ``render()`` returns ``env.render(render_mode)`` (``"ansi"`` or ``"rgb_array"``).
 """
 from __future__ import annotations
@@ -46,6 +48,7 @@ class ParallelEnvAdapter(ParallelEnv):
         self.possible_agents = [f"agent_{i}" for i in range(env.num_agents)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._alive = np.zeros(env.num_agents, dtype=bool)  # of the last observation
         self._obs_space = env.single_observation_space
         self._act_space = env.single_action_space
 
@@ -66,6 +69,7 @@ class ParallelEnvAdapter(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed)
         self.agents = list(self.possible_agents)
+        self._alive = np.asarray(info["alive"][0], dtype=bool).copy()
         return self._split(obs, info["alive"])
 
     def step(self, actions: dict):
@@ -74,10 +78,15 @@ class ParallelEnvAdapter(ParallelEnv):
         unknown = set(actions) - set(self.possible_agents)
         if unknown:
             raise ValueError(f"actions: unknown agent(s) {sorted(unknown)}; expected keys among {self.possible_agents}")
+        missing = [a for a, i in self._index.items() if self._alive[i] and a not in actions]
+        if missing:
+            raise ValueError(f"actions: no action for alive agent(s) {missing}; expected one per "
+                             f"agent in env.agents (absent agents may be left out)")
         batch = np.zeros((1, self.env.num_agents), dtype=np.int64)
         for agent, action in actions.items():
             batch[0, self._index[agent]] = int(action)
         obs, rewards, terminated, truncated, info = self.env.step(batch)
+        self._alive = np.asarray(info["alive"][0], dtype=bool).copy()
         done = bool(info["episode_done"][0])
         if done:
             observations, infos = self._split(info["final_obs"], info["final_alive"])
