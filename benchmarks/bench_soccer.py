@@ -2,8 +2,8 @@
 
 Steps B environments with uniformly random actions (drawn beforehand, so only the simulator is
 timed, autoresets included) and prints environment steps per second, the median of several
-repeats. For scale: the real Google Research Football runs this scenario at about 265 steps/s
-on one core (``shared/reference/benchmarks.md``).
+repeats. For scale: the real Google Research Football engine runs this scenario at about 265
+steps/s on one core (docs/envs/soccer.md).
 
 Usage::
 

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import MultiAgentVectorEnv, check_actions, configure
+from .base import MultiAgentVectorEnv, check_actions, configure, episode_info
 from .soccer import (ACTION_NAMES, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, TIME_LIMIT,
                      encode_observation)
 
@@ -168,11 +168,8 @@ class GRFEnv(MultiAgentVectorEnv):
         reason[goal] = GOAL
         alive = np.ones((B, N), bool)
         info = {
-            "alive": alive, "arrived": np.zeros_like(alive), "final_obs": obs.copy(),
-            "final_alive": alive.copy(),
-            "episode_done": done, "episode_success": goal,
-            "episode_length": np.where(done, self.t, 0).astype(np.int64),
-            "episode_return": np.where(done, self.ep_return, 0.0).astype(np.float32),
+            "alive": alive, "arrived": np.zeros_like(alive),
+            **episode_info(obs.copy(), alive.copy(), done, goal.copy(), self.t, self.ep_return),
             "end_reason": reason,
         }
         if done.any():

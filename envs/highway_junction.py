@@ -67,7 +67,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import MultiAgentVectorEnv, check_actions, configure
+from .base import MultiAgentVectorEnv, check_actions, configure, episode_info
 
 ROUTE_NAMES = ("left", "straight", "right")
 NUM_ARMS = 4  # arrival points
@@ -333,15 +333,9 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         terminated = np.zeros(B, dtype=bool)
         truncated = self.t >= cfg.max_steps
         done = terminated | truncated
-        info = {
-            "final_obs": obs.copy(),
-            "final_alive": self.alive.copy(),
-            "episode_done": done.copy(),
-            "episode_success": np.where(done, ~self._ep_collided, False),
-            "episode_length": np.where(done, self.t, 0).astype(np.int64),
-            "episode_return": np.where(done, self._ep_return, 0.0).astype(np.float32),
-            "collisions": collisions,
-        }
+        info = episode_info(obs.copy(), self.alive.copy(), done, done & ~self._ep_collided, self.t,
+                            self._ep_return)
+        info["collisions"] = collisions
         info["arrived"] = self.alive & ~was_alive & ~done[:, None]  # (before the resets below)
         for b in np.flatnonzero(done):  # same-step autoreset
             self._reset_env(b)

@@ -107,7 +107,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import MultiAgentVectorEnv, check_actions, configure
+from .base import MultiAgentVectorEnv, check_actions, configure, episode_info
 
 ACTION_NAMES = (
     "idle", "left", "top_left", "top", "top_right", "right", "bottom_right", "bottom",
@@ -426,12 +426,7 @@ class SoccerEnv(MultiAgentVectorEnv):
         info = {
             "alive": alive,
             "arrived": np.zeros_like(alive),  # the same three attackers all episode
-            "final_obs": obs.copy(),
-            "final_alive": alive.copy(),
-            "episode_done": done,
-            "episode_success": goal & done,
-            "episode_length": np.where(done, self.t, 0).astype(np.int64),
-            "episode_return": np.where(done, self.ep_return, 0.0).astype(np.float32),
+            **episode_info(obs.copy(), alive.copy(), done, goal & done, self.t, self.ep_return),
             "end_reason": reason,
         }
         if done.any():

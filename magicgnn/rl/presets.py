@@ -1,7 +1,7 @@
 """Named runs: environment + its overrides + policy + its options + training settings.
 
 The paper presets reproduce the published runs' settings (paper §4.4, §6 and the run scripts
-of the original code; ``shared/reference/benchmarks.md``): the paper's algorithm, RMSprop
+of the original code, ``run_*.sh`` of the MAGIC repository): the paper's algorithm, RMSprop
 (lr 1e-3, 3e-4 for PP-10, alpha 0.97, eps 1e-6), gamma 1, truncated BPTT of 10 steps, and one
 update per 8000 env steps (the paper's 16 workers x 500 steps; here ``num_envs=200`` environments
 x ``rollout_steps=40``, over all processes). ``total_steps`` = epochs x 10 updates x 8000.

@@ -8,7 +8,7 @@ from magicgnn.policies.magic import MAGIC
 
 from .conftest import ACT, OBS, SMALL, build
 
-# The switches of the published runs (benchmarks.md, Model) and a few more.
+# The switches of the published runs (the original code's run scripts; docs/policies.md) and a few more.
 VARIANTS = {
     "pp": dict(),
     "grf": dict(graphs=("learned", "shared"), heads=(1, 1), gat_hidden_size=8,
