@@ -109,7 +109,7 @@ def main(argv=None):
                      "--env-opt", "dim=5", "n_predators=3", "vision=1", "max_steps=20",
                      "--policy-opt", "hidden_size=32", "k=2",
                      "--rollout-steps", "20", "--lr", "5e-3", "--total-steps", args.total_steps, "--num-envs", args.num_envs,
-                     "--run-dir", args.run_dir])
+                     "--run-dir", args.run_dir, "--force"])  # an example starts over in its folder
 
 
 if __name__ == "__main__":

@@ -55,7 +55,10 @@ def show_untrained(before):  # printed at once, before the (longer) training
 # evaluate, train (logs, checkpoint and run.json in --run-dir), evaluate on the same episodes
 before, after, trainer = train_and_compare(env, policy, config, test_env, episodes=args.eval_episodes,
                                            seed=10_000 + args.seed, run_dir=args.run_dir, run_spec=spec,
-                                           on_before=show_untrained)
+                                           on_before=show_untrained,
+                                           force=True)  # an example starts over in its folder
 print(f"before: success {before.success:.2f}, steps taken {before.steps_taken:.2f} | "
       f"after {trainer.global_step:,} env steps ({trainer.wall_time:.0f} s): "
       f"success {after.success:.2f}, steps taken {after.steps_taken:.2f}", flush=True)
+print(f"results in {args.run_dir}/: metrics.csv (magicgnn plot {args.run_dir}), checkpoint.pt "
+      f"(magicgnn eval {args.run_dir}), tb/ (tensorboard --logdir {args.run_dir}/tb)", flush=True)

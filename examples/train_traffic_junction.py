@@ -38,6 +38,7 @@ run = from_preset(args.preset, num_envs=args.num_envs, seed=args.seed,
 # evaluate, train (logs, checkpoint and run.json in --run-dir), evaluate on the same episodes
 before, after, trainer = train_and_compare(run.env, run.policy, run.config, run.test_env,
                                            episodes=args.eval_episodes, seed=1234,
-                                           run_dir=args.run_dir, run_spec=run.run_spec)
+                                           run_dir=args.run_dir, run_spec=run.run_spec,
+                                           force=True)  # an example starts over in its folder
 print(f"{run.preset.env}: before training success {before.success:.2f} return {before.episodic_return:.2f}"
       f" | after {trainer.global_step:,} env steps success {after.success:.2f} return {after.episodic_return:.2f}")

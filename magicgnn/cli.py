@@ -11,7 +11,15 @@ This is the one place that wires environments, policies and the trainer together
 ``--set FIELD=VALUE`` sets any ``TrainConfig`` field, ``--env-opt`` / ``--policy-opt KEY=VALUE``
 the environment's / policy's options (values parsed as JSON, else kept as strings).
 ``--import FILE_OR_MODULE`` imports user code first (e.g. a module that registers a policy); it is
-stored in the run folder so that ``--resume`` and ``eval`` import it again.
+stored in ``run.json``. Why ``--trust-imports``: importing a module runs its code, and run folders
+travel (downloaded, shared), so ``eval`` and ``--resume`` import what a ``run.json`` lists only
+with ``--trust-imports``, or what the user names again with ``--import``.
+
+Errors a user can make (an unknown name, a missing run folder, a bad ``run.json``, a damaged
+checkpoint, conflicting options) print one line to stderr and exit with status 2; ``--debug``
+(anywhere on the line) shows the traceback instead.
+
+Nothing heavy is imported at module level, so ``magicgnn --help`` starts without torch.
 """
 from __future__ import annotations
 
@@ -26,6 +34,10 @@ import sys
 from typing import Any, Optional, Sequence
 
 
+class CLIError(Exception):
+    """A user mistake: printed as one line, exit status 2."""
+
+
 def _value(text: str) -> Any:
     try:
         return json.loads(text)
@@ -37,7 +49,7 @@ def _pairs(items: Optional[Sequence[str]], what: str) -> dict:
     out = {}
     for item in items or []:
         if "=" not in item:
-            raise SystemExit(f"{what}: expected KEY=VALUE, got {item!r}")
+            raise CLIError(f"{what}: expected KEY=VALUE, got {item!r}")
         k, v = item.split("=", 1)
         out[k.strip().replace("-", "_")] = _value(v)
     return out
@@ -57,13 +69,21 @@ def _coerce_train(values: dict) -> dict:
     return out
 
 
+def _is_file_spec(spec: str) -> bool:
+    return spec.endswith(".py") or os.path.sep in spec
+
+
+def _norm(spec: str) -> str:
+    return os.path.abspath(spec) if _is_file_spec(spec) else spec
+
+
 def import_user_code(specs: Sequence[str]) -> None:
     """Import each ``path/to/file.py`` or ``package.module`` (registers user policies)."""
     for spec in specs or []:
-        if spec.endswith(".py") or os.path.sep in spec:
+        if _is_file_spec(spec):
             path = os.path.abspath(spec)
             if not os.path.isfile(path):
-                raise SystemExit(f"--import: no file {spec!r}")
+                raise CLIError(f"--import: no file {spec!r}")
             name = "magicgnn_user_" + os.path.splitext(os.path.basename(path))[0]
             if name in sys.modules:
                 continue
@@ -72,38 +92,129 @@ def import_user_code(specs: Sequence[str]) -> None:
             sys.modules[name] = module
             mod_spec.loader.exec_module(module)
         else:
-            importlib.import_module(spec)
+            try:
+                importlib.import_module(spec)
+            except ModuleNotFoundError as err:
+                if err.name != spec.split(".")[0] and err.name != spec:
+                    raise  # the module exists and fails inside: its traceback matters
+                raise CLIError(f"--import: no module {spec!r}") from err
+
+
+def run_imports(spec: dict, run_dir: str, explicit: Sequence[str], trust: bool) -> list:
+    """The modules to import for a stored run: its ``run.json`` ``imports`` only if ``trust``
+    (``--trust-imports``) or named again in ``explicit`` (``--import``), then ``explicit``."""
+    stored = [_norm(s) for s in spec.get("imports", [])]
+    explicit = [_norm(s) for s in explicit or []]
+    untrusted = [s for s in stored if s not in explicit]
+    if untrusted and not trust:
+        raise CLIError(f"{os.path.join(run_dir, 'run.json')} asks to import {untrusted}, and "
+                       f"importing runs that code: pass --trust-imports if you trust this run "
+                       f"folder, or --import the module(s) yourself")
+    out = []
+    for s in (stored if trust else []) + explicit:
+        if s not in out:
+            out.append(s)
+    return out
+
+
+def _rounding_note(cfg) -> None:
+    done = cfg.num_updates * cfg.steps_per_update
+    if done != cfg.total_steps:
+        print(f"note: total steps {cfg.total_steps:,} rounded up to {done:,} "
+              f"({cfg.num_updates} whole updates of {cfg.steps_per_update:,} env steps)", flush=True)
 
 
 # ---------------------------------------------------------------------- train
+# CLI flag -> TrainConfig field, for the options that must not change on --resume
+_FIXED_FLAGS = (("--algo", "algo"), ("--seed", "seed"), ("--num-envs", "num_envs"),
+                ("--rollout-steps", "rollout_steps"), ("--lr", "lr"))
+
+
+def _resume_config(args, stored: dict):
+    """The config of a resumed run: the stored one, with the options that may change applied;
+    any other option that differs from the run is refused (one line naming each)."""
+    from .rl.config import RESUMABLE, from_dict
+
+    train = stored["train"]
+    conflicts = []
+
+    def differs(flag, given, have):
+        if given is not None and given != have:
+            conflicts.append(f"{flag} {given!r} (the run has {have!r})")
+
+    differs("ENV", args.env, stored["env"])
+    differs("--policy", args.policy, stored["policy"])
+    if args.preset:
+        conflicts.append(f"--preset {args.preset!r} (the run's settings are in its run.json)")
+    for flag, name in _FIXED_FLAGS:
+        differs(flag, getattr(args, name), train.get(name))
+    for flag, given, have in (("--env-opt", args.env_opt, stored["env_options"]),
+                              ("--policy-opt", args.policy_opt, stored["policy_options"])):
+        for k, v in _pairs(given, flag).items():
+            differs(f"{flag} {k}=", v, have.get(k, "<unset>"))
+    keep = {"total_steps": train["total_steps"], "checkpoint_every": train["checkpoint_every"],
+            "progress": not args.no_progress}
+    for k, v in _coerce_train(_pairs(args.set, "--set")).items():
+        if k in RESUMABLE:
+            keep[k] = v
+        elif k in train:
+            differs(f"--set {k}=", v, train[k])
+        else:
+            keep[k] = v  # unknown: from_dict names it
+    if conflicts:
+        raise CLIError("--resume keeps the run's settings, but got " + "; ".join(conflicts)
+                       + ". Only --total-steps, --time-limit, --checkpoint-every, --threads, "
+                       "--no-progress and --set of " + ", ".join(RESUMABLE) + " apply; start a "
+                       "new run (another --run-dir, or --force) to change the others")
+    for name, value in (("total_steps", _steps(args.total_steps)), ("time_limit_s", args.time_limit),
+                        ("checkpoint_every", args.checkpoint_every), ("torch_threads", args.threads)):
+        if value is not None:
+            keep[name] = value
+    return from_dict({**train, **keep})  # unknown (stale) fields: a clear error
+
+
+def _steps(text: Optional[str]) -> Optional[int]:
+    if text is None:
+        return None
+    try:
+        return int(float(text))
+    except ValueError:
+        raise CLIError(f"--total-steps: expected a number of env steps (e.g. 2e6), got {text!r}")
+
+
 def cmd_train(args) -> int:
     from .rl import distributed, presets
-    from .rl.config import TrainConfig, from_dict
-    from .rl.trainer import load_run_spec, train_run
+    from .rl.config import TrainConfig
+    from .rl.run_dir import check_folder, load_run_spec
+    from .rl.trainer import train_run
 
     ctx = distributed.init()
     try:
-        imports = list(args.imports or [])
         if args.resume:
             if not args.run_dir:
-                raise SystemExit("--resume: expected --run-dir of the run to continue")
+                raise CLIError("--resume: expected --run-dir of the run to continue")
+            if args.force:
+                raise CLIError("--resume and --force: choose one (continue the run, or replace it)")
             stored = load_run_spec(args.run_dir)
-            import_user_code(stored.get("imports", []) + imports)
-            keep = dict(total_steps=stored["train"]["total_steps"], progress=not args.no_progress,
-                        checkpoint_every=stored["train"]["checkpoint_every"])
-            if args.total_steps is not None:
-                keep["total_steps"] = int(float(args.total_steps))
-            if args.time_limit is not None:
-                keep["time_limit_s"] = args.time_limit
-            cfg = from_dict({**stored["train"], **keep})  # unknown (stale) fields: a clear error
-            result = train_run(stored["env"], stored["policy"], config=cfg, run_dir=args.run_dir,
+            import_user_code(run_imports(stored, args.run_dir, args.imports, args.trust_imports))
+            cfg = _resume_config(args, stored)
+            if ctx.is_main:
+                _rounding_note(cfg)
+            result = train_run(stored["env"], stored["policy"], stored["env_options"],
+                               stored["policy_options"], config=cfg, run_dir=args.run_dir,
                                resume=True, dist_ctx=ctx)
             return _report(result, args.run_dir, ctx)
+        imports = list(args.imports or [])
         import_user_code(imports)
-        preset = presets.get(args.preset) if args.preset else None
+        preset = None
+        if args.preset:
+            try:
+                preset = presets.get(args.preset)
+            except (KeyError, ValueError) as err:
+                raise CLIError(f"--preset: {err.args[0] if err.args else err}")
         env = args.env or (preset.env if preset else None)
         if env is None:
-            raise SystemExit("train: expected an environment name or --preset")
+            raise CLIError("train: expected an environment name or --preset")
         policy = args.policy or (preset.policy if preset else "magic")
         env_opts = {**(preset.env_options if preset and env == preset.env else {}),
                     **_pairs(args.env_opt, "--env-opt")}
@@ -117,7 +228,7 @@ def cmd_train(args) -> int:
             if value is not None:
                 overrides[name] = value
         if args.total_steps is not None:
-            overrides["total_steps"] = int(float(args.total_steps))
+            overrides["total_steps"] = _steps(args.total_steps)
         if args.no_progress:
             overrides["progress"] = False
         try:
@@ -126,16 +237,18 @@ def cmd_train(args) -> int:
             else:
                 cfg = TrainConfig.for_algo(overrides.pop("algo", "paper"), **overrides)
         except ValueError as err:
-            raise SystemExit(f"train: {err}")
+            raise CLIError(f"train: {err}")
         run_dir = args.run_dir or os.path.join(
             "runs", f"{args.preset or env}_{policy}_seed{cfg.seed}")
+        check_folder(run_dir)
         if ctx.is_main:
             print(f"magicgnn train: {env} / {policy} -> {run_dir} "
                   f"({cfg.num_updates} updates x {cfg.steps_per_update} env steps, "
                   f"{ctx.world_size} process(es))", flush=True)
-        imports = [os.path.abspath(i) if i.endswith(".py") else i for i in imports]
+            _rounding_note(cfg)
+        imports = [_norm(i) for i in imports]
         result = train_run(env, policy, env_options=env_opts, policy_options=pol_opts, config=cfg,
-                           run_dir=run_dir, dist_ctx=ctx, imports=imports)
+                           run_dir=run_dir, dist_ctx=ctx, imports=imports, force=args.force)
         return _report(result, run_dir, ctx)
     finally:
         ctx.close()
@@ -148,21 +261,28 @@ def _report(result: dict, run_dir: str, ctx) -> int:
         print(f"{state}: update {result.get('update')}, env steps {result.get('global_step')}, "
               f"success {result.get('charts/success', math.nan):.3f}, "
               f"steps taken {result.get('charts/steps_taken', math.nan):.2f}  [{run_dir}]", flush=True)
+        print(f"results in {run_dir}/: metrics.csv (curves: magicgnn plot {run_dir}), "
+              f"checkpoint.pt (magicgnn eval {run_dir}), tb/ (tensorboard --logdir {run_dir}/tb)",
+              flush=True)
     return 0
 
 
 # ---------------------------------------------------------------------- eval
-def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[str] = None):
-    """Rebuild a run's environment (``num_envs`` copies) and policy, load its checkpoint."""
+def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[str] = None,
+                 imports: Sequence[str] = (), trust_imports: bool = False):
+    """Rebuild a run's environment (``num_envs`` copies) and policy, load its checkpoint.
+
+    The imports ``run.json`` lists are imported only with ``trust_imports`` (or when named in
+    ``imports``); see the module docstring."""
     from . import envs, policies
     from .rl.checkpoint import load_checkpoint
-    from .rl.trainer import CHECKPOINT, load_run_spec
+    from .rl.run_dir import CHECKPOINT, load_run_spec
 
     spec = load_run_spec(run_dir)
-    import_user_code(spec.get("imports", []))
+    import_user_code(run_imports(spec, run_dir, imports, trust_imports))
+    ck = load_checkpoint(checkpoint or os.path.join(run_dir, CHECKPOINT))
     env = envs.make(spec["env"], num_envs=num_envs, seed=seed, **spec["env_options"])
     policy = policies.make(spec["policy"], env.obs_dim, env.num_actions, **spec["policy_options"])
-    ck = load_checkpoint(checkpoint or os.path.join(run_dir, CHECKPOINT))
     policy.load_state_dict(ck["model"])
     return spec, env, policy, ck
 
@@ -173,23 +293,38 @@ def cmd_eval(args) -> int:
     from . import envs
     from .rl.evaluate import (communication_efficiency, evaluate, plot_graph_heatmaps,
                               record_episode, save_gif)
+    from .rl.progress import EpisodeProgress
+    from .rl.run_dir import check_writable
 
-    torch.manual_seed(args.seed)
-    spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed, args.checkpoint)
+    if args.episodes < 1 or args.num_envs < 1:
+        raise CLIError(f"eval: --episodes and --num-envs must be >= 1, got {args.episodes} and "
+                       f"{args.num_envs}")
     out_dir = args.out or args.run_dir
-    os.makedirs(out_dir, exist_ok=True)
+    if not os.path.isdir(args.run_dir):
+        raise CLIError(f"eval: no run folder {args.run_dir!r}")
+    check_writable(out_dir, "--out" if args.out else "run folder")  # before minutes of evaluation
+    torch.manual_seed(args.seed)
+    spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed, args.checkpoint,
+                                         args.imports, args.trust_imports)
     report = {"run_dir": args.run_dir, "env": spec["env"], "policy": spec["policy"],
               "update": ck["update"], "global_step": ck["global_step"]}
+    # a bar per evaluation (minutes on a big run); off with --no-progress or when not a terminal
+    progress = EpisodeProgress(env, args.episodes, enabled=False if args.no_progress else None)
     rows = []
-    for mode, det in (("stochastic", False), ("deterministic", True)):
-        r = evaluate(policy, env, args.episodes, deterministic=det, seed=args.seed)
-        report[mode] = r.to_dict()
-        rows.append((mode, r))
-    communicates = bool(report["stochastic"]["density"])
-    if communicates:
+    try:
         for mode, det in (("stochastic", False), ("deterministic", True)):
-            report[f"efficiency_{mode}"] = communication_efficiency(policy, env, args.episodes,
-                                                                    deterministic=det, seed=args.seed)
+            progress.phase(mode)
+            r = evaluate(policy, progress, args.episodes, deterministic=det, seed=args.seed)
+            report[mode] = r.to_dict()
+            rows.append((mode, r))
+        communicates = bool(report["stochastic"]["density"])
+        if communicates:
+            for mode, det in (("stochastic", False), ("deterministic", True)):
+                progress.phase(f"{mode}: with, then without messages", runs=2)
+                report[f"efficiency_{mode}"] = communication_efficiency(
+                    policy, progress, args.episodes, deterministic=det, seed=args.seed)
+    finally:
+        progress.finish()
     print(f"{spec['env']} / {spec['policy']}  (update {ck['update']}, {ck['global_step']} env steps)")
     print(f"{'mode':<15}{'episodes':>9}{'success':>9}{'steps':>9}{'return':>10}  density per round")
     for mode, r in rows:
@@ -208,27 +343,40 @@ def cmd_eval(args) -> int:
             ep = record_episode(policy, single, seed=args.seed, deterministic=True, frames=True)
         except NotImplementedError:
             ep = record_episode(policy, single, seed=args.seed, deterministic=True, frames=False)
+        what = (f"{spec['env']} / {spec['policy']}, update {ck['update']}: one deterministic "
+                f"episode (greedy actions, graphs by argmax), seed {args.seed}")
         if communicates:
             report["heatmap"] = plot_graph_heatmaps(ep["graphs"], os.path.join(out_dir, "graphs.png"),
-                                                    title=f"{spec['env']} / {spec['policy']}")
+                                                    title=what)
         if ep["frames"]:
-            report["gif"] = save_gif(ep["frames"], os.path.join(out_dir, "episode.gif"))
+            report["gif"] = save_gif(ep["frames"], os.path.join(out_dir, "episode.gif"),
+                                     legend=single.render_legend() if hasattr(single, "render_legend") else (),
+                                     title=f"{spec['env']} / {spec['policy']}")
+        single.close()
         for key in ("heatmap", "gif"):
             if key in report:
                 print(f"wrote {report[key]}")
-    with open(os.path.join(out_dir, "eval.json"), "w") as f:
-        json.dump(report, f, indent=2, default=float)
-    print(f"wrote {os.path.join(out_dir, 'eval.json')}")
+    from .rl.checkpoint import write_atomic
+
+    path = os.path.join(out_dir, "eval.json")
+    write_atomic(path, json.dumps(report, indent=2, default=float).encode())
+    print(f"wrote {path}")
     return 0
 
 
 # ---------------------------------------------------------------------- plot
 def cmd_plot(args) -> int:
     from .rl.plotting import plot_learning_curves
+    from .rl.run_dir import check_writable
 
+    for d in args.run_dirs:
+        if not os.path.isfile(os.path.join(d, "metrics.csv")):
+            raise CLIError(f"plot: no metrics.csv in {d!r} (not a run folder, or no update yet)")
+    out = args.out or os.path.join(args.run_dirs[0], "learning_curves.png")
+    check_writable(os.path.dirname(os.path.abspath(out)), "--out")
     labels = args.labels.split(",") if args.labels else None
-    path = plot_learning_curves(args.run_dirs, args.out, metric=args.metric, x=args.x,
-                                labels=labels, smooth=args.smooth, title=args.title or "")
+    path = plot_learning_curves(args.run_dirs, out, metric=args.metric, x=args.x,
+                                labels=labels, smooth=args.smooth, title=args.title)
     print(f"wrote {path}")
     return 0
 
@@ -236,59 +384,79 @@ def cmd_plot(args) -> int:
 def cmd_presets(args) -> int:
     from .rl import presets
 
+    print(f"{'preset':<17}{'environment':<25}{'policy':<8}{'algo':<6}{'env steps':>12}        description")
     for name in presets.available():
         p = presets.get(name)
         cfg = p.config()
         print(f"{name:<17}{p.env:<25}{p.policy:<8}{cfg.algo:<6}{cfg.total_steps:>12,} steps  {p.description}")
+    print("use one with: magicgnn train --preset NAME [--total-steps N] [--run-dir DIR]")
     return 0
 
 
 # ---------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="magicgnn", description="Train and evaluate communication policies.")
+    ap.add_argument("--debug", action="store_true",
+                    help="show the traceback of an error (may also come after the command)")
     sub = ap.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train a policy on an environment")
     t.add_argument("env", nargs="?", help="environment name (magicgnn.envs.PRESETS); optional with --preset")
     t.add_argument("--policy", help="policy name (magicgnn.policies.available()); default: the preset's or magic")
     t.add_argument("--preset", help="named run settings (magicgnn presets)")
-    t.add_argument("--total-steps", help="env steps of the run (e.g. 2e6)")
+    t.add_argument("--total-steps", help="env steps of the run (e.g. 2e6), rounded up to whole updates")
     t.add_argument("--run-dir", help="logs and checkpoints (default: runs/<preset|env>_<policy>_seed<S>)")
     t.add_argument("--seed", type=int)
-    t.add_argument("--resume", action="store_true", help="continue the run in --run-dir")
+    t.add_argument("--resume", action="store_true",
+                   help="continue the run in --run-dir (its settings; only --total-steps, "
+                        "--time-limit, --checkpoint-every, --threads may change)")
+    t.add_argument("--force", action="store_true",
+                   help="replace a run already in --run-dir (otherwise refused)")
     t.add_argument("--algo", choices=["paper", "a2c", "ppo"])
     t.add_argument("--num-envs", type=int, help="environments over all processes")
     t.add_argument("--rollout-steps", type=int, help="steps per environment and update")
-    t.add_argument("--lr", type=float)
+    t.add_argument("--lr", type=float, help="learning rate")
     t.add_argument("--checkpoint-every", type=int, help="updates between checkpoints")
     t.add_argument("--threads", type=int, help="torch threads per process (default 1)")
     t.add_argument("--time-limit", type=float, help="stop with a checkpoint after this many seconds of training")
-    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--set", nargs="*", metavar="FIELD=VALUE", help="any TrainConfig field")
     t.add_argument("--env-opt", nargs="*", metavar="KEY=VALUE", help="environment overrides")
     t.add_argument("--policy-opt", nargs="*", metavar="KEY=VALUE", help="policy options")
     t.add_argument("--import", dest="imports", nargs="*", metavar="FILE_OR_MODULE",
                    help="user code to import first (e.g. registering a policy)")
+    t.add_argument("--trust-imports", action="store_true",
+                   help="--resume: import the user code the run folder's run.json lists (it runs)")
     t.set_defaults(func=cmd_train)
 
-    e = sub.add_parser("eval", help="evaluate a trained run")
-    e.add_argument("run_dir")
-    e.add_argument("--episodes", type=int, default=100)
-    e.add_argument("--num-envs", type=int, default=20)
-    e.add_argument("--seed", type=int, default=12345)
+    e = sub.add_parser("eval", help="evaluate a trained run",
+                       description="Evaluate a run (stochastic and deterministic, with messages "
+                                   "blocked, communication efficiency) and write eval.json, "
+                                   "graphs.png and episode.gif into the run folder or --out.")
+    e.add_argument("run_dir", help="the run folder (holds run.json and checkpoint.pt)")
+    e.add_argument("--episodes", type=int, default=100,
+                   help="episodes per mode, rounded up to a multiple of --num-envs (default 100)")
+    e.add_argument("--num-envs", type=int, default=20, help="environments stepped together (default 20)")
+    e.add_argument("--seed", type=int, default=12345, help="seed of the envs and the sampling (default 12345)")
     e.add_argument("--checkpoint", help="checkpoint file (default: RUN_DIR/checkpoint.pt)")
     e.add_argument("--out", help="output folder (default: RUN_DIR)")
     e.add_argument("--no-media", action="store_true", help="skip the heatmap PNG and the GIF")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.add_argument("--import", dest="imports", nargs="*", metavar="FILE_OR_MODULE",
+                   help="user code to import first (e.g. the module registering the run's policy)")
+    e.add_argument("--trust-imports", action="store_true",
+                   help="import the user code that the run folder's run.json lists (it runs)")
     e.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("plot", help="learning curves of several runs (mean and standard error)")
-    p.add_argument("run_dirs", nargs="+")
-    p.add_argument("--metric", default="charts/steps_taken")
-    p.add_argument("--x", default="global_step", choices=["global_step", "wall_time", "update"])
-    p.add_argument("--out", default="learning_curves.png")
+    p.add_argument("run_dirs", nargs="+", help="run folders; *_seed<k> folders are one curve")
+    p.add_argument("--metric", default="charts/steps_taken", help="a metrics.csv column (default charts/steps_taken)")
+    p.add_argument("--x", default="global_step", choices=["global_step", "wall_time", "update"],
+                   help="x axis (default global_step)")
+    p.add_argument("--out", help="PNG path (default: learning_curves.png in the first run folder)")
     p.add_argument("--smooth", type=int, default=1, help="moving-average window in rows")
     p.add_argument("--labels", help="comma-separated label per run (default: folder name without seed)")
-    p.add_argument("--title")
+    p.add_argument("--title", help="figure title (default: the metric and the runs)")
     p.set_defaults(func=cmd_plot)
 
     s = sub.add_parser("presets", help="list the named run presets")
@@ -296,9 +464,34 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _user_error(err: BaseException) -> Optional[str]:
+    """The one-line message of a user mistake, or None for a bug (keep its traceback)."""
+    if isinstance(err, CLIError):
+        return str(err)
+    if isinstance(err, SystemExit) and isinstance(err.code, str):
+        return err.code
+    if isinstance(err, OSError) and err.strerror:  # (errno, message[, file]): no "[Errno N]"
+        return f"{err.strerror}: {err.filename!r}" if err.filename else err.strerror
+    if isinstance(err, (ValueError, OSError)):  # CheckpointError is a ValueError
+        return str(err) or type(err).__name__
+    return None
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("MAGICGNN_DEBUG") == "1"
+    argv = [a for a in argv if a != "--debug"]
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except (Exception, SystemExit) as err:
+        message = _user_error(err)
+        if message is None or debug:
+            raise
+        first = " ".join(message.split())
+        print(f"magicgnn {args.command}: error: {first}  (--debug for the traceback)",
+              file=sys.stderr, flush=True)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -145,6 +145,8 @@ class TrainConfig:
         for name in ("num_envs", "rollout_steps", "tbptt", "total_steps", "ppo_epochs", "log_every"):
             if not _positive_int(getattr(self, name)):
                 bad(name, "a positive int")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            bad("seed", "an int >= 0")
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             bad("checkpoint_every", "an int >= 0")
         if self.time_limit_s is not None and not self.time_limit_s > 0:
@@ -214,6 +216,20 @@ def from_dict(values: Mapping[str, Any], base: Optional[TrainConfig] = None) -> 
     if base is None:
         return TrainConfig(**values)
     return dataclasses.replace(base, **values)
+
+
+# Why only these: they change how long the run goes and how it reports, never what it computes
+# per update, so a resumed run still equals the uninterrupted one with the same settings. Every
+# other field is the run's identity; changing it on resume used to be ignored without a word.
+RESUMABLE = ("total_steps", "time_limit_s", "checkpoint_every", "progress", "torch_threads",
+             "log_every", "tensorboard")
+
+
+def resume_conflicts(stored: TrainConfig, given: TrainConfig) -> dict[str, tuple]:
+    """Fields outside :data:`RESUMABLE` where ``given`` differs from the run's ``stored``
+    config: ``name -> (stored value, given value)``."""
+    a, b = stored.to_dict(), given.to_dict()
+    return {k: (a[k], b[k]) for k in a if k not in RESUMABLE and a[k] != b[k]}
 
 
 def field_docs() -> dict[str, str]:

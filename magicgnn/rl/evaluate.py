@@ -217,17 +217,57 @@ def plot_graph_heatmaps(graphs: np.ndarray, path: str, max_panels: int = 8, titl
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     # one shared scale: 1 = the edge is on (the mean panel: fraction of steps it was on)
-    fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.02, pad=0.01)
+    bar = fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.02, pad=0.01)
+    bar.set_label("edge sender -> receiver: 1 on, 0 off\n(mean column: fraction of steps on)",
+                  fontsize=7)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
     return path
 
 
-def save_gif(frames, path: str, fps: int = 4) -> str:
-    """Write RGB frames [H, W, 3] uint8 as an animated GIF (imageio)."""
+def save_gif(frames, path: str, fps: int = 4, legend=(), title: str = "") -> str:
+    """Write RGB frames [H, W, 3] uint8 as an animated GIF (imageio), each with a caption strip
+    below it: ``title``, the step counter ``step t / T`` and ``legend``, a sequence of
+    ``(label, (r, g, b))`` pairs saying what the env's colours mean (``env.render_legend()``).
+
+    imageio's ``duration`` is milliseconds per frame (a value below 1 played as a 0 ms delay)."""
     import imageio.v2 as imageio
 
     if not frames:
         raise ValueError("frames: expected at least one frame")
-    imageio.mimsave(path, [np.asarray(f, dtype=np.uint8) for f in frames], duration=1.0 / fps, loop=0)
+    if not fps > 0:
+        raise ValueError(f"fps: expected a positive number, got {fps!r}")
+    T = len(frames)
+    images = [_caption(np.asarray(f, dtype=np.uint8), f"step {t} / {T - 1}", legend, title)
+              for t, f in enumerate(frames)]
+    imageio.mimsave(path, images, duration=1000.0 / fps, loop=0)
     return path
+
+
+def _caption(frame: np.ndarray, counter: str, legend, title: str) -> np.ndarray:
+    """``frame`` with a white strip below: ``title  counter`` on one line, then the legend as
+    colour swatches with their labels (wrapped to the frame's width)."""
+    from PIL import Image, ImageDraw
+
+    H, W = frame.shape[:2]
+    line, swatch, pad = 12, 9, 4
+    # lay the legend out first: (x, row) of every entry
+    place, x, row = [], pad, 1
+    draw = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    for label, _ in legend:
+        width = swatch + 3 + int(draw.textlength(str(label))) + 8
+        if x + width > W and x > pad:
+            x, row = pad, row + 1
+        place.append((x, row))
+        x += width
+    rows = 1 + (max(r for _, r in place) if place else 0)
+    img = Image.new("RGB", (W, H + rows * line + pad), (255, 255, 255))
+    img.paste(Image.fromarray(frame[..., :3]), (0, 0))
+    draw = ImageDraw.Draw(img)
+    draw.text((pad, H + 1), f"{title}  {counter}".strip(), fill=(0, 0, 0))
+    for (label, color), (x, r) in zip(legend, place):
+        y = H + r * line + 2
+        draw.rectangle([x, y, x + swatch, y + swatch], fill=tuple(int(c) for c in color),
+                       outline=(0, 0, 0))
+        draw.text((x + swatch + 3, y - 1), str(label), fill=(0, 0, 0))
+    return np.asarray(img)

@@ -19,6 +19,32 @@ from .logger import read_metrics
 
 _SEED = re.compile(r"([_-]?(seed|s)\d+)$")
 
+# what a person reads on the axes (docs/training.md lists every metric); others: the raw name
+METRIC_LABELS = {
+    "charts/success": "success rate (fraction of episodes)",
+    "charts/steps_taken": "steps taken per episode",
+    "charts/episodic_return": "return per episode (summed over agents)",
+    "charts/episodes": "episodes finished per update",
+    "charts/entropy_coef": "entropy bonus weight",
+    "charts/lr": "learning rate",
+    "charts/min_action_prob": "exploration floor",
+    "losses/policy_loss": "policy loss",
+    "losses/value_loss": "value loss",
+    "losses/entropy": "entropy",
+    "losses/loss": "total loss",
+    "losses/grad_norm": "gradient norm",
+    "perf/env_steps_per_s": "env steps per second",
+}
+X_LABELS = {"global_step": "env steps", "wall_time": "wall time of training [s]", "update": "updates"}
+
+
+def metric_label(metric: str) -> str:
+    """Axis label of a metrics.csv column (``comm/density_round0`` -> graph density, round 0)."""
+    m = re.fullmatch(r"comm/density_round(\d+)", metric)
+    if m:
+        return f"graph density, round {m.group(1)}"
+    return METRIC_LABELS.get(metric, metric)
+
 
 def group_label(run_dir: str) -> str:
     name = os.path.basename(os.path.normpath(run_dir))
@@ -69,8 +95,10 @@ def curves(run_dirs: Sequence[str], metric: str = "charts/steps_taken", x: str =
 
 def plot_learning_curves(run_dirs: Sequence[str], path: str, metric: str = "charts/steps_taken",
                          x: str = "global_step", labels: Optional[Sequence[str]] = None,
-                         smooth: int = 1, title: str = "") -> str:
-    """Draw :func:`curves` to a PNG at ``path`` and return it."""
+                         smooth: int = 1, title: Optional[str] = None) -> str:
+    """Draw :func:`curves` to a PNG at ``path`` and return it. ``title`` (default: the metric's
+    label and what the band is) names the figure; the axes carry readable labels
+    (:func:`metric_label`), the raw column name in brackets."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -84,12 +112,16 @@ def plot_learning_curves(run_dirs: Sequence[str], path: str, metric: str = "char
         line, = ax.plot(c["x"], c["mean"], label=f"{label} (n={c['n']})")
         ax.fill_between(c["x"], c["mean"] - c["stderr"], c["mean"] + c["stderr"],
                         color=line.get_color(), alpha=0.25, linewidth=0)
-    ax.set_xlabel({"global_step": "env steps", "wall_time": "wall time [s]", "update": "updates"}[x])
-    ax.set_ylabel(metric)
+    ax.set_xlabel(X_LABELS[x])
+    label = metric_label(metric)
+    ax.set_ylabel(label if label == metric else f"{label}\n[{metric}]")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    if title is None:
+        smoothed = f", moving average of {smooth} rows" if smooth > 1 else ""
+        title = f"{label}: mean over seeds, band = 1 standard error{smoothed}"
     if title:
-        ax.set_title(title)
+        ax.set_title(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

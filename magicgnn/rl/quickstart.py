@@ -77,7 +77,8 @@ class Comparison(NamedTuple):
 def train_and_compare(env, policy, config: TrainConfig, test_env, *, episodes: int = 100,
                       seed: int = 1234, run_dir: Optional[str] = None,
                       run_spec: Optional[dict] = None,
-                      on_before: Optional[Callable[[EvalResult], None]] = None) -> Comparison:
+                      on_before: Optional[Callable[[EvalResult], None]] = None,
+                      force: bool = False) -> Comparison:
     """Evaluate ``policy`` on ``test_env``, train it on ``env`` with a :class:`Trainer`, and
     evaluate it again on the same episodes (same ``seed``), so ``after`` - ``before`` is what
     training changed.
@@ -97,6 +98,8 @@ def train_and_compare(env, policy, config: TrainConfig, test_env, *, episodes: i
         on_before (callable, optional): called with the ``before`` result as soon as it is
             known, before training starts (e.g. to print it). (default: :obj:`None`)
 
+        force (bool, optional): replace a run already in ``run_dir`` (else refused).
+            (default: :obj:`False`)
     Returns:
         :class:`Comparison` ``(before, after, trainer)``: two :class:`EvalResult` and the
         trainer (``trainer.global_step``: env steps trained).
@@ -105,6 +108,6 @@ def train_and_compare(env, policy, config: TrainConfig, test_env, *, episodes: i
     if on_before is not None:
         on_before(before)
     trainer = Trainer(env, policy, config, run_dir=run_dir, run_spec=run_spec)
-    trainer.train()
+    trainer.train(force=force)
     after = evaluate(policy, test_env, episodes=episodes, seed=seed)
     return Comparison(before, after, trainer)

@@ -33,14 +33,13 @@ import torch
 
 from ..policies.base import CommPolicy
 from . import losses as L
-from .checkpoint import from_safe, load_checkpoint, rng_states, save_checkpoint, set_rng_states, to_safe
-from .config import TrainConfig, from_dict
+from .checkpoint import (from_safe, load_checkpoint, rng_states, save_checkpoint, set_rng_states,
+                         to_safe, write_atomic)
+from .config import RESUMABLE, TrainConfig, from_dict, resume_conflicts
 from .distributed import DistContext
 from .logger import Logger
 from .rollout import Collector, replay
-
-CHECKPOINT = "checkpoint.pt"
-RUN_SPEC = "run.json"
+from .run_dir import CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train  # noqa: F401 (re-exported)
 
 
 def rank_seed(seed: int, rank: int) -> int:
@@ -293,11 +292,16 @@ class Trainer:
         if self._signals > 1:  # a second Ctrl-C: stop now, without saving
             raise KeyboardInterrupt
 
-    def train(self, resume: bool = False) -> dict:
+    def train(self, resume: bool = False, force: bool = False) -> dict:
         """Run until ``config.total_steps`` (or ``time_limit_s``, or a signal); returns the last
         metrics plus ``interrupted`` (stopped by SIGINT / SIGTERM) and ``stopped_by``
-        (``"signal"``, ``"time_limit"`` or ``None`` for a finished run)."""
+        (``"signal"``, ``"time_limit"`` or ``None`` for a finished run).
+
+        A fresh run into a ``run_dir`` that holds a checkpoint is refused unless ``force``
+        (``run_dir.prepare_train``)."""
         c = self.cfg
+        if self.run_dir and self.ctx.is_main:
+            prepare_train(self.run_dir, resume, force, require_spec=False)
         self._seed_everything()
         ckpt = os.path.join(self.run_dir, CHECKPOINT) if self.run_dir else None
         if resume:
@@ -307,9 +311,8 @@ class Trainer:
         else:
             self.collector.reset(seed=self.seed)
             if self.run_dir and self.ctx.is_main and self.run_spec:
-                os.makedirs(self.run_dir, exist_ok=True)
-                with open(os.path.join(self.run_dir, RUN_SPEC), "w") as f:
-                    json.dump({**self.run_spec, "train": self.cfg.to_dict()}, f, indent=2)
+                text = json.dumps({**self.run_spec, "train": self.cfg.to_dict()}, indent=2)
+                write_atomic(os.path.join(self.run_dir, RUN_SPEC), text.encode())
         logger = None
         if self.run_dir and self.ctx.is_main:
             logger = Logger(self.run_dir, tensorboard=c.tensorboard,
@@ -367,7 +370,7 @@ def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = Non
               policy_options: Optional[dict] = None, config: Optional[TrainConfig] = None,
               run_dir: Optional[str] = None, resume: bool = False,
               dist_ctx: Optional[DistContext] = None, policy_factory=None,
-              imports: tuple = ()) -> dict:
+              imports: tuple = (), force: bool = False) -> dict:
     """Build the environment and policy by name and train.
 
     Args:
@@ -376,12 +379,14 @@ def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = Non
         config: :class:`TrainConfig` (default: the paper's settings).
         run_dir: logs and checkpoints; the run's description is written to ``RUN_DIR/run.json``.
         resume: continue from ``RUN_DIR/checkpoint.pt`` (the stored env/policy/config are used;
-            a ``config`` given here may only change ``total_steps``, ``progress``,
-            ``checkpoint_every``, ``time_limit_s``).
+            a ``config`` given here may only change the fields in ``config.RESUMABLE``, and
+            ``env`` / ``policy`` / their options must be the run's: a conflict raises
+            ``ValueError``).
         dist_ctx: the process group (default: one process).
         policy_factory: called as ``factory(name, obs_dim, num_actions, **options)`` instead of
             ``magicgnn.policies.make``.
         imports: user modules the run needs (stored in ``run.json`` for ``eval`` / resume).
+        force: a fresh run may replace a run already in ``run_dir`` (else refused).
     Returns:
         the trainer's final metrics (see :meth:`Trainer.train`).
     """
@@ -389,6 +394,11 @@ def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = Non
     from .. import policies
 
     ctx = dist_ctx or DistContext()
+    if run_dir is not None or resume:  # before anything is built (a file, a read-only folder, ...)
+        if ctx.is_main:
+            prepare_train(run_dir, resume, force)
+        ctx.barrier()
+    explicit = config is not None
     config = config or TrainConfig()
     spec = {"env": env, "env_options": dict(env_options or {}), "policy": policy,
             "policy_options": dict(policy_options or {}), "train": config.to_dict(),
@@ -397,8 +407,20 @@ def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = Non
         if run_dir is None:
             raise ValueError("resume: expected a run_dir")
         stored = load_run_spec(run_dir)
-        keep = {k: getattr(config, k) for k in ("total_steps", "progress", "checkpoint_every",
-                                                "time_limit_s")}
+        given = {"env": env, "policy": policy, "env_options": spec["env_options"],
+                 "policy_options": spec["policy_options"]}
+        for name, value in given.items():
+            if value != stored[name] and not (name.endswith("_options") and not value):
+                raise ValueError(f"resume: {name} {value!r} differs from the run's "
+                                 f"{stored[name]!r} (a resumed run keeps its settings)")
+        keep = {}
+        if explicit:
+            conflicts = resume_conflicts(from_dict(stored["train"]), config)
+            if conflicts:
+                raise ValueError("resume: " + ", ".join(f"{k}={b!r} differs from the run's {a!r}"
+                                                        for k, (a, b) in conflicts.items())
+                                 + f" (only {', '.join(RESUMABLE)} may change)")
+            keep = {k: getattr(config, k) for k in RESUMABLE}
         spec = {**stored, "train": {**stored["train"], **keep}}
         config = from_dict(spec["train"])
     if config.num_envs % ctx.world_size:
@@ -415,10 +437,3 @@ def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = Non
     finally:
         e.close()
 
-
-def load_run_spec(run_dir: str) -> dict:
-    path = os.path.join(run_dir, RUN_SPEC)
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"no {RUN_SPEC} in {run_dir!r} (not a magicgnn run folder?)")
-    with open(path) as f:
-        return json.load(f)

@@ -39,7 +39,7 @@ def test_train_eval_plot_end_to_end(tmp_path, capsys):
     assert os.path.getsize(png) > 1000
 
 
-def test_resume_extends_a_finished_run(tmp_path):
+def test_resume_extends_a_finished_run(tmp_path, capsys):
     run = str(tmp_path / "r")
     cli.main(["train", *SMALL, "--total-steps", "40", "--run-dir", run, "--set", "tensorboard=false"])
     assert load_checkpoint(os.path.join(run, "checkpoint.pt"))["update"] == 1
@@ -49,17 +49,22 @@ def test_resume_extends_a_finished_run(tmp_path):
     spec = json.load(open(os.path.join(run, "run.json")))
     spec["train"]["no_such_setting"] = 1
     json.dump(spec, open(os.path.join(run, "run.json"), "w"))
-    with pytest.raises(ValueError, match="unknown TrainConfig field.*no_such_setting"):
-        cli.main(["train", "--run-dir", run, "--resume", "--total-steps", "120", "--no-progress"])
+    assert cli.main(["train", "--run-dir", run, "--resume", "--total-steps", "120", "--no-progress"]) == 2
+    assert "unknown TrainConfig field(s) ['no_such_setting']" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="unknown TrainConfig field.*no_such_setting"):  # --debug
+        cli.main(["train", "--run-dir", run, "--resume", "--no-progress", "--debug"])
 
 
-def test_bad_options_fail_clearly(tmp_path):
-    with pytest.raises(SystemExit, match="unknown TrainConfig field"):
-        cli.main(["train", *SMALL, "--set", "learning_rate=1", "--run-dir", str(tmp_path / "x")])
-    with pytest.raises(ValueError, match="unknown PredatorPreyConfig field|dimm"):
-        cli.main(["train", *SMALL, "--env-opt", "dimm=3", "--run-dir", str(tmp_path / "y")])
-    with pytest.raises(SystemExit, match="preset"):
-        cli.main(["train", "--policy", "magic"])
+def test_bad_options_fail_clearly(tmp_path, capsys):
+    for argv, message in (
+            (["train", *SMALL, "--set", "learning_rate=1", "--run-dir", str(tmp_path / "x")],
+             "unknown TrainConfig field"),
+            (["train", *SMALL, "--env-opt", "dimm=3", "--run-dir", str(tmp_path / "y")],
+             "unknown PredatorPreyConfig field(s) ['dimm']"),
+            (["train", "--policy", "magic"], "expected an environment name or --preset")):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_presets_command_lists_every_preset(capsys):
