@@ -110,3 +110,9 @@ def test_lr_decays_linearly_to_zero():
     assert TrainConfig(lr=1e-3).lr_at(10**9) == 1e-3
     with pytest.raises(ValueError, match="lr_decay_steps"):
         TrainConfig(lr_decay_steps=0)
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True])
+def test_a_negative_or_non_int_seed_is_named(seed):
+    with pytest.raises(ValueError, match="seed: expected an int >= 0"):
+        TrainConfig(seed=seed)
