@@ -88,6 +88,8 @@ class Trainer:
         self.last_metrics: dict = {}
         self._stop = False
         self._signals = 0
+        self._logger: Optional[Logger] = None
+        self._resumed_log: Optional[str] = None  # the CSV text of the checkpoint resumed from
 
     # ------------------------------------------------------------------ set-up / state
     def _make_optimizer(self):
@@ -135,6 +137,8 @@ class Trainer:
                 "run_spec": json.loads(json.dumps(self.run_spec)),
                 "model": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "ranks": ranks,
+                # the metrics logged so far: a lost or torn metrics.csv is rebuilt on resume
+                "log_csv": self._logger.csv_text() if self._logger is not None else self._resumed_log,
             }
             save_checkpoint(path or os.path.join(self.run_dir, CHECKPOINT), payload)
         self.ctx.barrier()
@@ -148,6 +152,7 @@ class Trainer:
         self.optimizer.load_state_dict(ck["optimizer"])
         self.update, self.global_step = int(ck["update"]), int(ck["global_step"])
         self.wall_time, self.episodes = float(ck["wall_time"]), int(ck["episodes"])
+        self._resumed_log = ck.get("log_csv")
         mine = ck["ranks"][self.ctx.rank]
         set_rng_states(mine["rng"])
         self.collector.generator.set_state(mine["action_generator"])
@@ -308,6 +313,9 @@ class Trainer:
             if ckpt is None or not os.path.isfile(ckpt):
                 raise FileNotFoundError(f"resume: no checkpoint in run_dir {self.run_dir!r}")
             self.load(ckpt)
+            if self.ctx.is_main:
+                print(f"resuming from update {self.update} ({self.global_step:,} env steps) of "
+                      f"{c.num_updates} in {self.run_dir}", flush=True)
         else:
             self.collector.reset(seed=self.seed)
             if self.run_dir and self.ctx.is_main and self.run_spec:
@@ -316,7 +324,9 @@ class Trainer:
         logger = None
         if self.run_dir and self.ctx.is_main:
             logger = Logger(self.run_dir, tensorboard=c.tensorboard,
-                            resume_update=self.update if resume else None)
+                            resume_update=self.update if resume else None,
+                            checkpoint_log=self._resumed_log if resume else None)
+        self._logger = logger
         old_handlers = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -360,6 +370,7 @@ class Trainer:
                 bar.close()
             if logger is not None:
                 logger.close()
+                self._logger = None
             for sig, h in old_handlers.items():
                 signal.signal(sig, h)
         return {**self.last_metrics, "interrupted": interrupted, "stopped_by": stopped_by}
