@@ -3,6 +3,13 @@
 ``make(name, num_envs=B, seed=s, **overrides)`` returns a batched environment (see
 ``magicgnn.envs.base`` for the contract); ``make_parallel(name, **overrides)`` a PettingZoo
 ``ParallelEnv`` over the same implementation. ``PRESETS`` lists the names.
+
+Environments of other libraries: ``from_pettingzoo(env_fn, num_envs)`` wraps any PettingZoo
+``ParallelEnv`` (``pettingzoo_adapter.py``), and ``from_vmas(scenario, num_envs)`` a VMAS scenario
+(torch tensors: it lives in ``magicgnn.integrations.vmas``, imported on first call, so that this
+package stays numpy-only). By name: ``make("pettingzoo:MODULE", **options)`` and
+``make("vmas:SCENARIO", **options)``, which is what the command line's ``train`` / ``eval`` /
+``--resume`` call.
 """
 from __future__ import annotations
 
@@ -10,6 +17,7 @@ import importlib
 from typing import Any
 
 from .base import MultiAgentVectorEnv, check_actions, check_count, check_seed, configure
+from .pettingzoo_adapter import from_pettingzoo, make_pettingzoo
 
 # preset name -> (module, factory function, fixed overrides). The factory is called as
 # factory(num_envs=..., seed=..., **overrides) and imported lazily, so that an optional
@@ -29,17 +37,43 @@ _REGISTRY: dict[str, tuple[str, str, dict[str, Any]]] = {
 PRESETS = tuple(_REGISTRY)
 
 
+def from_vmas(scenario, num_envs: int, seed: int | None = None, device="cpu", **scenario_kwargs):
+    """A VMAS scenario with discrete actions as a batched env whose observations and rewards are
+    torch tensors on ``device`` (``magicgnn.integrations.vmas.from_vmas``; needs ``torch`` and
+    ``pip install 'magicgnn[vmas]'``)."""
+    from ..integrations.vmas import from_vmas as build  # lazy: the one torch path out of envs/
+
+    return build(scenario, num_envs, seed=seed, device=device, **scenario_kwargs)
+
+
+def _make_vmas(scenario: str, num_envs: int = 1, seed: int | None = None, **options):
+    from ..integrations.vmas import make_vmas  # lazy, as in from_vmas
+
+    return make_vmas(scenario, num_envs=num_envs, seed=seed, **options)
+
+
+# "PREFIX:TARGET" names: environments of other libraries, built by the adapter of the prefix
+_PREFIXES = {"pettingzoo": make_pettingzoo, "vmas": _make_vmas}
+
+
 def _factory(name: str):
     if name not in _REGISTRY:
-        raise ValueError(f"unknown environment {name!r}; expected one of {sorted(_REGISTRY)}")
+        raise ValueError(f"unknown environment {name!r}; expected one of {sorted(_REGISTRY)}, "
+                         f"pettingzoo:MODULE or vmas:SCENARIO")
     module, func, fixed = _REGISTRY[name]
     return getattr(importlib.import_module(f"{__name__}.{module}"), func), fixed
 
 
 def make(name: str, num_envs: int = 1, seed: int | None = None, **overrides) -> MultiAgentVectorEnv:
     """Build the batched environment ``name`` with ``num_envs`` copies; ``overrides`` replace
-    fields of the preset's config (an unknown field raises ``ValueError``)."""
+    fields of the preset's config (an unknown field raises ``ValueError``). ``name`` may also be
+    ``"pettingzoo:MODULE"`` (``overrides``: ``MODULE.parallel_env``'s options and
+    ``max_agents``) or ``"vmas:SCENARIO"`` (the scenario's options and ``device``,
+    ``max_steps``, ``output``, ``success``)."""
     num_envs, seed = check_count("num_envs", num_envs), check_seed(seed)
+    prefix, colon, target = name.partition(":") if isinstance(name, str) else ("", "", "")
+    if colon and prefix in _PREFIXES:  # pettingzoo:MODULE, vmas:SCENARIO
+        return _PREFIXES[prefix](target, num_envs=num_envs, seed=seed, **overrides)
     factory, fixed = _factory(name)
     return factory(num_envs=num_envs, seed=seed, **{**fixed, **overrides})
 
@@ -51,4 +85,5 @@ def make_parallel(name: str, seed: int | None = None, **overrides):
     return ParallelEnvAdapter(make(name, num_envs=1, seed=seed, **overrides))
 
 
-__all__ = ["make", "make_parallel", "PRESETS", "MultiAgentVectorEnv", "configure", "check_actions"]
+__all__ = ["make", "make_parallel", "PRESETS", "MultiAgentVectorEnv", "configure", "check_actions",
+           "from_pettingzoo", "from_vmas"]

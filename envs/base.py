@@ -39,6 +39,13 @@ Contract (gymnasium 1.x vector conventions where they fit):
     ``"episode_length"`` int64 [B] (steps taken), ``"episode_return"`` float32 [B] (rewards
     summed over steps and agents). Other rows hold 0.
 
+Optional, for torch-native simulators (``magicgnn.integrations.vmas``): an env with the attribute
+``torch_native = True`` also takes the actions as a torch tensor, and its ``obs``, ``rewards``,
+``"alive"``, ``"final_obs"`` and ``"final_alive"`` may be torch tensors of the shapes and dtypes
+above, on the env's device; ``terminated``, ``truncated``, ``"arrived"`` and the ``"episode_*"``
+entries stay numpy. The trainer's collector uses such tensors as they are (no copy through the
+host); ``magicgnn.envs.conformance`` checks the numpy form.
+
 Settings are a frozen dataclass per environment; ``configure(ConfigCls, overrides)`` builds one
 and rejects unknown fields with a ``ValueError`` naming them.
 """

@@ -3,6 +3,12 @@
 layers (magicgnn.nn) -> torch / torch_geometric only; policies -> layers; the trainer
 (magicgnn.rl) -> policies and the env *interface*, never a concrete simulator; envs/ -> numpy
 (and their own optional simulators), never torch or magicgnn's learning code.
+
+One stated exception: torch-native simulators (VMAS) are adapted in ``magicgnn.integrations``
+(torch + ``magicgnn.envs``, never the trainer, policies or layers), and ``envs/__init__.py``
+may import ``magicgnn.integrations.vmas`` *inside a function* (the lazy entry points
+``from_vmas`` / ``make("vmas:...")``), never at module level, so ``import magicgnn.envs`` still
+loads no torch (``test_importing_envs_loads_no_torch`` checks that in a fresh interpreter).
 """
 import ast
 import pathlib
@@ -14,7 +20,21 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 def imported_modules(path: pathlib.Path, package: str) -> set[str]:
     """Absolute names of every module imported by ``path`` (relative imports resolved)."""
+    return _names(ast.parse(path.read_text(), filename=str(path)), package)
+
+
+def lazy_imports(path: pathlib.Path, package: str) -> set[str]:
+    """The modules ``path`` imports inside a function body (not when it is imported)."""
     tree = ast.parse(path.read_text(), filename=str(path))
+    inner = set()
+    for fn in ast.walk(tree):
+        if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = ast.Module(body=fn.body, type_ignores=[])
+            inner |= _names(body, package)
+    return inner
+
+
+def _names(tree, package: str) -> set[str]:
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -23,10 +43,9 @@ def imported_modules(path: pathlib.Path, package: str) -> set[str]:
             if node.level:
                 base = package.split(".")
                 base = base[: len(base) - node.level + 1]
-                mod = ".".join(base + ([node.module] if node.module else []))
+                names.add(".".join(base + ([node.module] if node.module else [])))
             else:
-                mod = node.module or ""
-            names.add(mod)
+                names.add(node.module or "")
     return names
 
 
@@ -45,9 +64,47 @@ def _check(folder, package, forbidden, allowed_exceptions=()):
     assert not bad, "\n".join(bad)
 
 
+# the one import out of envs/ that the layering allows, and only inside a function there
+LAZY_ENTRY_POINTS = {"envs/__init__.py": {"magicgnn.integrations.vmas"}}
+
+
 def test_envs_use_no_torch_and_no_learning_code():
-    _check("envs", "magicgnn.envs", ["torch", "torch_geometric", "magicgnn"],
-           allowed_exceptions=["magicgnn.envs"])
+    bad = []
+    for path in files("envs"):
+        rel = str(path.relative_to(ROOT))
+        lazy = LAZY_ENTRY_POINTS.get(rel, set())
+        for mod in imported_modules(path, "magicgnn.envs"):
+            if mod in lazy:
+                continue
+            if any(mod == f or mod.startswith(f + ".") for f in ("torch", "torch_geometric", "magicgnn")) \
+                    and not (mod == "magicgnn.envs" or mod.startswith("magicgnn.envs.")):
+                bad.append(f"{rel} imports {mod}")
+        eager = imported_modules(path, "magicgnn.envs") - lazy_imports(path, "magicgnn.envs")
+        bad += [f"{rel} imports {mod} at module level (allowed inside a function only)"
+                for mod in sorted(lazy & eager)]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_lazy_entry_points_are_used():
+    """The exception above is not stale: envs/__init__.py does import the VMAS adapter lazily."""
+    for rel, mods in LAZY_ENTRY_POINTS.items():
+        assert mods <= lazy_imports(ROOT / rel, "magicgnn.envs"), rel
+
+
+def test_integrations_depend_on_the_env_contract_only():
+    _check("magicgnn/integrations", "magicgnn.integrations",
+           ["magicgnn.rl", "magicgnn.policies", "magicgnn.nn", "magicgnn.cli"])
+
+
+def test_importing_envs_loads_no_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys, magicgnn.envs; "
+            "print(sorted(m for m in ('torch', 'vmas', 'magicgnn.integrations.vmas') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
 
 
 def test_layers_depend_on_torch_only():
@@ -63,7 +120,7 @@ def test_policies_do_not_import_trainer_or_envs():
 def test_trainer_never_imports_a_concrete_env():
     concrete = [f"magicgnn.envs.{p.stem}" for p in files("envs")
                 if p.stem not in ("__init__", "base")]
-    _check("magicgnn/rl", "magicgnn.rl", concrete + ["magicgnn.cli"])
+    _check("magicgnn/rl", "magicgnn.rl", concrete + ["magicgnn.cli", "magicgnn.integrations"])
 
 
 def test_package_init_does_not_import_envs():

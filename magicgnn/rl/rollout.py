@@ -149,6 +149,11 @@ class Collector:
         policy: a ``CommPolicy``.
         action_seed: seed of the action-sampling generator.
         device: torch device of the policy.
+
+    A numpy env's arrays become tensors with ``torch.as_tensor`` (then moved to ``device``). An
+    env that sets ``torch_native = True`` gets the sampled actions as a tensor (no copy to the
+    host) and may return tensors for observations, rewards and masks: they are used as they are,
+    moved only if they sit on another device than the policy.
     """
 
     def __init__(self, env, policy: CommPolicy, action_seed: int = 0, device="cpu"):
@@ -160,8 +165,13 @@ class Collector:
         self.alive: Optional[Tensor] = None
         self.state: Optional[State] = None
         self.min_prob = 0.0  # exploration floor of the next batches (the trainer sets it)
+        # an env with torch_native = True (magicgnn.integrations.vmas) takes the actions as a
+        # tensor and returns tensors, which stay on their device (see _to_torch)
+        self.torch_native = bool(getattr(env, "torch_native", False))
 
     def _to_torch(self, array, dtype=None) -> Tensor:
+        if isinstance(array, Tensor):  # a torch-native env's output: no round trip through numpy
+            return array.to(device=self.device, dtype=dtype)  # (no copy on the same device)
         t = torch.as_tensor(np.asarray(array))
         if dtype is not None:
             t = t.to(dtype)
@@ -195,7 +205,8 @@ class Collector:
             with torch.set_grad_enabled(grad):
                 res = act(policy, obs, state, alive, generator=self.generator, min_prob=self.min_prob)
             t1 = time.perf_counter()
-            nobs, rew, term, trunc, info = env.step(res.actions.cpu().numpy())
+            nobs, rew, term, trunc, info = env.step(res.actions if self.torch_native
+                                                    else res.actions.cpu().numpy())
             t2 = time.perf_counter()
             t_fwd += t1 - t0
             t_env += t2 - t1
