@@ -176,6 +176,14 @@ class PettingZooVectorEnv(MultiAgentVectorEnv):
             obs[b, slot, : self._flatdim[agent]] = self._flatten[agent](observations[agent])
             alive[b, slot] = True
 
+    def _acting(self, b: int, agents, row: np.ndarray) -> dict:
+        """The action dict of copy ``b``: one entry per agent in ``env.agents``."""
+        try:
+            return {a: self._start[a] + int(row[self._slot[a]]) for a in agents}
+        except KeyError as err:
+            raise ValueError(f"{self.name}: copy {b} lists agent {err.args[0]!r}, which is not in "
+                             f"possible_agents {list(self.agent_names)}") from None
+
     def _reset_copy(self, b: int, seed: int | None, obs: np.ndarray, alive: np.ndarray) -> None:
         env = self.envs[b]
         observations, infos = env.reset(seed=seed)
@@ -212,9 +220,7 @@ class PettingZooVectorEnv(MultiAgentVectorEnv):
         success = np.zeros(B, dtype=bool)
         finished = []  # (copy, its last observations and infos)
         for b, env in enumerate(self.envs):
-            row = actions[b]
-            acting = {a: self._start[a] + int(row[self._slot[a]]) for a in env.agents}
-            observations, rew, term, trunc, infos = env.step(acting)
+            observations, rew, term, trunc, infos = env.step(self._acting(b, env.agents, actions[b]))
             infos = infos or {}
             for agent, r in rew.items():
                 if agent in self._slot:

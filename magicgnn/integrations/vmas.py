@@ -188,6 +188,8 @@ class VmasVectorEnv(MultiAgentVectorEnv):
 
         self._shared_rng = getattr(Environment, "vmas_random_state", None)
         self._rng = list(self._shared_rng) if self._shared_rng is not None else None
+        if seed is None and self._rng is not None:  # own state: unseeded adapters must differ
+            seed = int(np.random.SeedSequence().generate_state(1)[0] >> 1)
         with warnings.catch_warnings(record=True) as caught, self._own_rng():
             warnings.simplefilter("always")
             self._env = vmas.make_env(scen, num_envs=self.num_envs, device=self.device,

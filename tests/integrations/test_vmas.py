@@ -135,3 +135,10 @@ def test_render_copy():
         return
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     env.close()
+
+
+def test_unseeded_adapters_differ_and_seeded_ones_agree():
+    a, b = from_vmas("balance", 2, output="numpy"), from_vmas("balance", 2, output="numpy")
+    assert not np.array_equal(a.reset()[0], b.reset()[0])
+    c, d = from_vmas("balance", 2, seed=4, output="numpy"), from_vmas("balance", 2, seed=4, output="numpy")
+    np.testing.assert_array_equal(c.reset()[0], d.reset()[0])
