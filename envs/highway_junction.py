@@ -430,6 +430,14 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
             return "\n".join(lines)
         raise ValueError(f"mode: expected 'rgb_array' or 'ansi', got {mode!r}")
 
+    def render_legend(self) -> tuple:
+        """What the colours of ``render("rgb_array")`` mean: each car is drawn in the colour of
+        its route."""
+        from .highway_sim import ROUTE_COLOURS
+
+        return tuple((f"car turning {name}" if name != "straight" else "car going straight", colour)
+                     for name, colour in zip(ROUTE_NAMES, ROUTE_COLOURS))
+
     def close(self) -> None:
         for sim in self.sims:
             sim.close()

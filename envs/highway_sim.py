@@ -46,7 +46,7 @@ ROUTE_EXIT_OFFSET = np.array([1, 2, -1])
 NUM_ARMS = 4
 
 # Colours per route in renders (left, straight, right).
-_ROUTE_COLOURS = ((50, 200, 0), (100, 200, 255), (200, 200, 0))
+ROUTE_COLOURS = ((50, 200, 0), (100, 200, 255), (200, 200, 0))
 
 
 class JunctionVehicle(ControlledVehicle):
@@ -180,7 +180,7 @@ class JunctionSim(IntersectionEnv):
         vehicle.route = list(lanes)  # consumed by follow_road as the car advances
         vehicle.route_lane_indexes = lanes
         vehicle.lane_index, vehicle.lane = lane_index, lane
-        vehicle.color = _ROUTE_COLOURS[route]
+        vehicle.color = ROUTE_COLOURS[route]
         self.road.vehicles.append(vehicle)
         return vehicle
 

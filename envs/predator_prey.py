@@ -362,6 +362,11 @@ class PredatorPreyEnv(MultiAgentVectorEnv):
         raise ValueError(f"mode: expected 'ansi' or 'rgb_array', got {mode!r}")
 
 
+    def render_legend(self) -> tuple:
+        """What the colours of ``render("rgb_array")`` mean."""
+        return tuple((label, COLORS[key]) for label, key in (
+            ("predator", "predator"), ("prey", "prey"), ("predator on the prey", "predator_on_prey")))
+
 def make_predator_prey(num_envs: int = 1, seed: int | None = None, **overrides) -> PredatorPreyEnv:
     """Build a batch of Predator-Prey games; ``overrides`` are ``PredatorPreyConfig`` fields."""
     return PredatorPreyEnv(configure(PredatorPreyConfig, overrides), num_envs=num_envs, seed=seed)

@@ -449,6 +449,14 @@ class SoccerEnv(MultiAgentVectorEnv):
             return render_ansi(state)
         raise ValueError(f"mode: expected 'rgb_array' or 'ansi', got {mode!r}")
 
+    def render_legend(self) -> tuple:
+        """What the colours of ``render("rgb_array")`` mean."""
+        from .soccer_render import COLORS
+
+        return tuple((label, COLORS[key]) for label, key in (
+            ("attacker (agent)", "attacker"), ("own keeper (idle)", "own_keeper"),
+            ("defender", "defender"), ("opposing keeper", "keeper"), ("ball", "ball")))
+
     # ------------------------------------------------------------------ dynamics
     def _apply_commands(self, act: np.ndarray):
         """Sticky commands: run direction, sprint, dribble; sliding starts a slide."""

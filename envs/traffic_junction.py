@@ -525,6 +525,12 @@ class TrafficJunctionEnv(MultiAgentVectorEnv):
         raise ValueError(f"mode: expected 'ansi' or 'rgb_array', got {mode!r}")
 
 
+    def render_legend(self) -> tuple:
+        """What the colours of ``render("rgb_array")`` mean."""
+        return tuple((label, COLORS[key]) for label, key in (
+            ("road", "road"), ("car (gas)", "car"), ("car (braked)", "car_brake"),
+            ("collision", "collision")))
+
 def make_traffic_junction(num_envs: int = 1, seed: int | None = None, **overrides) -> TrafficJunctionEnv:
     """Build a batch of Traffic Junction games. ``difficulty`` (default ``"easy"``) picks the
     defaults of ``dim``, ``max_cars``, ``p_arrive`` and ``max_steps`` from ``LEVELS``; other

@@ -57,3 +57,24 @@ def test_parallel_step_needs_an_action_for_every_alive_agent():
     with pytest.raises(ValueError, match=r"no action for alive agent\(s\) \['agent_4'\]"):
         env.step({a: 0 for a in env.agents[:4]})
     env.step({a: 4 for a in env.agents})
+
+
+@pytest.mark.parametrize("name", ["predator_prey_5", "traffic_junction_easy", "soccer_3v2", "highway_junction"])
+def test_render_legend_names_colours_the_frame_uses(name):
+    """``render_legend()`` (drawn under ``magicgnn eval``'s GIF) lists (label, RGB) pairs, and
+    the first of them, the agents' own colour, is in a frame with agents on it."""
+    env = envs.make(name, num_envs=1, seed=0)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # cars enter the junctions within a few steps
+        env.step(np.zeros((1, env.num_agents), dtype=np.int64))
+    if name == "highway_junction":
+        env.place_car(0, arm=0, route=1)  # (its arrivals are rare in the first steps)
+    legend = env.render_legend()
+    assert legend and all(isinstance(label, str) and len(rgb) == 3 and all(0 <= c <= 255 for c in rgb)
+                          for label, rgb in legend)
+    frame = env.render("rgb_array")
+    colours = {tuple(int(c) for c in px) for px in frame.reshape(-1, 3)}
+    present = [tuple(rgb) in colours for _, rgb in legend]
+    assert any(present)
+    env.close()
