@@ -60,7 +60,7 @@ def test_generic_adapter_keeps_agents_and_reports_the_final_observation():
     assert infos["agent_0"]["alive"] is False and not obs["agent_0"].any()
     assert infos["agent_1"]["alive"] is True and obs["agent_1"].tolist() == [1.0, 2.0]
     assert env.render() == "t=1"
-    env.step({"agent_1": 1, "agent_2": 0})  # a missing action counts as 0
+    env.step({"agent_1": 1, "agent_2": 0})  # agent_0 is absent: its action may be left out
     obs, rew, term, trunc, infos = env.step({a: 0 for a in env.agents})
     assert all(term.values()) and not any(trunc.values()) and env.agents == []
     # the observation is the finished episode's last one, not the autoreset one
