@@ -121,7 +121,7 @@ def _rounding_note(cfg) -> None:
     done = cfg.num_updates * cfg.steps_per_update
     if done != cfg.total_steps:
         print(f"note: total steps {cfg.total_steps:,} rounded up to {done:,} "
-              f"({cfg.num_updates} whole updates of {cfg.steps_per_update:,} env steps)", flush=True)
+              f"({cfg.num_updates} whole update{'' if cfg.num_updates == 1 else 's'} of {cfg.steps_per_update:,} env steps)", flush=True)
 
 
 # ---------------------------------------------------------------------- train
