@@ -1,4 +1,4 @@
-"""The command line: ``magicgnn train``, ``magicgnn eval``, ``magicgnn plot``, ``magicgnn presets``.
+"""The command line: ``magicgnn train``, ``eval``, ``export``, ``plot`` and ``presets``.
 
 This is the one place that wires environments, policies and the trainer together by name::
 
@@ -6,6 +6,7 @@ This is the one place that wires environments, policies and the trainer together
     magicgnn train --run-dir runs/pp5 --resume
     torchrun --nproc_per_node=2 -m magicgnn train --preset pp5 --run-dir runs/pp5_ddp
     magicgnn eval runs/pp5 --episodes 200
+    magicgnn export runs/pp5 models/pp5_magic          # weights + run.json, for eval only
     magicgnn plot runs/pp5_magic_seed0 runs/pp5_magic_seed1 --metric charts/success
 
 ``--set FIELD=VALUE`` sets any ``TrainConfig`` field, ``--env-opt`` / ``--policy-opt KEY=VALUE``
@@ -270,17 +271,19 @@ def _report(result: dict, run_dir: str, ctx) -> int:
 # ---------------------------------------------------------------------- eval
 def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[str] = None,
                  imports: Sequence[str] = (), trust_imports: bool = False):
-    """Rebuild a run's environment (``num_envs`` copies) and policy, load its checkpoint.
+    """Rebuild a run's environment (``num_envs`` copies) and policy, load its weights: the
+    ``checkpoint`` given, else the run folder's ``checkpoint.pt``, else a model folder's
+    ``model.pt`` (``magicgnn export``).
 
     The imports ``run.json`` lists are imported only with ``trust_imports`` (or when named in
     ``imports``); see the module docstring."""
     from . import envs, policies
-    from .rl.checkpoint import load_checkpoint
-    from .rl.run_dir import CHECKPOINT, load_run_spec
+    from .rl.model_folder import load_model_payload, weights_path
+    from .rl.run_dir import load_run_spec
 
     spec = load_run_spec(run_dir)
     import_user_code(run_imports(spec, run_dir, imports, trust_imports))
-    ck = load_checkpoint(checkpoint or os.path.join(run_dir, CHECKPOINT))
+    ck = load_model_payload(weights_path(run_dir, checkpoint))
     env = envs.make(spec["env"], num_envs=num_envs, seed=seed, **spec["env_options"])
     policy = policies.make(spec["policy"], env.obs_dim, env.num_actions, **spec["policy_options"])
     policy.load_state_dict(ck["model"])
@@ -365,6 +368,19 @@ def cmd_eval(args) -> int:
 
 
 # ---------------------------------------------------------------------- plot
+def cmd_export(args) -> int:
+    from .rl.model_folder import export_model, state_dict_bytes
+    from .rl.checkpoint import load_checkpoint
+
+    if not os.path.isdir(args.run_dir):
+        raise CLIError(f"export: no run folder {args.run_dir!r}")
+    path = export_model(args.run_dir, args.out_dir, force=args.force)
+    size = state_dict_bytes(load_checkpoint(path)["model"])
+    print(f"wrote {path} ({size / 1e6:.2f} MB of float32 weights) and run.json; evaluate with "
+          f"magicgnn eval {args.out_dir}")
+    return 0
+
+
 def cmd_plot(args) -> int:
     from .rl.plotting import plot_learning_curves
     from .rl.run_dir import check_writable
@@ -433,7 +449,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Evaluate a run (stochastic and deterministic, with messages "
                                    "blocked, communication efficiency) and write eval.json, "
                                    "graphs.png and episode.gif into the run folder or --out.")
-    e.add_argument("run_dir", help="the run folder (holds run.json and checkpoint.pt)")
+    e.add_argument("run_dir", help="the run folder (run.json and checkpoint.pt) or a model folder "
+                                   "(run.json and model.pt, from magicgnn export)")
     e.add_argument("--episodes", type=int, default=100,
                    help="episodes per mode, rounded up to a multiple of --num-envs (default 100)")
     e.add_argument("--num-envs", type=int, default=20, help="environments stepped together (default 20)")
@@ -447,6 +464,15 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--trust-imports", action="store_true",
                    help="import the user code that the run folder's run.json lists (it runs)")
     e.set_defaults(func=cmd_eval)
+
+    x = sub.add_parser("export", help="write a run's weights as a model folder (to ship, or commit)",
+                       description="Write OUT_DIR/model.pt (the policy's float32 weights, checksummed) "
+                                   "and OUT_DIR/run.json, plus the run's eval.json if it has one: "
+                                   "what magicgnn eval needs, a fraction of checkpoint.pt's size.")
+    x.add_argument("run_dir", help="the run folder (holds run.json and checkpoint.pt)")
+    x.add_argument("out_dir", help="the model folder to write (e.g. models/tj_easy_magic)")
+    x.add_argument("--force", action="store_true", help="replace a model already in OUT_DIR")
+    x.set_defaults(func=cmd_export)
 
     p = sub.add_parser("plot", help="learning curves of several runs (mean and standard error)")
     p.add_argument("run_dirs", nargs="+", help="run folders; *_seed<k> folders are one curve")
