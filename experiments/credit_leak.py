@@ -1,8 +1,8 @@
 """How far per-slot credit is from per-agent credit on Traffic Junction (the credit fix).
 
-A car that leaves the junction frees its slot, and a new car may take it in the same step
-(``info["arrived"]``). Returns cut at episode ends only (per slot, the trainer before the fix)
-then include the next cars' time penalties and collisions. This script collects batches with the
+A car that leaves the junction frees its slot for a later car, maybe in the same step
+(``info["arrived"]``). Monte-Carlo returns cut at episode ends only (per slot, the trainer before
+the fix) then include every later car's time penalties and collisions in that slot. This script collects batches with the
 preset's (untrained) MAGIC policy, counts the handovers and prints the largest difference
 between the per-slot and the per-agent Monte-Carlo return (gamma 1, bootstrapped at the batch
 end) over the agent-steps that acted::
