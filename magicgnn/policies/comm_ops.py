@@ -1,5 +1,6 @@
-"""Small communication operations shared by the baselines: graph masks, masked softmax, the
-straight-through binary Gumbel sample, and IC3Net's learned send gate.
+"""Small communication operations shared by the baselines: graph masks, masked softmax and
+IC3Net's learned send gate (the straight-through binary Gumbel sample is the layers' one,
+``magicgnn.nn.gumbel_edge``).
 
 Graphs follow the package convention: ``g[b, i, j] = 1`` means agent ``j`` sends to agent ``i``
 (row = receiver, column = sender).
@@ -40,22 +41,6 @@ def masked_softmax(scores: Tensor, mask: Tensor, dim: int = -1) -> Tensor:
     e = torch.exp(scores - m) * keep.to(scores.dtype)  # exp(-inf) = 0 on masked entries
     return e / e.sum(dim=dim, keepdim=True).clamp_min(torch.finfo(scores.dtype).tiny)
 
-
-def straight_through_gumbel(logits: Tensor, deterministic: bool, tau: float = 1.0) -> Tensor:
-    r"""Binary hard decision from two-channel ``logits`` :math:`(\ldots, 2)`, channel 1 = yes.
-
-    Training: hard Gumbel-softmax, :math:`y = \mathrm{onehot}(\arg\max(l + g)) + \sigma - \mathrm{sg}(\sigma)`
-    with :math:`\sigma = \mathrm{softmax}((l + g)/\tau)` and Gumbel noise :math:`g`.
-    ``deterministic``: the same without noise (argmax), so the output depends on the inputs only.
-
-    Shapes:
-        logits :math:`(\ldots, 2)` -> :math:`(\ldots)` in {0, 1}
-    """
-    if deterministic:
-        soft = torch.softmax(logits / tau, dim=-1)[..., 1]
-        hard = (logits[..., 1] > logits[..., 0]).to(logits.dtype)
-        return hard + soft - soft.detach()
-    return nn.functional.gumbel_softmax(logits, tau=tau, hard=True)[..., 1]
 
 
 class BinaryGate(nn.Module):

@@ -19,7 +19,8 @@ from torch import Tensor, nn
 
 from . import register
 from .base import CommPolicy, PolicyOutput, State
-from .comm_ops import masked_softmax, straight_through_gumbel
+from ..nn.gumbel import gumbel_edge
+from .comm_ops import masked_softmax
 from .encoders import ActorCriticHeads, RecurrentEncoder, check_state, positive_int
 
 
@@ -136,8 +137,8 @@ class GAComm(CommPolicy):
     def hard_attention(self, h: Tensor, alive: Tensor) -> Tensor:
         """The hard-attention graph ``[B, N, N]``: no self-loops, alive-masked."""
         N = h.shape[1]
-        edge = straight_through_gumbel(self.edge_logits(h, alive), deterministic=not self.training,
-                                       tau=self.tau)  # [B, N, N]
+        edge = gumbel_edge(self.edge_logits(h, alive), tau=self.tau,
+                           deterministic=not self.training)  # [B, N, N], straight-through 0/1
         off_diag = 1.0 - torch.eye(N, dtype=h.dtype, device=h.device)
         return edge * off_diag * alive.unsqueeze(-1) * alive.unsqueeze(-2)
 
