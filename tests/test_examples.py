@@ -18,7 +18,11 @@ SCRIPTS = {
     "train_soccer.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4"],
     "train_highway_junction.py": ["--total-steps", "1", "--eval-episodes", "1", "--num-envs", "2"],
     "custom_policy.py": ["--total-steps", "1", "--num-envs", "4"],
+    "train_pettingzoo.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "2"],
+    "train_vmas.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4"],
 }
+# scripts whose --run-dir holds one run folder per policy
+RUN_FOLDERS = {"train_pettingzoo.py": ["magic_seed0", "commnet_seed0"]}
 
 
 def test_every_example_is_listed():
@@ -27,7 +31,8 @@ def test_every_example_is_listed():
 
 
 def test_examples_run_with_a_tiny_budget(tmp_path):
-    pytest.importorskip("highway_env")
+    for module in ("highway_env", "vmas", "scipy"):
+        pytest.importorskip(module)
     runner = textwrap.dedent(f"""
         import runpy, sys, os, torch
         torch.set_num_threads(1)
@@ -46,5 +51,6 @@ def test_examples_run_with_a_tiny_budget(tmp_path):
     out = proc.stdout
     for name in SCRIPTS:
         assert f"=== {name}" in out
-        assert os.path.isfile(tmp_path / name / "checkpoint.pt"), name
+        for run in RUN_FOLDERS.get(name, ["."]):
+            assert os.path.isfile(tmp_path / name / run / "checkpoint.pt"), (name, run)
     assert out.count("before") >= 4  # every training script prints its before/after line

@@ -103,6 +103,14 @@ def test_pursuit_conformance_seeding_and_render():
     env.close()
 
 
+@pytest.mark.parametrize("module", ["simple_spread_v4", "simple_adversary_v3"])
+def test_mpe2_conformance_where_installed(module):
+    pytest.importorskip("mpe2")  # not in the test extra: its pygame-ce clashes (docs/extending.md)
+    env = make(f"pettingzoo:mpe2.{module}", num_envs=2, seed=0, max_cycles=25)
+    assert check_batched_env(env, num_steps=60)["episodes"] >= 4
+    env.close()
+
+
 class Scripted(ParallelEnv):
     """Agent a from the start, b appears at step 1, a terminates at step 2, c appears at step 3,
     every agent is truncated at step 4 (c's info says success). Observations differ in size

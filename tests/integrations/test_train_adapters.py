@@ -65,3 +65,15 @@ def test_command_line_train_resume_eval_plot(name, options, tmp_path, capsys):
                      "--run-dir", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err
     assert "no_such_option" in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("name, message", [
+    ("pettingzoo:no_such_module_xyz", "no module 'no_such_module_xyz'"),
+    ("vmas:no_such_scenario", "unknown scenario"),
+])
+def test_command_line_unknown_names_are_one_line(name, message, tmp_path, capsys):
+    if name.startswith("vmas"):
+        pytest.importorskip("vmas")
+    assert cli.main(["train", name, "--no-progress", "--run-dir", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
