@@ -239,8 +239,9 @@ def cmd_train(args) -> int:
                 cfg = TrainConfig.for_algo(overrides.pop("algo", "paper"), **overrides)
         except ValueError as err:
             raise CLIError(f"train: {err}")
+        # (a colon, as in pettingzoo:MODULE, is not a valid file name character everywhere)
         run_dir = args.run_dir or os.path.join(
-            "runs", f"{args.preset or env}_{policy}_seed{cfg.seed}")
+            "runs", f"{args.preset or env}_{policy}_seed{cfg.seed}".replace(":", "_"))
         check_folder(run_dir)
         if ctx.is_main:
             print(f"magicgnn train: {env} / {policy} -> {run_dir} "
@@ -417,7 +418,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train a policy on an environment")
-    t.add_argument("env", nargs="?", help="environment name (magicgnn.envs.PRESETS); optional with --preset")
+    t.add_argument("env", nargs="?", help="environment name (magicgnn.envs.PRESETS), pettingzoo:MODULE "
+                                          "or vmas:SCENARIO; optional with --preset")
     t.add_argument("--policy", help="policy name (magicgnn.policies.available()); default: the preset's or magic")
     t.add_argument("--preset", help="named run settings (magicgnn presets)")
     t.add_argument("--total-steps", help="env steps of the run (e.g. 2e6), rounded up to whole updates")

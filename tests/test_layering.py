@@ -1,4 +1,4 @@
-"""The architecture's dependency lines, held by parsing imports (conventions.md, "layout").
+"""The architecture's dependency lines, held by parsing imports (README, "Layout").
 
 layers (magicgnn.nn) -> torch / torch_geometric only; policies -> layers; the trainer
 (magicgnn.rl) -> policies and the env *interface*, never a concrete simulator; envs/ -> numpy
