@@ -30,10 +30,10 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import time  # noqa: E402
 import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _timing import pin_to_core, timed_rate  # noqa: E402  (this folder; scripts run from it)
 
 from magicgnn.envs import make, make_parallel  # noqa: E402
 
@@ -110,17 +110,6 @@ def build(name: str, num_envs: int, seed: int = 0):
     return raw, adapter, acts
 
 
-def timed_rate(step, actions, num_envs: int, seconds: float) -> float:
-    """Env steps per CPU second of ``step`` over about ``seconds`` of CPU time (>= 3 calls)."""
-    n, start = 0, time.thread_time()
-    while True:
-        step(actions[n % len(actions)])
-        n += 1
-        elapsed = time.thread_time() - start
-        if elapsed >= seconds and n >= 3:
-            return n * num_envs / elapsed
-
-
 def bench(name: str, num_envs: int, seconds: float, repeats: int):
     raw, adapter, acts = build(name, num_envs)
     rates = {"raw": [], "adapter": []}
@@ -141,12 +130,7 @@ def main(argv=None) -> None:
     parser.add_argument("--core", type=int, default=None, help="CPU core to pin to (default: the first allowed)")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")  # pygame's font notice, gym's deprecations
-    if hasattr(os, "sched_setaffinity"):
-        core = args.core if args.core is not None else min(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {core})
-        where = f"pinned to core {core}"
-    else:
-        where = "not pinned"
+    where = pin_to_core(args.core)
     try:
         import torch
 

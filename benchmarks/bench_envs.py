@@ -21,9 +21,9 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _timing import pin_to_core, timed_rate  # noqa: E402  (this folder; scripts run from it)
 
 from magicgnn.envs import make  # noqa: E402
 from magicgnn.envs.reference_loop import LoopBatch, LoopPredatorPrey, LoopTrafficJunction  # noqa: E402
@@ -36,18 +36,6 @@ def loop_env(name: str, num_envs: int, seed: int) -> LoopBatch:
     config = make(name).config
     cls = LoopPredatorPrey if name.startswith("predator_prey") else LoopTrafficJunction
     return LoopBatch([cls(config, seed=seed + b) for b in range(num_envs)])
-
-
-def timed_rate(step, actions: np.ndarray, num_envs: int, seconds: float) -> float:
-    """Env steps per CPU second of ``step`` run for about ``seconds`` of CPU time (at least 3
-    calls)."""
-    n, start = 0, time.thread_time()
-    while True:
-        step(actions[n % len(actions)])
-        n += 1
-        elapsed = time.thread_time() - start
-        if elapsed >= seconds and n >= 3:
-            return n * num_envs / elapsed
 
 
 def bench(name: str, num_envs: int, seconds: float, repeats: int, seed: int = 0) -> tuple[float, float, float]:
@@ -74,12 +62,7 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--core", type=int, default=None, help="CPU core to pin to (default: the first allowed)")
     args = parser.parse_args(argv)
-    if hasattr(os, "sched_setaffinity"):
-        core = args.core if args.core is not None else min(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {core})
-        where = f"pinned to core {core}"
-    else:
-        where = "not pinned"
+    where = pin_to_core(args.core)
     print(f"numpy {np.__version__}, {where}, median of {args.repeats} runs of ~{args.seconds} CPU s\n")
     print("| preset | B | batched steps/CPU s | loop steps/CPU s | speed-up |")
     print("|---|---:|---:|---:|---:|")

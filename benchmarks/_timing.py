@@ -1,0 +1,31 @@
+"""Timing helpers shared by the env benchmarks (``bench_envs.py``, ``bench_adapters.py``).
+
+Both measure env steps per second of *this thread's CPU time* (``time.thread_time``), which
+hardly moves when other jobs share the cores, on a process pinned to one core.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+
+def pin_to_core(core: int | None = None) -> str:
+    """Pin this process to ``core`` (default: the first allowed one) where the OS allows it;
+    returns a phrase for the table's header."""
+    if not hasattr(os, "sched_setaffinity"):
+        return "not pinned"
+    core = core if core is not None else min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {core})
+    return f"pinned to core {core}"
+
+
+def timed_rate(step, actions, num_envs: int, seconds: float) -> float:
+    """Env steps per CPU second of ``step`` run for about ``seconds`` of CPU time (at least 3
+    calls), cycling through ``actions``."""
+    n, start = 0, time.thread_time()
+    while True:
+        step(actions[n % len(actions)])
+        n += 1
+        elapsed = time.thread_time() - start
+        if elapsed >= seconds and n >= 3:
+            return n * num_envs / elapsed
