@@ -6,7 +6,7 @@ import pytest
 from magicgnn.envs import make, make_parallel
 from magicgnn.envs.conformance import check_batched_env
 from magicgnn.envs.soccer import (ACTION_NAMES, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, SHOT, SHORT_PASS,
-                                  SoccerConfig, make_soccer)
+                                  SoccerConfig, SoccerEnv, make_soccer)
 from magicgnn.envs.soccer_scripted import random_policy, run_and_shoot_policy
 
 GRF_ACTION_SET_V1 = (
@@ -338,3 +338,39 @@ def test_long_pass_flies_over_the_defender_a_short_pass_does_not():
         reason, _, _ = _first_ending(env, lambda t: np.tile([kick if t == 0 else 0, 0, 0], (B, 1)), max_steps=25)
         lost[kick] = (reason == POSSESSION_CHANGE).mean()
     assert lost[SHORT_PASS] > 0.5 and lost[9] < lost[SHORT_PASS] - 0.3, lost
+
+
+GOLDEN_TRAJECTORY = __import__("pathlib").Path(__file__).with_name("data") / "soccer_3v2_v0_trajectory.npz"
+
+
+def record_trajectory(config=None):
+    """State of ``soccer_3v2`` after every step of two seeded runs (8 envs): 150 steps of
+    uniform random actions (kicks, slides, sprints, autoresets) and 100 steps of the
+    run-and-shoot script (goals, saves, tackles). Recorded from the dynamics before they were
+    split into named steps (``tests/envs/data/soccer_3v2_v0_trajectory.npz``)."""
+    out = {}
+    for name, steps in (("random", 150), ("run_and_shoot", 100)):
+        env = SoccerEnv(num_envs=8, seed=5, config=config or SoccerConfig(include_sticky_actions=True))
+        obs, _ = env.reset()
+        rng = np.random.default_rng(9)
+        rows = {k: [] for k in ("pos", "ball", "owner", "reward", "end_reason")}
+        for _ in range(steps):
+            act = random_policy(obs, rng) if name == "random" else run_and_shoot_policy(obs)
+            obs, rewards, _, _, info = env.step(act)
+            for k, v in (("pos", env.pos), ("ball", env.ball), ("owner", env.owner),
+                         ("reward", rewards[:, 0]), ("end_reason", info["end_reason"])):
+                rows[k].append(np.array(v))
+        out.update({f"{name}_{k}": np.stack(v) for k, v in rows.items()})
+    return out
+
+
+def test_default_dynamics_reproduce_the_recorded_trajectory():
+    """The named dynamics steps with SoccerConfig's documented defaults are the v0 simulator."""
+    want = np.load(GOLDEN_TRAJECTORY)
+    got = record_trajectory()
+    assert set(got) == set(want.files)
+    for k in want.files:
+        np.testing.assert_allclose(got[k], want[k], atol=1e-6, err_msg=k)
+    # the runs do exercise the episode endings
+    assert {OUT_OF_PLAY, POSSESSION_CHANGE} <= set(want["random_end_reason"].tolist())
+    assert {GOAL, POSSESSION_CHANGE} <= set(want["run_and_shoot_end_reason"].tolist())
