@@ -372,5 +372,5 @@ def test_default_dynamics_reproduce_the_recorded_trajectory():
     for k in want.files:
         np.testing.assert_allclose(got[k], want[k], atol=1e-6, err_msg=k)
     # the runs do exercise the episode endings
-    assert {OUT_OF_PLAY, POSSESSION_CHANGE} <= set(want["random_end_reason"].tolist())
-    assert {GOAL, POSSESSION_CHANGE} <= set(want["run_and_shoot_end_reason"].tolist())
+    assert {OUT_OF_PLAY, POSSESSION_CHANGE} <= set(want["random_end_reason"].ravel().tolist())
+    assert {GOAL, POSSESSION_CHANGE} <= set(want["run_and_shoot_end_reason"].ravel().tolist())
