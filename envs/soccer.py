@@ -30,7 +30,7 @@ index means the same thing here and in ``gfootball``:
 13    sprint               sticky sprint on (faster, easier to tackle while carrying)
 14    release_direction    stop running
 15    release_sprint       sprint off
-16    sliding              slide in the facing direction for 2 steps, then 2 steps down
+16    sliding              slide in the facing direction for 3 steps, then 2 steps down
                            (no effect on the ball carrier; attackers have nobody to tackle)
 17    dribble              sticky dribble on (carrier slower, tackles half as likely to win)
 18    release_dribble      dribble off
@@ -97,8 +97,11 @@ an own goal (ball over ``x = -1``) counts as out of play with reward 0 (GRF's sc
 would give -1; it cannot practically happen here); opponents are simple scripts, not GRF's
 built-in AI, so success rates are not comparable with the paper's numbers.
 
-Settings: see :class:`SoccerConfig`. ``set_state`` builds hand-made positions (tests, demos).
-Version history: v0 (this file).
+Settings: see :class:`SoccerConfig`; every constant of the dynamics is one of its documented
+fields (the formulas above with their default values), and the opponents' ``x + y d`` are its
+``(x, y)`` pairs. ``set_state`` builds hand-made positions (tests, demos).
+Version history: v0 (this file; the defaults are v0's dynamics, checked against a recorded
+trajectory in ``tests/envs/test_soccer.py``).
 """
 from __future__ import annotations
 
@@ -139,6 +142,11 @@ GAME_MODES = 7
 RUNNING, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, TIME_LIMIT = 0, 1, 2, 3, 4
 
 _NO_OWNER = -1
+# SoccerConfig fields that are pairs of floats (the opponents' (a, b): a + b * difficulty)
+_PAIRS = ("lob_speed", "lob_speed_range", "player_bounds", "defender_speed", "defender_hesitation",
+          "defender_heading_noise", "defender_kick_delay", "tackle_prob", "intercept_prob", "keeper_speed",
+          "keeper_reaction", "keeper_dive_speed", "keeper_save_prob", "keeper_claim_prob",
+          "keeper_rush_distance")
 
 
 @dataclass(frozen=True)
@@ -174,6 +182,85 @@ class SoccerConfig:
         pressure_radius (float): opponent distance below which a kicker is pressed
             (default: :obj:`0.08`).
         render_scale (int): pixels per pitch unit of ``render("rgb_array")`` (default: :obj:`160`).
+
+    Kicks:
+        pass_arrival_speed (float): speed at which a ground pass reaches the receiver (default:
+            :obj:`0.018`); launched at ``sqrt(pass_arrival_speed^2 + 2 ball_deceleration d)``.
+        pass_max_speed (float): cap on the launch speed of a ground pass (default: :obj:`0.055`).
+        lob_speed (tuple): ground speed of a lofted pass over ``d`` is ``lob_speed[0] +
+            lob_speed[1] d`` (default: :obj:`(0.012, 0.03)`) ...
+        lob_speed_range (tuple): ... clipped to this range (default: :obj:`(0.02, 0.045)`).
+        high_pass_speed_factor (float): a high pass's ground speed relative to a long pass's
+            (default: :obj:`0.75`).
+        long_pass_noise_factor (float): angle-noise multiplier of a long pass (default: :obj:`1.2`).
+        high_pass_noise_factor (float): angle-noise multiplier of a high pass (default: :obj:`1.5`).
+        lob_range_noise (float): std of a lofted pass's relative range error, times the noise
+            multiplier (default: :obj:`0.1`).
+        shot_speed_noise (float): std of a shot's relative speed error (default: :obj:`0.05`).
+        shot_aim_facing (float): ``|facing_y|`` above which a shot goes to a post instead of
+            the centre (default: :obj:`0.3`).
+        kick_cooldown_steps (int): steps after a kick before the kicker may touch the ball
+            (default: :obj:`3`).
+
+    Ball:
+        ball_offset (float): an owned ball sits this far in front of its owner (default: :obj:`0.008`).
+        landing_speed_kept (float): fraction of the ground speed a lofted ball keeps on landing
+            (default: :obj:`0.5`).
+        ball_stop_speed (float): a free ball slower than this stops (default: :obj:`1e-4`).
+        control_height (float): a ball above this height cannot be controlled (default: :obj:`0.03`).
+        receive_easy_speed (float): attackers receive slower balls for sure (default: :obj:`0.03`) ...
+        receive_speed_range (float): ... and lose that certainty linearly over this much more
+            speed (default: :obj:`0.06`) ...
+        receive_min_prob (float): ... down to this probability (default: :obj:`0.3`).
+        intercept_speed_limit (float): the defender's interception chance falls linearly to
+            ``intercept_min_factor`` of ``intercept_prob`` at this ball speed (default: :obj:`0.09`).
+        intercept_min_factor (float): see ``intercept_speed_limit`` (default: :obj:`0.1`).
+
+    Attackers:
+        carry_speed_factor (float): the carrier's speed relative to running (default: :obj:`0.9`).
+        dribble_speed_factor (float): a dribbling carrier's further factor (default: :obj:`0.7`).
+        slide_speed_factor (float): a slide's speed relative to ``sprint_speed`` (default: :obj:`1.3`).
+        slide_steps (int): steps of a slide (default: :obj:`3`).
+        slide_recovery_steps (int): steps on the ground after it (default: :obj:`2`).
+        player_bounds (tuple): ``(|x|, |y|)`` limits of player positions (default: :obj:`(1.1, 0.5)`).
+
+    Opponents: each ``(a, b)`` pair is the value ``a + b d`` at ``difficulty`` d.
+        defender_speed (tuple): per step (default: :obj:`(0.008, 0.005)`).
+        defender_hesitation (tuple): probability per step of keeping the old velocity
+            (default: :obj:`(0.3, -0.3)`).
+        defender_heading_noise (tuple): std of the heading noise, radians (default: :obj:`(0.3, -0.3)`).
+        defender_kick_delay (tuple): steps before the defender reacts to a kick, rounded
+            (default: :obj:`(3.0, -2.0)`).
+        tackle_prob (tuple): a tackle's chance of winning the ball (default: :obj:`(0.15, 0.45)`).
+        intercept_prob (tuple): chance of intercepting a slow ground ball within reach
+            (default: :obj:`(0.25, 0.5)`).
+        keeper_speed (tuple): per step (default: :obj:`(0.008, 0.006)`).
+        keeper_reaction (tuple): probability per step of reacting to a shot (default: :obj:`(0.3, 0.4)`).
+        keeper_dive_speed (tuple): per step (default: :obj:`(0.006, 0.006)`).
+        keeper_save_prob (tuple): save chance at the edge of its reach (default: :obj:`(0.4, 0.4)`).
+        keeper_claim_prob (tuple): chance per step of taking the ball off a carrier within reach
+            (default: :obj:`(0.3, 0.5)`).
+        keeper_rush_distance (tuple): carrier distance to goal at which the keeper comes out
+            (default: :obj:`(0.2, 0.1)`).
+        defender_goal_side (float): how far in front of the carrier (towards the goal) the
+            defender presses (default: :obj:`0.015`).
+        defender_lookahead (float): steps ahead of a rolling ball the defender runs to
+            (default: :obj:`5.0`).
+        defender_max_lookahead (float): cap on the steps ahead of any loose ball (default: :obj:`20.0`).
+        tackle_recovery_steps (int): steps the defender is down after a missed tackle (default: :obj:`2`).
+        dribble_tackle_factor (float): tackle chance factor against a dribbler (default: :obj:`0.5`).
+        sprint_tackle_factor (float): against a sprinter (default: :obj:`1.2`).
+        behind_tackle_factor (float): from behind a running carrier (default: :obj:`0.5`).
+        keeper_line_offset (float): the keeper's line, inside the goal line (default: :obj:`0.01`).
+        keeper_track (float): the keeper stands level with this fraction of the ball's ``y``
+            (default: :obj:`0.5`) ...
+        keeper_track_max (float): ... at most this far off centre (default: :obj:`0.035`).
+        keeper_narrow_max (float): how far out it comes to narrow the angle (default: :obj:`0.04`) ...
+        keeper_narrow_fraction (float): ... at most this fraction of the carrier's distance
+            (default: :obj:`0.5`).
+        keeper_charge_fraction (float): within this fraction of ``keeper_rush_distance`` it goes
+            for the ball (default: :obj:`0.5`).
+        keeper_dive_range (float): ``|y|`` reach of a dive (default: :obj:`0.07`).
     """
 
     max_steps: int = 80
@@ -197,6 +284,62 @@ class SoccerConfig:
     noise_pressure: float = 0.12
     pressure_radius: float = 0.08
     render_scale: int = 160
+    # kicks
+    pass_arrival_speed: float = 0.018
+    pass_max_speed: float = 0.055
+    lob_speed: tuple = (0.012, 0.03)
+    lob_speed_range: tuple = (0.02, 0.045)
+    high_pass_speed_factor: float = 0.75
+    long_pass_noise_factor: float = 1.2
+    high_pass_noise_factor: float = 1.5
+    lob_range_noise: float = 0.1
+    shot_speed_noise: float = 0.05
+    shot_aim_facing: float = 0.3
+    kick_cooldown_steps: int = 3
+    # ball
+    ball_offset: float = 0.008
+    landing_speed_kept: float = 0.5
+    ball_stop_speed: float = 1e-4
+    control_height: float = 0.03
+    receive_easy_speed: float = 0.03
+    receive_speed_range: float = 0.06
+    receive_min_prob: float = 0.3
+    intercept_speed_limit: float = 0.09
+    intercept_min_factor: float = 0.1
+    # attackers
+    carry_speed_factor: float = 0.9
+    dribble_speed_factor: float = 0.7
+    slide_speed_factor: float = 1.3
+    slide_steps: int = 3
+    slide_recovery_steps: int = 2
+    player_bounds: tuple = (1.1, 0.5)
+    # opponents: (a, b) pairs are a + b * difficulty
+    defender_speed: tuple = (0.008, 0.005)
+    defender_hesitation: tuple = (0.3, -0.3)
+    defender_heading_noise: tuple = (0.3, -0.3)
+    defender_kick_delay: tuple = (3.0, -2.0)
+    tackle_prob: tuple = (0.15, 0.45)
+    intercept_prob: tuple = (0.25, 0.5)
+    keeper_speed: tuple = (0.008, 0.006)
+    keeper_reaction: tuple = (0.3, 0.4)
+    keeper_dive_speed: tuple = (0.006, 0.006)
+    keeper_save_prob: tuple = (0.4, 0.4)
+    keeper_claim_prob: tuple = (0.3, 0.5)
+    keeper_rush_distance: tuple = (0.2, 0.1)
+    defender_goal_side: float = 0.015
+    defender_lookahead: float = 5.0
+    defender_max_lookahead: float = 20.0
+    tackle_recovery_steps: int = 2
+    dribble_tackle_factor: float = 0.5
+    sprint_tackle_factor: float = 1.2
+    behind_tackle_factor: float = 0.5
+    keeper_line_offset: float = 0.01
+    keeper_track: float = 0.5
+    keeper_track_max: float = 0.035
+    keeper_narrow_max: float = 0.04
+    keeper_narrow_fraction: float = 0.5
+    keeper_charge_fraction: float = 0.5
+    keeper_dive_range: float = 0.07
 
     def __post_init__(self):
         if not isinstance(self.max_steps, (int, np.integer)) or self.max_steps < 1:
@@ -212,6 +355,32 @@ class SoccerConfig:
                 raise ValueError(f"{name}: expected a float > 0, got {getattr(self, name)!r}")
         if not isinstance(self.render_scale, (int, np.integer)) or self.render_scale < 40:
             raise ValueError(f"render_scale: expected an int >= 40, got {self.render_scale!r}")
+        for name in _PAIRS:
+            value = getattr(self, name)
+            try:
+                pair = tuple(float(x) for x in value)
+            except TypeError:
+                pair = ()
+            if len(pair) != 2 or not np.isfinite(pair).all():
+                raise ValueError(f"{name}: expected a pair of finite floats, got {value!r}")
+            object.__setattr__(self, name, pair)     # lists (from JSON) become tuples
+        for name in ("pass_arrival_speed", "pass_max_speed", "high_pass_speed_factor", "ball_offset",
+                     "ball_stop_speed", "control_height", "receive_speed_range", "intercept_speed_limit",
+                     "carry_speed_factor", "dribble_speed_factor", "slide_speed_factor"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"{name}: expected a float > 0, got {getattr(self, name)!r}")
+        for name in ("long_pass_noise_factor", "high_pass_noise_factor", "lob_range_noise", "shot_speed_noise",
+                     "shot_aim_facing", "landing_speed_kept", "receive_easy_speed", "receive_min_prob",
+                     "intercept_min_factor", "defender_goal_side", "defender_lookahead", "defender_max_lookahead",
+                     "dribble_tackle_factor", "sprint_tackle_factor", "behind_tackle_factor", "keeper_line_offset",
+                     "keeper_track", "keeper_track_max", "keeper_narrow_max", "keeper_narrow_fraction",
+                     "keeper_charge_fraction", "keeper_dive_range"):
+            if not float(getattr(self, name)) >= 0:
+                raise ValueError(f"{name}: expected a float >= 0, got {getattr(self, name)!r}")
+        for name in ("kick_cooldown_steps", "slide_steps", "slide_recovery_steps", "tackle_recovery_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"{name}: expected an int >= 0, got {v!r}")
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -268,18 +437,23 @@ class SoccerEnv(MultiAgentVectorEnv):
 
     # ------------------------------------------------------------------ setup
     def _derive_opponent_parameters(self):
-        d = float(self.config.difficulty)
-        self.defender_speed = 0.008 + 0.005 * d
-        self.defender_hesitation = 0.3 * (1.0 - d)
-        self.defender_delay = int(round(1 + 2 * (1.0 - d)))
-        self.tackle_prob = 0.15 + 0.45 * d
-        self.intercept_prob = 0.25 + 0.5 * d
-        self.keeper_speed = 0.008 + 0.006 * d
-        self.keeper_reaction = 0.3 + 0.4 * d
-        self.keeper_dive_speed = 0.006 + 0.006 * d
-        self.keeper_save_prob = 0.4 + 0.4 * d
-        self.keeper_claim_prob = 0.3 + 0.5 * d
-        self.keeper_rush_distance = 0.2 + 0.1 * d
+        """The opponents' parameters at ``difficulty`` d: ``a + b d`` for each ``(a, b)`` pair
+        of :class:`SoccerConfig` (the kick delay rounded to whole steps)."""
+        cfg = self.config
+        d = float(cfg.difficulty)
+        at = lambda pair: pair[0] + pair[1] * d
+        self.defender_speed = at(cfg.defender_speed)
+        self.defender_hesitation = at(cfg.defender_hesitation)
+        self.defender_heading_noise = at(cfg.defender_heading_noise)
+        self.defender_delay = int(round(at(cfg.defender_kick_delay)))
+        self.tackle_prob = at(cfg.tackle_prob)
+        self.intercept_prob = at(cfg.intercept_prob)
+        self.keeper_speed = at(cfg.keeper_speed)
+        self.keeper_reaction = at(cfg.keeper_reaction)
+        self.keeper_dive_speed = at(cfg.keeper_dive_speed)
+        self.keeper_save_prob = at(cfg.keeper_save_prob)
+        self.keeper_claim_prob = at(cfg.keeper_claim_prob)
+        self.keeper_rush_distance = at(cfg.keeper_rush_distance)
         # who may touch a free ball (never the own keeper) and from how far
         self._can_touch = np.array([False, True, True, True, True, True])
         self._reach = np.array([0.0, 1, 1, 1, 0, 1], np.float32) * self.config.control_radius
@@ -399,8 +573,10 @@ class SoccerEnv(MultiAgentVectorEnv):
         self._apply_commands(act)
         self._kick(act, noise)
         self._move_attackers()
-        self._move_opponents(noise[:, 3], unif)
-        goal, out = self._move_ball(unif)
+        carrier_pos = self._carrier_position()
+        self._move_defender(carrier_pos, noise[:, 3], unif[:, 0])
+        self._move_keeper(carrier_pos, unif[:, 1])
+        goal, out = self._move_ball(unif[:, 2:8])
         self._tackles(unif)
 
         self.kick_cooldown = np.maximum(self.kick_cooldown - 1, 0)
@@ -458,10 +634,14 @@ class SoccerEnv(MultiAgentVectorEnv):
             ("defender", "defender"), ("opposing keeper", "keeper"), ("ball", "ball")))
 
     # ------------------------------------------------------------------ dynamics
+    # One step runs, in this order: _apply_commands, _kick, _move_attackers, _move_defender,
+    # _move_keeper, _move_ball (_integrate_ball, _first_touch, _leaving_point), _tackles.
     def _apply_commands(self, act: np.ndarray):
-        """Sticky commands: run direction, sprint, dribble; sliding starts a slide."""
+        """Sticky commands: run direction, sprint, dribble; sliding starts a slide of
+        ``slide_steps`` steps followed by ``slide_recovery_steps`` steps on the ground."""
+        cfg = self.config
         is_move = (act >= 1) & (act <= 8)
-        if self.config.sticky_actions:
+        if cfg.sticky_actions:
             self.move_dir = np.where(is_move, act, np.where(act == RELEASE_DIRECTION, 0, self.move_dir))
         else:
             self.move_dir = np.where(is_move, act, 0)
@@ -469,12 +649,46 @@ class SoccerEnv(MultiAgentVectorEnv):
         self.dribbling = np.where(act == DRIBBLE, True, np.where(act == RELEASE_DRIBBLE, False, self.dribbling))
         carrier = self.owner[:, None] == np.arange(1, 4)[None, :]           # [B, 3]
         start_slide = (act == SLIDING) & ~carrier & (self.slide_timer == 0)
-        self.slide_timer = np.where(start_slide, 5, np.maximum(self.slide_timer - 1, 0))
+        total = cfg.slide_steps + cfg.slide_recovery_steps
+        self.slide_timer = np.where(start_slide, total, np.maximum(self.slide_timer - 1, 0))
 
     def _pressure(self, at: np.ndarray) -> np.ndarray:
         """``max(0, 1 - d / pressure_radius)`` with ``d`` the nearest opponent's distance. [B]"""
         d = _norm(self.pos[:, KEEPER:] - at[:, None, :]).min(1)
         return np.clip(1.0 - d / self.config.pressure_radius, 0.0, 1.0)
+
+    def _pass_target(self, agent: np.ndarray, src: np.ndarray, face: np.ndarray):
+        """The teammate best aligned with the passer's facing (largest cosine): its slot [B],
+        the vector to it [B, 2] and its distance [B]."""
+        rows = np.arange(self.num_envs)
+        mates = self.pos[:, ATTACKERS] - src[:, None, :]                # [B, 3, 2]
+        cos = (_unit(mates) * face[:, None, :]).sum(-1)                 # [B, 3]
+        cos[rows, agent] = -np.inf
+        mate = cos.argmax(1) + 1
+        to_mate = self.pos[rows, mate] - src
+        return mate, to_mate, _norm(to_mate)
+
+    def _shot_target(self, src: np.ndarray, face: np.ndarray) -> np.ndarray:
+        """Vector from ``src`` to the aimed point: ``(1, +-shot_aim)`` on the side the shooter
+        faces when ``|facing_y| > shot_aim_facing``, else the goal's centre. [B, 2]"""
+        cfg = self.config
+        aim_y = cfg.shot_aim * np.sign(np.where(np.abs(face[:, 1]) > cfg.shot_aim_facing, face[:, 1], 0.0))
+        return np.stack([PITCH_X - src[:, 0], aim_y - src[:, 1]], -1)
+
+    def _kick_speed(self, a: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        """Ground speed of a pass over ``dist`` [B]: a ground pass ``min(sqrt(v_a^2 + 2 k
+        dist), pass_max_speed)`` (arrives at ``v_a = pass_arrival_speed`` under the rolling
+        deceleration ``k``); a lofted one ``clip(c0 + c1 dist, lo, hi)`` (``lob_speed``,
+        ``lob_speed_range``), times ``high_pass_speed_factor`` for a high pass."""
+        cfg = self.config
+        lofted = (a == LONG_PASS) | (a == HIGH_PASS)
+        short_speed = np.minimum(np.sqrt(cfg.pass_arrival_speed ** 2 + 2.0 * cfg.ball_deceleration * dist),
+                                 cfg.pass_max_speed)
+        # lofted: slower over the ground so that the flight is long enough to clear a player
+        # (peak height gravity * T^2 / 8 for a flight of T steps)
+        long_speed = np.clip(cfg.lob_speed[0] + cfg.lob_speed[1] * dist, *cfg.lob_speed_range) \
+            * np.where(a == HIGH_PASS, cfg.high_pass_speed_factor, 1.0)
+        return np.where(lofted, long_speed, short_speed)
 
     def _kick(self, act: np.ndarray, noise: np.ndarray):
         """Passes and shots by the ball carrier (other players' kick commands do nothing)."""
@@ -491,92 +705,92 @@ class SoccerEnv(MultiAgentVectorEnv):
         src = self.pos[rows, slot]                                      # [B, 2]
         face = self.facing[rows, slot]                                  # [B, 2]
         pressure = self._pressure(src)
-
-        # pass target: the teammate best aligned with the facing direction
-        mates = self.pos[:, ATTACKERS] - src[:, None, :]                # [B, 3, 2]
-        cos = (_unit(mates) * face[:, None, :]).sum(-1)                 # [B, 3]
-        cos[rows, agent] = -np.inf
-        mate = cos.argmax(1) + 1
-        to_mate = self.pos[rows, mate] - src
-        dist = _norm(to_mate)
-
-        # shot target: a post on the side the shooter faces, or the goal's centre
-        aim_y = cfg.shot_aim * np.sign(np.where(np.abs(face[:, 1]) > 0.3, face[:, 1], 0.0))
-        to_goal = np.stack([PITCH_X - src[:, 0], aim_y - src[:, 1]], -1)
+        mate, to_mate, dist = self._pass_target(agent, src, face)
+        to_goal = self._shot_target(src, face)
         shot_dist = _norm(to_goal)
 
         is_shot = a == SHOT
         lofted = (a == LONG_PASS) | (a == HIGH_PASS)
+        speed = self._kick_speed(a, dist)
         # lead the receiver by its velocity over the ball's rough travel time
-        # ground pass: rolls to the receiver arriving at about 0.018 per step
-        short_speed = np.minimum(np.sqrt(0.018 ** 2 + 2.0 * cfg.ball_deceleration * dist), 0.055)
-        # lofted: slower over the ground so that the flight is long enough to clear a player
-        # (peak height gravity * T^2 / 8 for a flight of T steps)
-        long_speed = np.clip(0.012 + 0.03 * dist, 0.02, 0.045) * np.where(a == HIGH_PASS, 0.75, 1.0)
-        speed = np.where(lofted, long_speed, short_speed)
         lead = self.vel[rows, mate] * (dist / speed)[:, None]
         target = np.where(is_shot[:, None], to_goal, to_mate + lead)
         d = np.where(is_shot, shot_dist, _norm(target))
 
-        spread = np.where(a == HIGH_PASS, 1.5, np.where(a == LONG_PASS, 1.2, 1.0))
+        spread = np.where(a == HIGH_PASS, cfg.high_pass_noise_factor,
+                          np.where(a == LONG_PASS, cfg.long_pass_noise_factor, 1.0))
         sigma = spread * (cfg.noise_base + cfg.noise_per_distance * d + cfg.noise_pressure * pressure)
         direction = _rotate(_unit(target), sigma * noise[:, 0])
-        speed = np.where(is_shot, cfg.shot_speed * (1.0 + 0.05 * noise[:, 2]), speed)
+        speed = np.where(is_shot, cfg.shot_speed * (1.0 + cfg.shot_speed_noise * noise[:, 2]), speed)
         # lofted: flight time d / speed, landing near the target, with range noise
-        flight = d / speed * (1.0 + 0.1 * spread * noise[:, 1])
+        flight = d / speed * (1.0 + cfg.lob_range_noise * spread * noise[:, 1])
         vz = np.where(lofted, 0.5 * cfg.gravity * np.maximum(flight, 1.0), 0.0)
 
         vel = np.concatenate([direction * speed[:, None], vz[:, None]], -1).astype(np.float32)
         self.ball_vel = np.where(kick[:, None], vel, self.ball_vel)
-        self.kick_cooldown[rows[kick], slot[kick]] = 3
+        self.kick_cooldown[rows[kick], slot[kick]] = cfg.kick_cooldown_steps
         self.shot_live = np.where(kick, is_shot, self.shot_live)
         # the defender was committed to the carrier: it reacts to the kick only after a delay
         self.defender_react = np.where(kick, self.defender_delay, self.defender_react)
         self.owner = np.where(kick, _NO_OWNER, self.owner)
 
     def _move_attackers(self):
+        """Run (``run_speed``) or sprint (``sprint_speed``) in the sticky direction, times
+        ``carry_speed_factor`` with the ball and ``dribble_speed_factor`` more when dribbling,
+        with bounded acceleration; a slide moves at ``slide_speed_factor * sprint_speed``."""
         cfg = self.config
         att = slice(1, 4)
         direction = DIRECTIONS[self.move_dir]                           # [B, 3, 2]
         carrier = self.owner[:, None] == np.arange(1, 4)[None, :]
         speed = np.where(self.sprinting, cfg.sprint_speed, cfg.run_speed)
-        speed = speed * np.where(carrier, 0.9, 1.0) * np.where(carrier & self.dribbling, 0.7, 1.0)
+        speed = speed * np.where(carrier, cfg.carry_speed_factor, 1.0) \
+            * np.where(carrier & self.dribbling, cfg.dribble_speed_factor, 1.0)
         target = direction * speed[..., None]
-        down = (self.slide_timer > 0) & (self.slide_timer <= 2)
+        down = (self.slide_timer > 0) & (self.slide_timer <= cfg.slide_recovery_steps)
         target = np.where(down[..., None], 0.0, target)
         vel = _steer(self.vel[:, att], target, cfg.acceleration)
-        sliding = self.slide_timer > 2
-        vel = np.where(sliding[..., None], self.facing[:, att] * (cfg.sprint_speed * 1.3), vel)
+        sliding = self.slide_timer > cfg.slide_recovery_steps
+        vel = np.where(sliding[..., None], self.facing[:, att] * (cfg.sprint_speed * cfg.slide_speed_factor), vel)
         self.vel[:, att] = vel
         self.pos[:, att] = self._clip_players(self.pos[:, att] + vel)
         moving = self.move_dir > 0
         self.facing[:, att] = np.where(moving[..., None], direction, self.facing[:, att])
 
-    @staticmethod
-    def _clip_players(p: np.ndarray) -> np.ndarray:
-        # players may stray a little past the lines, not far
-        return np.stack([np.clip(p[..., 0], -1.1, 1.1), np.clip(p[..., 1], -0.5, 0.5)], -1)
+    def _clip_players(self, p: np.ndarray) -> np.ndarray:
+        """Players may stray a little past the lines, not far: ``|x| <= player_bounds[0]``,
+        ``|y| <= player_bounds[1]``."""
+        bx, by = self.config.player_bounds
+        return np.stack([np.clip(p[..., 0], -bx, bx), np.clip(p[..., 1], -by, by)], -1)
 
-    def _move_opponents(self, heading_noise: np.ndarray, unif: np.ndarray):
+    def _carrier_position(self) -> np.ndarray:
+        rows = np.arange(self.num_envs)
+        return self.pos[rows, np.clip(self.owner, 0, NUM_PLAYERS - 1)]
+
+    def _defender_target(self, carrier_pos: np.ndarray) -> np.ndarray:
+        """``defender_goal_side`` in front of the carrier (towards the goal) while the attackers
+        own the ball; else where a loose ball will be: a lofted ball's landing point (``2 v_z /
+        g`` steps ahead), a rolling one ``defender_lookahead`` steps ahead (at most
+        ``defender_max_lookahead``). [B, 2]"""
         cfg = self.config
-        B = self.num_envs
-        rows = np.arange(B)
         owned = (self.owner >= 1) & (self.owner <= 3)
         goal = np.array([PITCH_X, 0.0], np.float32)
-        ball = self.ball[:, :2]
-        carrier_pos = self.pos[rows, np.clip(self.owner, 0, NUM_PLAYERS - 1)]
+        goal_side = carrier_pos + cfg.defender_goal_side * _unit(goal - carrier_pos)
+        steps_ahead = np.where(self.ball_vel[:, 2] != 0, 2.0 * self.ball_vel[:, 2] / cfg.gravity,
+                               cfg.defender_lookahead)
+        ball_ahead = self.ball[:, :2] + self.ball_vel[:, :2] * np.clip(steps_ahead, 0.0, cfg.defender_max_lookahead)[:, None]
+        return np.where(owned[:, None], goal_side, ball_ahead)
 
-        # ---- defender: goal-side of the carrier, or where a loose ball will land / roll to
-        goal_side = carrier_pos + 0.015 * _unit(goal - carrier_pos)
-        steps_ahead = np.where(self.ball_vel[:, 2] != 0, 2.0 * self.ball_vel[:, 2] / cfg.gravity, 5.0)
-        ball_ahead = ball + self.ball_vel[:, :2] * np.clip(steps_ahead, 0.0, 20.0)[:, None]
-        target = np.where(owned[:, None], goal_side, ball_ahead)
+    def _move_defender(self, carrier_pos: np.ndarray, heading_noise: np.ndarray, unif: np.ndarray):
+        """Head for :meth:`_defender_target` at ``defender_speed`` with heading noise
+        ``N(0, defender_heading_noise)``; keep the old velocity (hesitate) with probability
+        ``defender_hesitation`` or while reacting to a kick; stand while down after a miss."""
+        cfg = self.config
         dp = self.pos[:, DEFENDER]
-        to_target = target - dp
+        to_target = self._defender_target(carrier_pos) - dp
         dist = _norm(to_target)
-        heading = _rotate(_unit(to_target), 0.3 * (1.0 - cfg.difficulty) * heading_noise)
+        heading = _rotate(_unit(to_target), self.defender_heading_noise * heading_noise)
         want = heading * np.minimum(self.defender_speed, dist)[:, None]
-        hesitate = (unif[:, 0] < self.defender_hesitation) | (self.defender_react > 0)
+        hesitate = (unif < self.defender_hesitation) | (self.defender_react > 0)
         self.defender_react = np.maximum(self.defender_react - 1, 0)
         want = np.where(hesitate[:, None], self.vel[:, DEFENDER], want)
         want = np.where((self.stun[:, DEFENDER] > 0)[:, None], 0.0, want)
@@ -584,23 +798,40 @@ class SoccerEnv(MultiAgentVectorEnv):
         self.vel[:, DEFENDER] = v
         self.pos[:, DEFENDER] = self._clip_players(dp + v)
 
-        # ---- keeper: on its line level with the ball; out to a close carrier; dive at shots
-        kp = self.pos[:, KEEPER]
-        line = np.stack([np.full(B, PITCH_X - 0.01, np.float32), np.clip(0.5 * ball[:, 1], -0.035, 0.035)], -1)
-        # a close carrier: come off the line on the goal-carrier line to narrow the angle, and
-        # go for the ball itself once the carrier is within half the rush distance
+    def _keeper_target(self, carrier_pos: np.ndarray) -> np.ndarray:
+        """On its line (``keeper_line_offset`` inside the goal line) level with
+        ``keeper_track * ball_y`` (at most ``keeper_track_max``); with a carrier within
+        ``keeper_rush_distance`` of the goal, out on the goal-carrier line by
+        ``min(keeper_narrow_max, keeper_narrow_fraction * d)``, and at the carrier itself
+        within ``keeper_charge_fraction`` of that distance. [B, 2]"""
+        cfg = self.config
+        B = self.num_envs
+        owned = (self.owner >= 1) & (self.owner <= 3)
+        goal = np.array([PITCH_X, 0.0], np.float32)
+        ball = self.ball[:, :2]
+        line = np.stack([np.full(B, PITCH_X - cfg.keeper_line_offset, np.float32),
+                         np.clip(cfg.keeper_track * ball[:, 1], -cfg.keeper_track_max, cfg.keeper_track_max)], -1)
         to_carrier = carrier_pos - goal
         d_carrier = _norm(to_carrier)
-        narrow = goal + _unit(to_carrier) * np.minimum(0.04, 0.5 * d_carrier)[:, None]
-        out = np.where((d_carrier < 0.5 * self.keeper_rush_distance)[:, None], carrier_pos, narrow)
+        narrow = goal + _unit(to_carrier) * np.minimum(cfg.keeper_narrow_max, cfg.keeper_narrow_fraction * d_carrier)[:, None]
+        out = np.where((d_carrier < cfg.keeper_charge_fraction * self.keeper_rush_distance)[:, None], carrier_pos, narrow)
         rush = owned & (d_carrier < self.keeper_rush_distance)
-        target = np.where(rush[:, None], out, line)
-        speed = np.full(B, self.keeper_speed, np.float32)
-        # a shot on its way: move to where the ball's path crosses the keeper's x
+        return np.where(rush[:, None], out, line)
+
+    def _move_keeper(self, carrier_pos: np.ndarray, unif: np.ndarray):
+        """Walk to :meth:`_keeper_target` at ``keeper_speed`` (bounded acceleration); on a shot
+        coming in, with probability ``keeper_reaction`` per step, dive at ``keeper_dive_speed``
+        (no acceleration limit) to where the ball's path crosses its ``x`` (``|y| <=
+        keeper_dive_range``)."""
+        cfg = self.config
+        kp = self.pos[:, KEEPER]
+        ball = self.ball[:, :2]
+        target = self._keeper_target(carrier_pos)
+        speed = np.full(self.num_envs, self.keeper_speed, np.float32)
         bvx = self.ball_vel[:, 0]
-        incoming = self.shot_live & (bvx > 1e-4) & (unif[:, 1] < self.keeper_reaction)
+        incoming = self.shot_live & (bvx > 1e-4) & (unif < self.keeper_reaction)
         y_cross = ball[:, 1] + self.ball_vel[:, 1] * (kp[:, 0] - ball[:, 0]) / np.where(bvx > 1e-4, bvx, 1.0)
-        dive = np.stack([kp[:, 0], np.clip(y_cross, -0.07, 0.07)], -1)
+        dive = np.stack([kp[:, 0], np.clip(y_cross, -cfg.keeper_dive_range, cfg.keeper_dive_range)], -1)
         target = np.where(incoming[:, None], dive, target)
         speed = np.where(incoming, self.keeper_dive_speed, speed)
         to_target = target - kp
@@ -610,24 +841,22 @@ class SoccerEnv(MultiAgentVectorEnv):
         self.pos[:, KEEPER] = self._clip_players(kp + v)
 
     def _attach_ball_to_owner(self):
+        """An owned ball sits ``ball_offset`` in front of its owner and moves with it."""
         rows = np.arange(self.num_envs)
         owned = self.owner >= 0
         slot = np.clip(self.owner, 0, NUM_PLAYERS - 1)
-        at = self.pos[rows, slot] + 0.008 * self.facing[rows, slot]
+        at = self.pos[rows, slot] + self.config.ball_offset * self.facing[rows, slot]
         self.ball[:, :2] = np.where(owned[:, None], at, self.ball[:, :2])
         self.ball[:, 2] = np.where(owned, 0.0, self.ball[:, 2])
         vel = np.concatenate([self.vel[rows, slot], np.zeros((self.num_envs, 1), np.float32)], -1)
         self.ball_vel = np.where(owned[:, None], vel, self.ball_vel)
 
-    def _move_ball(self, unif: np.ndarray):
-        """Carry an owned ball; fly a free one, with first touch, goal and out-of-play along the
-        step's path. Returns ``(goal [B], out [B])``."""
+    def _integrate_ball(self):
+        """One step of a free ball from ``b0`` to ``b1 = b0 + v``: in flight ``v_z`` falls by
+        ``gravity``, no drag; on landing it keeps ``landing_speed_kept`` of its ground speed;
+        rolling it loses ``ball_deceleration``; below ``ball_stop_speed`` it stops. Returns
+        ``(b0, b1, new_vel)``."""
         cfg = self.config
-        B = self.num_envs
-        rows = np.arange(B)
-        free = self.owner == _NO_OWNER
-        self._attach_ball_to_owner()
-
         b0 = self.ball.copy()
         v = self.ball_vel
         airborne = (b0[:, 2] > 0) | (v[:, 2] > 0)
@@ -635,40 +864,59 @@ class SoccerEnv(MultiAgentVectorEnv):
         vz = np.where(airborne, v[:, 2] - cfg.gravity, 0.0)
         landed = airborne & (b1[:, 2] <= 0)
         b1[:, 2] = np.maximum(b1[:, 2], 0.0)
-        # rolling: constant deceleration; a landing ball loses half its speed; no drag in flight
         sp = _norm(v[:, :2])
         rolled = np.maximum(sp - cfg.ball_deceleration, 0.0) / np.maximum(sp, 1e-8)
-        keep = np.where(landed, 0.5, np.where(airborne, 1.0, rolled))
+        keep = np.where(landed, cfg.landing_speed_kept, np.where(airborne, 1.0, rolled))
         vxy = v[:, :2] * keep[:, None]
         new_vel = np.concatenate([vxy, np.where(landed, 0.0, vz)[:, None]], -1).astype(np.float32)
-        new_vel[np.abs(new_vel).max(1) < 1e-4] = 0.0
+        new_vel[np.abs(new_vel).max(1) < cfg.ball_stop_speed] = 0.0
+        return b0, b1, new_vel
 
-        # first touch along the path b0 -> b1 (players at their new positions)
+    def _touch_probability(self, speed: np.ndarray, keeper_gap: np.ndarray) -> np.ndarray:
+        """Per player, the probability of controlling a ball passing within reach [B, 6]:
+        attackers ``clip(1 - max(0, s - receive_easy_speed) / receive_speed_range,
+        receive_min_prob, 1)``; the keeper ``p + (1 - p)(1 - gap / keeper_reach)``, ``p =
+        keeper_save_prob``; the defender ``intercept_prob clip(1 - s / intercept_speed_limit,
+        intercept_min_factor, 1)``; never the own keeper."""
+        cfg = self.config
+        p_touch = np.empty((self.num_envs, NUM_PLAYERS), np.float32)
+        p_touch[:, OWN_KEEPER] = 0.0
+        p_touch[:, ATTACKERS] = np.clip(1.0 - np.maximum(speed - cfg.receive_easy_speed, 0.0) / cfg.receive_speed_range,
+                                        cfg.receive_min_prob, 1.0)[:, None]
+        # a ball straight at the keeper is held; at the edge of its reach, keeper_save_prob
+        centred = np.clip(1.0 - keeper_gap / cfg.keeper_reach, 0.0, 1.0)
+        p_touch[:, KEEPER] = self.keeper_save_prob + (1.0 - self.keeper_save_prob) * centred
+        p_touch[:, DEFENDER] = self.intercept_prob * np.clip(1.0 - speed / cfg.intercept_speed_limit,
+                                                            cfg.intercept_min_factor, 1.0)
+        return p_touch
+
+    def _first_touch(self, b0: np.ndarray, b1: np.ndarray, unif: np.ndarray):
+        """The first player (at its new position) who controls the free ball along ``b0 ->
+        b1``: within its reach, the ball below ``control_height``, not the kicker during its
+        cooldown, with :meth:`_touch_probability` (one uniform draw per player). Returns the
+        slot [B] and the path parameter in ``[0, 1]`` (``inf`` when nobody touches it)."""
+        cfg = self.config
+        rows = np.arange(self.num_envs)
+        free = self.owner == _NO_OWNER
         seg = b1[:, :2] - b0[:, :2]                                     # [B, 2]
         seg2 = np.maximum((seg * seg).sum(-1), 1e-12)
         rel = self.pos - b0[:, None, :2]                                # [B, 6, 2]
         s = np.clip((rel * seg[:, None, :]).sum(-1) / seg2[:, None], 0.0, 1.0)  # [B, 6]
         gap = _norm(rel - s[..., None] * seg[:, None, :])
         z_at = b0[:, None, 2] + s * (b1[:, None, 2] - b0[:, None, 2])
-        speed = _norm(v[:, :2])
-        reach = self._reach
-        p_touch = np.empty((B, NUM_PLAYERS), np.float32)
-        p_touch[:, OWN_KEEPER] = 0.0
-        p_touch[:, ATTACKERS] = np.clip(1.0 - np.maximum(speed - 0.03, 0.0) / 0.06, 0.3, 1.0)[:, None]
-        # a ball straight at the keeper is held; at the edge of its reach, keeper_save_prob
-        centred = np.clip(1.0 - gap[:, KEEPER] / cfg.keeper_reach, 0.0, 1.0)
-        p_touch[:, KEEPER] = self.keeper_save_prob + (1.0 - self.keeper_save_prob) * centred
-        p_touch[:, DEFENDER] = self.intercept_prob * np.clip(1.0 - speed / 0.09, 0.1, 1.0)
-        # one draw per player: uniform columns 2..7
-        can = (gap < reach) & (z_at < 0.03) & (self.kick_cooldown == 0) & (unif[:, 2:8] < p_touch)
+        p_touch = self._touch_probability(_norm(self.ball_vel[:, :2]), gap[:, KEEPER])
+        can = (gap < self._reach) & (z_at < cfg.control_height) & (self.kick_cooldown == 0) & (unif < p_touch)
         can &= self._can_touch
         can[:, DEFENDER] &= self.stun[:, DEFENDER] == 0
         can &= free[:, None]
         s_touch = np.where(can, s, np.inf)
         first = s_touch.argmin(1)
-        s_first = s_touch[rows, first]
+        return first, s_touch[rows, first]
 
-        # where the path leaves the pitch (parameter in [0, 1], inf if it stays in)
+    @staticmethod
+    def _leaving_point(b0: np.ndarray, b1: np.ndarray):
+        """Where the path ``b0 -> b1`` leaves the pitch: ``(s_exit, s_goal_line)``, path
+        parameters in ``[0, 1]`` (``inf`` if it stays in; 0 for a ball already outside)."""
         def crossing(c0, c1, bound):
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = (bound - c0) / (c1 - c0)
@@ -681,9 +929,22 @@ class SoccerEnv(MultiAgentVectorEnv):
         ])
         # a ball already outside (set by hand) counts as leaving at once
         outside = (np.abs(b0[:, 0]) > PITCH_X) | (np.abs(b0[:, 1]) > PITCH_Y)
-        s_exit = np.where(outside, 0.0, s_exit)
+        return np.where(outside, 0.0, s_exit), s_goal_line
+
+    def _move_ball(self, unif: np.ndarray):
+        """Carry an owned ball; move a free one (:meth:`_integrate_ball`), which the first
+        player to touch it (:meth:`_first_touch`) controls unless it left the pitch before
+        (:meth:`_leaving_point`): a goal if it crossed the goal mouth under the bar, else out
+        of play. Returns ``(goal [B], out [B])``."""
+        free = self.owner == _NO_OWNER
+        self._attach_ball_to_owner()
+        b0, b1, new_vel = self._integrate_ball()
+        first, s_first = self._first_touch(b0, b1, unif)
+        s_exit, s_goal_line = self._leaving_point(b0, b1)
+
         touched = free & np.isfinite(s_first) & (s_first <= s_exit)
         leaves = free & np.isfinite(s_exit) & ~touched
+        seg = b1[:, :2] - b0[:, :2]
         s_line = np.where(np.isfinite(s_goal_line), s_goal_line, 0.0)
         y_at_line = b0[:, 1] + s_line * seg[:, 1]
         z_at_line = b0[:, 2] + s_line * (b1[:, 2] - b0[:, 2])
@@ -698,7 +959,11 @@ class SoccerEnv(MultiAgentVectorEnv):
         return goal, out
 
     def _tackles(self, unif: np.ndarray):
-        """The defender tackles and the keeper claims a carrier within reach."""
+        """The defender tackles a carrier within ``tackle_radius``: wins with ``tackle_prob``,
+        times ``dribble_tackle_factor`` against a dribbler, ``sprint_tackle_factor`` against a
+        sprinter (not dribbling) and ``behind_tackle_factor`` from behind a running carrier;
+        a miss puts it down for ``tackle_recovery_steps``. The keeper claims a carrier within
+        ``keeper_reach`` with ``keeper_claim_prob``."""
         cfg = self.config
         rows = np.arange(self.num_envs)
         owned = (self.owner >= 1) & (self.owner <= 3)
@@ -706,14 +971,16 @@ class SoccerEnv(MultiAgentVectorEnv):
         agent = np.clip(self.owner - 1, 0, 2)
         dribble = self.dribbling[rows, agent]
         sprint = self.sprinting[rows, agent]
-        p = self.tackle_prob * np.where(dribble, 0.5, 1.0) * np.where(sprint & ~dribble, 1.2, 1.0)
+        p = self.tackle_prob * np.where(dribble, cfg.dribble_tackle_factor, 1.0) \
+            * np.where(sprint & ~dribble, cfg.sprint_tackle_factor, 1.0)
         # a tackle from behind a running carrier rarely wins the ball cleanly
         behind = (self.vel[rows, np.clip(self.owner, 0, NUM_PLAYERS - 1)] * (self.pos[:, DEFENDER] - carrier)).sum(-1) < 0
-        p = p * np.where(behind, 0.5, 1.0)
+        p = p * np.where(behind, cfg.behind_tackle_factor, 1.0)
         near = owned & (_norm(self.pos[:, DEFENDER] - carrier) < cfg.tackle_radius) & (self.stun[:, DEFENDER] == 0)
         won = near & (unif[:, 8] < p)
         missed = near & ~won
-        self.stun[:, DEFENDER] = np.where(missed, 3, self.stun[:, DEFENDER])
+        # the counter is decremented at the end of this step: down for the next recovery steps
+        self.stun[:, DEFENDER] = np.where(missed, cfg.tackle_recovery_steps + 1, self.stun[:, DEFENDER])
         claim = owned & ~won & (_norm(self.pos[:, KEEPER] - carrier) < cfg.keeper_reach) & (unif[:, 9] < self.keeper_claim_prob)
         self.owner = np.where(won, DEFENDER, np.where(claim, KEEPER, self.owner))
         self._attach_ball_to_owner()

@@ -7,7 +7,7 @@ from magicgnn.envs import make, make_parallel
 from magicgnn.envs.conformance import check_batched_env
 from magicgnn.envs.soccer import (ACTION_NAMES, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, SHOT, SHORT_PASS,
                                   SoccerConfig, SoccerEnv, make_soccer)
-from magicgnn.envs.soccer_scripted import random_policy, run_and_shoot_policy
+from magicgnn.envs.soccer_scripted import idle_policy, passing_policy, random_policy, run_and_shoot_policy
 
 GRF_ACTION_SET_V1 = (
     "idle", "left", "top_left", "top", "top_right", "right", "bottom_right", "bottom", "bottom_left",
@@ -81,6 +81,18 @@ def test_config_rejects_unknown_and_bad_values():
         SoccerConfig(shot_speed=0.0)
     with pytest.raises(ValueError, match="num_envs"):
         make_soccer(num_envs=0)
+    with pytest.raises(ValueError, match="tackle_prob: expected a pair"):
+        SoccerConfig(tackle_prob=0.5)
+    with pytest.raises(ValueError, match="slide_steps"):
+        SoccerConfig(slide_steps=1.5)
+    with pytest.raises(ValueError, match="carry_speed_factor"):
+        SoccerConfig(carry_speed_factor=0.0)
+    assert SoccerConfig(tackle_prob=[0.1, 0.2]).tackle_prob == (0.1, 0.2)   # JSON lists
+
+
+def test_opponent_pairs_scale_with_difficulty():
+    env = make_soccer(difficulty=0.5, defender_speed=(0.01, 0.004), tackle_prob=(0.2, -0.2))
+    assert env.defender_speed == pytest.approx(0.012) and env.tackle_prob == pytest.approx(0.1)
 
 
 def test_reset_observation_layout():
@@ -374,3 +386,19 @@ def test_default_dynamics_reproduce_the_recorded_trajectory():
     # the runs do exercise the episode endings
     assert {OUT_OF_PLAY, POSSESSION_CHANGE} <= set(want["random_end_reason"].ravel().tolist())
     assert {GOAL, POSSESSION_CHANGE} <= set(want["run_and_shoot_end_reason"].ravel().tolist())
+
+
+def test_passing_policy_turns_then_passes_when_pressed():
+    B = 4
+    env = make_soccer(num_envs=B, seed=0, include_sticky_actions=True)
+    env.reset()
+    # attacker 0 at (0.4, 0) with the defender just ahead; attacker 1 (far from it) below
+    obs = env.set_state(player_pos=_players((0.4, 0.0), att1=(0.4, 0.25), att2=(0.6, -0.05), defender=(0.46, -0.02)),
+                        owner=0, move_dir=[5, 0, 0])
+    assert (idle_policy(obs) == 0).all()
+    first = passing_policy(obs)
+    assert (first[:, 0] == 7).all()                       # turn "bottom", towards attacker 1
+    obs, *_ = env.step(first)
+    assert (passing_policy(obs)[:, 0] == SHORT_PASS).all()
+    far = env.set_state(player_pos=_players((0.4, 0.0), defender=FAR_DEFENDER), owner=0, move_dir=[5, 0, 0])
+    np.testing.assert_array_equal(passing_policy(far), run_and_shoot_policy(far))
