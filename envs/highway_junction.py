@@ -78,6 +78,7 @@ ACCESS_LENGTH = 100.0  # [m] length of highway-env's incoming and exit lanes
 POSITION_SCALE = 100.0  # [m] divides absolute ego positions in the observation
 EGO_FEATURES = 5
 NEIGHBOUR_FEATURES = 7
+PHYSICS = ("vectorized", "highway_env")
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,7 @@ class HighwayJunctionConfig:
     fast_collision_check: bool = True  # numpy pre-filter of collision pairs (same results)
     fast_lane_lookup: bool = True  # lane lookup on the car's own route only (same results)
     render_size: int = 600  # [px] side of RGB frames
+    physics: str = "vectorized"  # "vectorized" (numpy, all cars at once) or "highway_env" (objects)
 
     def __post_init__(self):
         def need(ok: bool, name: str, expected: str):
@@ -134,6 +136,15 @@ class HighwayJunctionConfig:
         need(is_int(self.vision_count) and self.vision_count >= 0, "vision_count", "an int >= 0")
         need(self.vision_radius > 0.0, "vision_radius", "a distance > 0 m")
         need(is_int(self.render_size) and self.render_size >= 64, "render_size", "an int >= 64 px")
+        need(self.physics in PHYSICS, "physics", f"one of {PHYSICS}")
+        if self.physics == "vectorized":
+            # The vectorised path follows a car's route (entry, connector, exit lane) only: a car
+            # must leave before the end of its exit lane, where highway-env would pick a next road.
+            reach = max(speeds + (self.entry_speed,)) / self.policy_frequency  # [m] per decision
+            limit = ACCESS_LENGTH - CAR_LENGTH / 2 - reach
+            need(self.exit_distance <= limit, "exit_distance",
+                 f"at most {limit:g} m with physics='vectorized' (end of the exit lane minus one "
+                 f"decision's travel); use physics='highway_env' beyond")
 
 
 class HighwayJunctionEnv(MultiAgentVectorEnv):
@@ -172,8 +183,10 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
             self.action_names = tuple(f"target_{v:g}_mps" for v in cfg.action_speeds)
         self._speeds = np.asarray(cfg.action_speeds)
         self._speed_scale = max(cfg.action_speeds + (cfg.entry_speed,)) or 1.0
-        self.sims = [
-            highway_sim.JunctionSim(
+        self._vector = cfg.physics == "vectorized"
+
+        def new_sim():
+            return highway_sim.JunctionSim(
                 simulation_frequency=cfg.simulation_frequency,
                 policy_frequency=cfg.policy_frequency,
                 fast_collision_check=cfg.fast_collision_check,
@@ -181,8 +194,28 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
                 render_size=cfg.render_size,
                 render_extent=2.0 * (cfg.spawn_distance + JUNCTION_HALF_WIDTH + CAR_LENGTH),
             )
-            for _ in range(B)
-        ]
+
+        if self._vector:
+            # One highway-env scene gives the road network (lane geometry) and draws frames.
+            self.sims = []
+            self._render_sim = new_sim()
+            self._render_sim.reset(seed=0)
+            lanes = highway_sim.LaneTable(self._render_sim.road.network)
+            self._phys = highway_sim.VectorJunctionPhysics(lanes, B, N)
+            sim = self._render_sim
+            # rows of the lane table: [arm, route, (entry, connector, exit)]
+            self._route_rows = np.array([[[lanes.index[k] for k in sim.route_lane_indexes(a, r)]
+                                          for r in range(len(ROUTE_NAMES))]
+                                         for a in range(NUM_ARMS)])
+            entry = self._route_rows[:, 0, 0]  # [4]
+            self._entry_start, self._entry_dir = lanes.start[entry], lanes.direction[entry]
+            self._entry_lat, self._entry_length = lanes.lateral[entry], lanes.length[entry]
+            self._entry_width = np.array([sim.road.network.get_lane(sim.entry_lane_index(a)).width
+                                          for a in range(NUM_ARMS)])
+        else:
+            self.sims = [new_sim() for _ in range(B)]
+            self._render_sim = None
+            self._phys = None
         self._seed = seed
         self._rngs: list[np.random.Generator] | None = None
         # per-slot state
@@ -208,7 +241,9 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
     def reset(self, seed: int | None = None):
         if seed is not None or self._rngs is None:
             self._seed_all(seed if seed is not None else self._seed)
-        for b in range(self.num_envs):
+        if self._vector:
+            self._reset_envs(np.arange(self.num_envs))
+        for b in range(self.num_envs if not self._vector else 0):
             self._reset_env(b)
         obs = self._observe_all()
         B = self.num_envs
@@ -225,6 +260,8 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         return obs, info
 
     def _reset_env(self, b: int) -> None:
+        if self._vector:
+            return self._reset_envs(np.array([b]))
         self.sims[b].reset(seed=int(self._rngs[b].integers(2**31 - 1)))
         self.vehicles[b] = [None] * self.num_agents
         self.alive[b] = False
@@ -251,6 +288,9 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
 
     def _add_car(self, b: int, slot: int, arm: int, route: int, distance: float,
                  speed: float) -> None:
+        if self._vector:
+            return self._add_cars(np.array([b]), np.array([slot]), np.array([arm]),
+                                  np.array([route]), distance, speed)
         sim = self.sims[b]
         vehicle = sim.spawn(arm, route, distance, speed)
         exit_lane = sim.road.network.get_lane(vehicle.route_lane_indexes[-1])
@@ -300,6 +340,8 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         cfg = self.config
         B, N = self.num_envs, self.num_agents
         actions = check_actions(actions, B, N, self.num_actions)
+        if self._vector:
+            return self._step_vectorized(actions)
         rewards = np.zeros((B, N), dtype=np.float32)
         collisions = np.zeros(B, dtype=np.int64)
         was_alive = self.alive.copy()  # a freed slot is refilled a step later at the earliest
@@ -359,6 +401,8 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         return self._observe_all(), self.alive.copy()
 
     def _observe_all(self) -> np.ndarray:
+        if self._vector:
+            return self._observe_rows(np.arange(self.num_envs))
         return np.stack([self._observe(b) for b in range(self.num_envs)])
 
     def _observe(self, b: int) -> np.ndarray:
@@ -412,19 +456,213 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         out[idx, col:col + NEIGHBOUR_FEATURES * k] = feat.reshape(idx.size, -1)
         return out
 
+    # --- vectorised path (physics="vectorized"): every env and car at once -------------------
+    def _reset_envs(self, rows: np.ndarray) -> None:
+        """Empty environments ``rows`` and run their first arrival round."""
+        for b in rows:  # the per-object path seeds its highway-env scene here: same stream
+            self._rngs[b].integers(2**31 - 1)
+        self._phys.clear(rows)
+        self.alive[rows] = False
+        self.tau[rows] = 0
+        self.last_action[rows] = -1
+        self.t[rows] = 0
+        self._ep_return[rows] = 0.0
+        self._ep_collided[rows] = False
+        self._arrivals_rows(rows, np.zeros((len(rows), self.num_agents), dtype=bool))
+
+    def _arrivals_rows(self, rows: np.ndarray, blocked: np.ndarray) -> None:
+        """One arrival round in environments ``rows`` (``blocked`` [len(rows), N]: slots freed
+        in this step), as :meth:`_arrivals`: entries in arm order, each taking the first free
+        slot, if its draw says so and no car is within the clearance of its spawn point."""
+        if len(rows) == 0:
+            return
+        cfg, phys = self.config, self._phys
+        arrive = np.empty((len(rows), NUM_ARMS), dtype=bool)
+        routes = np.empty((len(rows), NUM_ARMS), dtype=np.int64)
+        for k, b in enumerate(rows):  # each env's own stream, drawn as the per-object path does
+            rng = self._rngs[b]
+            arrive[k] = rng.random(NUM_ARMS) < cfg.p_arrive
+            routes[k] = rng.integers(0, len(ROUTE_NAMES), size=NUM_ARMS)
+        if not arrive.any():
+            return
+        # entry clear: no car on the entry lane within spawn_clearance of the spawn point
+        delta = phys.pos[rows][:, None, :, :] - self._entry_start[None, :, None, :]  # [E, 4, N, 2]
+        s = np.einsum("eand,ad->ean", delta, self._entry_dir)
+        lat = np.einsum("eand,ad->ean", delta, self._entry_lat)
+        spawn_s = self._entry_length - cfg.spawn_distance  # [4]
+        near = (phys.present[rows][:, None, :] & (np.abs(lat) < self._entry_width[None, :, None])
+                & (np.abs(s - spawn_s[None, :, None]) < cfg.spawn_clearance))
+        candidate = arrive & ~near.any(-1)  # [E, 4]
+        free = ~self.alive[rows] & ~blocked  # [E, N]
+        order = np.cumsum(candidate, axis=1)  # 1-based rank of each candidate entry
+        take = candidate & (order <= free.sum(axis=1)[:, None])
+        if not take.any():
+            return
+        free_slots = np.argsort(~free, axis=1, kind="stable")  # free slots first, in order
+        e, arm = np.nonzero(take)  # row-major: arm order within each env
+        slot = free_slots[e, order[e, arm] - 1]
+        self._add_cars(rows[e], slot, arm, routes[e, arm], cfg.spawn_distance, cfg.entry_speed)
+
+    def _add_cars(self, b, slot, arm, route, distance: float, speed: float) -> None:
+        """Cars into slots (b, slot) on entries ``arm`` with routes ``route``, in this order."""
+        lanes, phys = self._phys.lanes, self._phys
+        rows = self._route_rows[arm, route]  # [K, 3]
+        for k in range(len(b)):  # spawn order is road order (collision pairs, ties in views)
+            phys.spawn(b[k], slot[k], rows[k], lanes.length[rows[k, 0]] - distance, speed)
+        self.alive[b, slot] = True
+        self.tau[b, slot] = 0
+        self.route[b, slot] = route
+        self.arm[b, slot] = arm
+        self.last_action[b, slot] = -1
+        exit_rows = rows[:, 2]
+        self._exit_start[b, slot] = lanes.start[exit_rows]
+        self._exit_dir[b, slot] = lanes.direction[exit_rows]
+        self._exit_lat[b, slot] = lanes.lateral[exit_rows]
+
+    def _step_vectorized(self, actions: np.ndarray):
+        cfg, phys = self.config, self._phys
+        B, N = self.num_envs, self.num_agents
+        alive = self.alive
+        was_alive = alive.copy()
+        phys.target_speed = np.where(alive, self._speeds[actions], phys.target_speed)
+        self.last_action = np.where(alive, actions, self.last_action)
+        frames = cfg.simulation_frequency // cfg.policy_frequency
+        phys.simulate(frames, 1.0 / cfg.simulation_frequency)
+        self.tau += alive
+        crashed = phys.crashed & alive
+        rewards = np.where(alive, -cfg.time_penalty * self.tau - cfg.collision_penalty * crashed,
+                           0.0).astype(np.float32)
+        delta = phys.pos - self._exit_start
+        s = np.einsum("bnd,bnd->bn", delta, self._exit_dir)
+        lat = np.einsum("bnd,bnd->bn", delta, self._exit_lat)
+        exited = (s >= cfg.exit_distance) & (np.abs(lat) < LANE_WIDTH)
+        gone = alive & (crashed | exited)
+        phys.present &= ~gone
+        self.alive = alive = alive & ~gone
+        collisions = crashed.sum(axis=1).astype(np.int64)
+        self._ep_collided |= crashed.any(axis=1)
+        self._ep_return += rewards.sum(axis=1)
+        self.t += 1
+        rows = np.flatnonzero(self.t < cfg.max_steps)
+        self._arrivals_rows(rows, gone[rows])
+
+        obs = self._observe_rows(np.arange(B))
+        terminated = np.zeros(B, dtype=bool)
+        truncated = self.t >= cfg.max_steps
+        done = terminated | truncated
+        info = episode_info(obs.copy(), self.alive.copy(), done, done & ~self._ep_collided, self.t,
+                            self._ep_return)
+        info["collisions"] = collisions
+        info["arrived"] = self.alive & ~was_alive & ~done[:, None]  # (before the resets below)
+        finished = np.flatnonzero(done)
+        if finished.size:  # same-step autoreset
+            self._reset_envs(finished)
+            obs[finished] = self._observe_rows(finished)
+        info["alive"] = self.alive.copy()
+        return obs, rewards, terminated, truncated, info
+
+    def _observe_rows(self, rows: np.ndarray) -> np.ndarray:
+        """Observations [len(rows), N, D] of environments ``rows`` (formula: module docstring);
+        neighbours are ordered by distance, ties by road (spawn) order."""
+        cfg, phys = self.config, self._phys
+        E, N, A, K, R = len(rows), self.num_agents, self.num_actions, cfg.vision_count, cfg.vision_radius
+        out = np.zeros((E, N, self.obs_dim), dtype=np.float32)
+        alive = self.alive[rows]
+        if E == 0 or not alive.any():
+            return out
+        pos, head, speed = phys.pos[rows], phys.heading[rows], phys.speed[rows]
+        c, s = np.cos(head), np.sin(head)  # [E, N]
+        ego = np.stack([speed / self._speed_scale, pos[..., 0] / POSITION_SCALE,
+                        pos[..., 1] / POSITION_SCALE, c, s], axis=-1)  # [E, N, 5]
+        col = 0
+        out[..., col:col + EGO_FEATURES] = ego * alive[..., None]
+        col += EGO_FEATURES
+        e, n = np.nonzero(alive)
+        out[e, n, col + self.route[rows][e, n]] = 1.0
+        col += len(ROUTE_NAMES)
+        last = self.last_action[rows]
+        e, n = np.nonzero(alive & (last >= 0))
+        out[e, n, col + last[e, n]] = 1.0
+        col += A
+        k = min(K, N - 1)
+        if k <= 0:
+            return out
+        # order the other cars of each env by road order, then sort stably by distance
+        perm = np.argsort(phys.rank[rows] + np.where(alive, 0, 2**62), axis=1, kind="stable")
+        take = lambda x: np.take_along_axis(x, perm if x.ndim == 2 else perm[..., None], axis=1)  # noqa: E731
+        p_pos, p_head, p_speed, p_alive = take(pos), take(head), take(speed), take(alive)
+        vel = speed[..., None] * np.stack([c, s], axis=-1)  # [E, N, 2]
+        p_vel = p_speed[..., None] * np.stack([np.cos(p_head), np.sin(p_head)], axis=-1)
+        d = p_pos[:, None, :, :] - pos[:, :, None, :]  # [E, ego, other, 2]
+        dv = p_vel[:, None, :, :] - vel[:, :, None, :]
+        ci, si = c[..., None], s[..., None]  # [E, N, 1]
+        rel = np.stack([ci * d[..., 0] + si * d[..., 1], -si * d[..., 0] + ci * d[..., 1]], -1)
+        rel_v = np.stack([ci * dv[..., 0] + si * dv[..., 1], -si * dv[..., 0] + ci * dv[..., 1]], -1)
+        dh = p_head[:, None, :] - head[:, :, None]  # [E, N, N]
+        dist = np.linalg.norm(d, axis=-1)
+        self_col = perm[:, None, :] == np.arange(N)[None, :, None]
+        dist[self_col | ~p_alive[:, None, :] | (dist > R)] = np.inf
+        near = np.argsort(dist, axis=2, kind="stable")[..., :k]  # [E, N, k]
+        g = lambda x: np.take_along_axis(x, near if x.ndim == 3 else near[..., None], axis=2)  # noqa: E731
+        present = np.isfinite(g(dist))
+        feat = np.concatenate([present[..., None].astype(np.float64), g(rel) / R,
+                               g(rel_v) / self._speed_scale, np.cos(g(dh))[..., None],
+                               np.sin(g(dh))[..., None]], axis=-1) * present[..., None]
+        out[..., col:col + NEIGHBOUR_FEATURES * k] = (feat * alive[..., None, None]).reshape(E, N, -1)
+        return out
+
+    def car_state(self) -> dict:
+        """Where the cars are, for both physics: ``position`` [B, N, 2] [m], ``heading`` [B, N]
+        [rad], ``speed`` [B, N] [m/s] (float64, zeros in empty slots), ``crashed`` [B, N]."""
+        B, N = self.num_envs, self.num_agents
+        if self._vector:
+            m = self.alive
+            return {"position": np.where(m[..., None], self._phys.pos, 0.0),
+                    "heading": np.where(m, self._phys.heading, 0.0),
+                    "speed": np.where(m, self._phys.speed, 0.0),
+                    "crashed": self._phys.crashed & m}
+        out = {"position": np.zeros((B, N, 2)), "heading": np.zeros((B, N)),
+               "speed": np.zeros((B, N)), "crashed": np.zeros((B, N), dtype=bool)}
+        for b, i in zip(*np.nonzero(self.alive)):
+            v = self.vehicles[b][i]
+            out["position"][b, i] = v.position
+            out["heading"][b, i], out["speed"][b, i], out["crashed"][b, i] = v.heading, v.speed, v.crashed
+        return out
+
+    def _sync_render_sim(self, index: int):
+        """The highway-env scene of environment ``index``, rebuilt from the arrays (rendering
+        only: the vectorised path keeps no car objects)."""
+        from highway_env.vehicle.kinematics import Vehicle
+
+        from .highway_sim import ROUTE_COLOURS
+
+        sim, phys = self._render_sim, self._phys
+        cars = []
+        for i in np.flatnonzero(self.alive[index])[np.argsort(phys.rank[index, self.alive[index]])]:
+            v = Vehicle(sim.road, phys.pos[index, i], heading=float(phys.heading[index, i]),
+                        speed=float(phys.speed[index, i]))
+            v.color = ROUTE_COLOURS[self.route[index, i]]
+            v.crashed = bool(phys.crashed[index, i])
+            cars.append(v)
+        sim.road.vehicles = cars
+        return sim
+
     # --- rendering ---------------------------------------------------------------------------
     def render(self, mode: str = "rgb_array", index: int = 0):
         if not 0 <= index < self.num_envs:
             raise ValueError(f"index: expected 0 <= index < {self.num_envs}, got {index}")
         if mode == "rgb_array":
+            if self._vector:
+                return self._sync_render_sim(index).render_rgb()
             return self.sims[index].render_rgb()
         if mode == "ansi":
             lines = [f"highway_junction env {index}: step {self.t[index]}/{self.config.max_steps}"]
+            state = self.car_state()
             for i in np.flatnonzero(self.alive[index]):
-                v = self.vehicles[index][i]
+                x, y = state["position"][index, i]
                 lines.append(
                     f"  car {i}: arm {self.arm[index, i]} {ROUTE_NAMES[self.route[index, i]]:>8}"
-                    f"  x={v.position[0]:7.2f} y={v.position[1]:7.2f} m  v={v.speed:5.2f} m/s"
+                    f"  x={x:7.2f} y={y:7.2f} m  v={state['speed'][index, i]:5.2f} m/s"
                     f"  tau={self.tau[index, i]}"
                 )
             return "\n".join(lines)
@@ -439,7 +677,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
                      for name, colour in zip(ROUTE_NAMES, ROUTE_COLOURS))
 
     def close(self) -> None:
-        for sim in self.sims:
+        for sim in self.sims + ([self._render_sim] if self._render_sim is not None else []):
             sim.close()
 
 

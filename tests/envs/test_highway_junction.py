@@ -20,9 +20,12 @@ def actions(env, value):
     return np.full((env.num_envs, env.num_agents), value, dtype=np.int64)
 
 
-def min_gap(sim):
-    """Smallest centre distance between two cars of a JunctionSim [m] (inf with < 2 cars)."""
-    pos = np.array([v.position for v in sim.road.vehicles])
+PHYSICS = pytest.mark.parametrize("physics", ["vectorized", "highway_env"])
+
+
+def min_gap(env, index=0):
+    """Smallest centre distance between two cars of environment ``index`` [m] (inf with < 2)."""
+    pos = env.car_state()["position"][index][env.alive[index]]
     if len(pos) < 2:
         return np.inf
     d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
@@ -87,50 +90,52 @@ def test_reset_with_seed_restarts_the_stream():
     assert np.array_equal(first, again)
 
 
-def test_no_collision_on_spawn_with_20_cars_braking():
+@PHYSICS
+def test_no_collision_on_spawn_with_20_cars_braking(physics):
     # Stock highway-env puts 20 controlled cars on 4 lanes and they crash at step 1.
-    env = make_highway_junction(seed=0, n_max=20, p_arrive=1.0, max_steps=50)
+    env = make_highway_junction(seed=0, n_max=20, p_arrive=1.0, max_steps=50, physics=physics)
     obs, info = env.reset()
     assert info["alive"].sum() == 4  # one car per entry: the others wait for room
     for _ in range(12):
         obs, rew, _, _, info = env.step(actions(env, BRAKE))
         assert info["collisions"].sum() == 0
-        assert min_gap(env.sims[0]) >= env.config.spawn_clearance
+        assert min_gap(env) >= env.config.spawn_clearance
     assert info["alive"].sum() == 4
     assert np.allclose(rew[info["alive"]], -0.01 * env.tau[info["alive"]])
 
 
-def test_arrivals_never_overlap_under_random_driving():
+@PHYSICS
+def test_arrivals_never_overlap_under_random_driving(physics):
     # Cars keep driving, so entries free up and many arrivals happen. When a car appears, no
     # other car is on its entry lane within spawn_clearance, and none anywhere overlaps it.
-    env = make_highway_junction(seed=1, n_max=20, p_arrive=1.0, max_steps=200)
+    env = make_highway_junction(seed=1, n_max=20, p_arrive=1.0, max_steps=200, physics=physics)
     env.reset()
     rng = np.random.default_rng(0)
     arrivals = 0
     for _ in range(25):
-        before = set(map(id, env.vehicles[0]))
         _, _, _, _, info = env.step(rng.choice(2, size=(1, 20), p=[0.8, 0.2]))
-        for i in np.flatnonzero(info["alive"][0]):
-            car = env.vehicles[0][i]
-            if id(car) in before:
-                continue
+        state = env.car_state()
+        pos, alive = state["position"][0], info["alive"][0]
+        for i in np.flatnonzero(info["arrived"][0]):
             arrivals += 1  # arrived in this step
-            assert not car.crashed
-            lane = env.sims[0].road.network.get_lane(car.route_lane_indexes[0])
-            s_car, _ = lane.local_coordinates(car.position)
-            for other in env.sims[0].road.vehicles:
-                if other is car:
+            assert not state["crashed"][0, i]
+            arm = env.arm[0, i]
+            lane_dir = np.array([np.sin(arm * np.pi / 2), -np.cos(arm * np.pi / 2)])  # arm 0: -y
+            lane_lat = np.array([-lane_dir[1], lane_dir[0]])
+            for j in np.flatnonzero(alive):
+                if j == i:
                     continue
-                assert np.linalg.norm(other.position - car.position) > car.diagonal
-                s, lat = lane.local_coordinates(other.position)
-                if abs(lat) < lane.width:
-                    assert abs(s - s_car) >= env.config.spawn_clearance
+                delta = pos[j] - pos[i]
+                assert np.linalg.norm(delta) > np.hypot(5.0, 2.0)  # no overlap
+                if abs(delta @ lane_lat) < 4.0:  # on the same entry lane
+                    assert abs(delta @ lane_dir) >= env.config.spawn_clearance
     assert arrivals > 8
 
 
-def test_crossing_collision_is_detected_and_fails_the_episode():
+@PHYSICS
+def test_crossing_collision_is_detected_and_fails_the_episode(physics):
     # Hand-built: two cars going straight from arms 0 and 1 reach the crossing point together.
-    env = make_highway_junction(seed=0, n_max=2, p_arrive=0.0, max_steps=8)
+    env = make_highway_junction(seed=0, n_max=2, p_arrive=0.0, max_steps=8, physics=physics)
     env.reset()
     env.place_car(0, arm=0, route=1, distance=24.0)
     env.place_car(0, arm=1, route=1, distance=20.0)  # 4 m less to the crossing point
@@ -142,7 +147,7 @@ def test_crossing_collision_is_detected_and_fails_the_episode():
             assert info["collisions"][0] == 2
             assert np.allclose(rew[0], -0.01 * t - 10.0)
             assert not info["alive"][0].any()  # crashed cars leave the road
-            assert env.sims[0].road.vehicles == []
+            assert physics != "highway_env" or env.sims[0].road.vehicles == []
     assert crash_step is not None and crash_step < 8
     assert trunc[0] and info["episode_done"][0]
     assert not info["episode_success"][0]
@@ -151,8 +156,9 @@ def test_crossing_collision_is_detected_and_fails_the_episode():
     assert np.isclose(info["episode_return"][0], expected, atol=1e-4)
 
 
-def test_rear_end_collision_is_detected():
-    env = make_highway_junction(seed=0, n_max=2, p_arrive=0.0, max_steps=10)
+@PHYSICS
+def test_rear_end_collision_is_detected(physics):
+    env = make_highway_junction(seed=0, n_max=2, p_arrive=0.0, max_steps=10, physics=physics)
     env.reset()
     front = env.place_car(0, arm=2, route=0, distance=20.0, speed=0.0)
     env.place_car(0, arm=2, route=0, distance=32.0, speed=9.0)
@@ -178,24 +184,27 @@ def test_episode_without_collision_succeeds():
     assert not info["alive"][0, 0] and not obs[0, 0].any()
 
 
-def test_masks_follow_arrivals_and_exits():
+@PHYSICS
+def test_masks_follow_arrivals_and_exits(physics):
     # One slot, arrivals every step, gas only: car drives through, exits, slot is masked for
     # exactly one step, then the next car arrives in the same slot.
     env = make_highway_junction(seed=0, n_max=1, p_arrive=1.0, max_steps=60,
-                                spawn_distance=10.0, exit_distance=5.0)
+                                spawn_distance=10.0, exit_distance=5.0, physics=physics)
     obs, info = env.reset()
     assert info["alive"][0, 0] and obs[0, 0].any()
     alive, rewards, taus = [], [], []
     for _ in range(14):
-        car = env.vehicles[0][0]
+        was_alive = bool(env.alive[0, 0])
         obs, rew, _, _, info = env.step(actions(env, GAS))
-        if car is not None and not info["alive"][0, 0]:
-            # it left: it is at least exit_distance down its exit lane and off the road
-            assert car not in env.sims[0].road.vehicles and not car.crashed
+        if was_alive and not info["alive"][0, 0]:
+            # it left: it is at least exit_distance down its exit lane and did not crash
+            assert info["collisions"][0] == 0
+            assert physics != "highway_env" or env.sims[0].road.vehicles == []
         alive.append(bool(info["alive"][0, 0]))
         rewards.append(float(rew[0, 0]))
         taus.append(int(env.tau[0, 0]))
         assert obs[0, 0].any() == alive[-1]  # zero observation exactly when masked
+        assert info["arrived"][0, 0] == (alive[-1] and not was_alive)
     alive = np.array(alive)
     gaps = np.flatnonzero(~alive)
     assert gaps.size >= 1 and alive[gaps[0] + 1]  # masked one step, then a new arrival
@@ -207,7 +216,8 @@ def test_masks_follow_arrivals_and_exits():
 
 def test_speed_levers_leave_trajectories_identical():
     def run(**levers):
-        env = make_highway_junction(seed=3, n_max=8, p_arrive=0.5, max_steps=100, **levers)
+        env = make_highway_junction(seed=3, n_max=8, p_arrive=0.5, max_steps=100,
+                                    physics="highway_env", **levers)
         env.reset()
         rng = np.random.default_rng(1)
         out = []
@@ -222,8 +232,9 @@ def test_speed_levers_leave_trajectories_identical():
     assert all(np.array_equal(x, y) for x, y in zip(fast, slow))
 
 
-def test_render_rgb_and_ansi_headless():
-    env = make_highway_junction(seed=0, n_max=4, p_arrive=1.0, render_size=128)
+@PHYSICS
+def test_render_rgb_and_ansi_headless(physics):
+    env = make_highway_junction(seed=0, n_max=4, p_arrive=1.0, render_size=128, physics=physics)
     env.reset()
     img = env.render("rgb_array")
     assert img.shape == (128, 128, 3) and img.dtype == np.uint8 and img.std() > 0
