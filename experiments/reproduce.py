@@ -87,6 +87,9 @@ VARIANTS: Dict[str, List[str]] = {
             "--set", "gamma=0.99", "value_coef=0.5"],
     "ppo": ["--algo", "ppo", "--num-envs", "128", "--rollout-steps", "20", "--lr", "3e-4",
             "--set", "gamma=0.99", "value_coef=0.5"],
+    # MAPPO (TrainConfig.for_algo("mappo"), Yu et al. 2022): minibatches, 10 epochs, value
+    # normalisation and clipping, 64 envs x 20 steps; the preset's paper values give way to it
+    "mappo": ["--algo", "mappo"],
 }
 
 

@@ -430,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "--time-limit, --checkpoint-every, --threads may change)")
     t.add_argument("--force", action="store_true",
                    help="replace a run already in --run-dir (otherwise refused)")
-    t.add_argument("--algo", choices=["paper", "a2c", "ppo"])
+    t.add_argument("--algo", choices=["paper", "a2c", "ppo", "mappo"])  # config.ALGOS
     t.add_argument("--num-envs", type=int, help="environments over all processes")
     t.add_argument("--rollout-steps", type=int, help="steps per environment and update")
     t.add_argument("--lr", type=float, help="learning rate")

@@ -2,7 +2,7 @@
 
 ``TrainConfig()`` is the paper's algorithm (MAGIC §4.4, eq. 10): synchronous REINFORCE with a
 value baseline, Monte-Carlo returns with gamma = 1, RMSprop(lr 1e-3, alpha 0.97, eps 1e-6),
-backpropagation through time cut every 10 steps. ``TrainConfig.for_algo("ppo", **overrides)``
+backpropagation through time cut every 10 steps. ``TrainConfig.for_algo("mappo", **overrides)``
 starts from the named algorithm's settings in :data:`ALGORITHMS` (the only other table of values)
 and applies ``overrides`` on top. Unknown field names raise ``ValueError``.
 """
@@ -12,7 +12,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping, Optional
 
-ALGOS = ("paper", "a2c", "ppo")
+ALGOS = ("paper", "a2c", "ppo", "mappo")
 
 
 def _positive_int(value) -> bool:
@@ -31,8 +31,10 @@ class TrainConfig:
     # ---- algorithm -------------------------------------------------------------------------
     algo: str = "paper"
     """Update rule: ``"paper"`` (one gradient step of eq. 10 per batch), ``"a2c"`` (the same
-    single step, usually with GAE, advantage normalisation and an entropy bonus) or ``"ppo"``
-    (clipped-ratio surrogate, ``ppo_epochs`` passes over each batch)."""
+    single step, usually with GAE, advantage normalisation and an entropy bonus), ``"ppo"``
+    (clipped-ratio surrogate, ``ppo_epochs`` passes over each batch) or ``"mappo"`` (PPO with
+    the settings of Yu et al. 2022: ``num_minibatches`` per pass, value normalisation and value
+    clipping; see :data:`ALGORITHMS`)."""
     gamma: float = 1.0
     """Discount factor of the returns (the paper: 1)."""
     gae_lambda: Optional[float] = None
@@ -59,6 +61,25 @@ class TrainConfig:
     """PPO: clip range epsilon of the probability ratio."""
     ppo_epochs: int = 4
     """PPO: optimisation passes over each batch."""
+    num_minibatches: int = 1
+    """PPO: each pass splits the batch into this many minibatches of environments (a fresh
+    random split per pass), one optimiser step each. A minibatch keeps its environments' whole
+    rollout, so every TBPTT chunk is replayed whole from the recurrent state at its start; the
+    policy's Gumbel noise is replayed from the collection (``magicgnn.nn.noise_tape``). Must not
+    exceed the environments per process."""
+    value_clip: Optional[float] = None
+    """PPO: clip the new value to ``V_old +- value_clip`` and take the larger of the clipped and
+    unclipped squared errors, ``max((V - R)^2, (V_old + clip(V - V_old) - R)^2)`` (``None``: plain
+    squared error). With ``value_norm`` the clip applies in the normalised scale."""
+    value_norm: bool = False
+    """Train the value head on normalised returns: targets ``(R - mu) / sigma`` with running,
+    debiased estimates of the returns' mean and variance (``value_norm_beta``), and
+    ``V = mu + sigma * v`` wherever the value enters returns and advantages (Yu et al. 2022,
+    "The Surprising Effectiveness of PPO in Cooperative Multi-Agent Games", §4.1). The
+    statistics are in the checkpoint."""
+    value_norm_beta: float = 0.99999
+    """Decay of the running return statistics per update: ``m <- beta m + (1 - beta) mean(R)``,
+    debiased by ``1 - beta^k`` after ``k`` updates (so early on, the mean of all batches)."""
     min_action_prob: float = 0.0
     """Exploration floor ``p_min`` (0: none, the paper). Adds
     ``min_action_prob_coef * sum_a relu(log p_min - log pi(a | o))^2`` per alive agent-step to
@@ -142,7 +163,8 @@ class TrainConfig:
         for name in ("lr", "eps", "ppo_clip"):
             if not getattr(self, name) > 0:
                 bad(name, "a positive float")
-        for name in ("num_envs", "rollout_steps", "tbptt", "total_steps", "ppo_epochs", "log_every"):
+        for name in ("num_envs", "rollout_steps", "tbptt", "total_steps", "ppo_epochs", "log_every",
+                     "num_minibatches"):
             if not _positive_int(getattr(self, name)):
                 bad(name, "a positive int")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
@@ -156,6 +178,17 @@ class TrainConfig:
         for name in ("min_action_prob_decay_steps", "entropy_coef_decay_steps", "lr_decay_steps"):
             if getattr(self, name) is not None and not _positive_int(getattr(self, name)):
                 bad(name, "None or a positive int")
+        if self.value_clip is not None and not self.value_clip > 0:
+            bad("value_clip", "None or a positive float")
+        if not 0.0 < self.value_norm_beta < 1.0:
+            bad("value_norm_beta", "a float in (0, 1)")
+        if self.num_minibatches > 1 and self.algo not in ("ppo", "mappo"):
+            bad("num_minibatches", "1 unless algo is 'ppo' or 'mappo' (one gradient step per batch)")
+        if self.value_clip is not None and self.algo not in ("ppo", "mappo"):
+            bad("value_clip", "None unless algo is 'ppo' or 'mappo' (it clips against the "
+                "value of the collection, which a single gradient step does not move)")
+        if self.num_minibatches > self.num_envs:
+            bad("num_minibatches", f"at most num_envs ({self.num_envs})")
         for name in ("value_coef", "entropy_coef", "min_action_prob_coef"):
             if getattr(self, name) < 0:
                 bad(name, "a float >= 0")
@@ -204,6 +237,17 @@ ALGORITHMS: dict[str, dict[str, Any]] = {
     "ppo": dict(gae_lambda=0.95, gamma=0.99, normalize_advantage=True, entropy_coef=0.01,
                 value_coef=0.5, loss_normalizer="agent_steps", max_grad_norm=0.5,
                 optimizer="adam", lr=3e-4, eps=1e-5, ppo_epochs=4, ppo_clip=0.2),
+    # Yu et al. 2022 (MAPPO), their published settings for the particle-world tasks: GAE(0.95),
+    # gamma 0.99, Adam 7e-4 / eps 1e-5, value loss weight 1, gradient norm 10, clip 0.2 for the
+    # ratio and the value, value normalisation, 10 epochs (they use 5-15), and smaller, more
+    # frequent batches than the paper's 8000 steps: 64 envs x 20 steps, in 2 minibatches. On
+    # the 5x5 / 3-predator Predator-Prey these reached 99% training success in ~50k env steps
+    # (5 epochs: ~60k; docs/training.md, "MAPPO").
+    "mappo": dict(gae_lambda=0.95, gamma=0.99, normalize_advantage=True, entropy_coef=0.01,
+                  value_coef=1.0, loss_normalizer="agent_steps", max_grad_norm=10.0,
+                  optimizer="adam", lr=7e-4, eps=1e-5, ppo_epochs=10, ppo_clip=0.2,
+                  num_minibatches=2, value_clip=0.2, value_norm=True, num_envs=64,
+                  rollout_steps=20),
 }
 
 

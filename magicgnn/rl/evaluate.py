@@ -49,7 +49,9 @@ def _mode(policy, deterministic: bool, comm_blocked: bool, seed: Optional[int] =
     policy.train(not deterministic)
     policy.comm_blocked = comm_blocked
     try:
-        with torch.random.fork_rng(devices=[]):
+        device = next(policy.parameters()).device
+        # fork the GPU's RNG too for a policy on one: its Gumbel noise is drawn there
+        with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
             if seed is not None:
                 torch.manual_seed(int(seed))
             yield

@@ -21,7 +21,8 @@ own discrete decisions (IC3Net's gate), and ``c_H = 0`` in the paper. An optiona
 floor (not in the paper) adds :math:`c_f \\sum_a \\max(0, \\log p_{min} - \\log \\pi(a \\mid o_i^t))^2`
 inside the sum. PPO replaces the first term
 by the clipped surrogate ``-min(rho A, clip(rho, 1 - eps, 1 + eps) A)`` with
-``rho = pi_new(a) / pi_old(a)``.
+``rho = pi_new(a) / pi_old(a)``; with a value clip ``c`` (MAPPO) the value error becomes
+``max((V - R)^2, (V_old + clip(V - V_old, -c, c) - R)^2)``.
 """
 from __future__ import annotations
 
@@ -137,7 +138,8 @@ def policy_gradient_loss(log_prob: Tensor, value: Tensor, entropy: Tensor, advan
                          returns: Tensor, mask: Tensor, normalizer: float, value_coef: float,
                          entropy_coef: float, old_log_prob: Optional[Tensor] = None,
                          clip: float = 0.2, floor_penalty: Optional[Tensor] = None,
-                         floor_coef: float = 0.0) -> LossTerms:
+                         floor_coef: float = 0.0, old_value: Optional[Tensor] = None,
+                         value_clip: Optional[float] = None) -> LossTerms:
     """The summed loss over alive agent-steps divided by ``normalizer``.
 
     Args:
@@ -154,7 +156,11 @@ def policy_gradient_loss(log_prob: Tensor, value: Tensor, entropy: Tensor, advan
         clip: PPO's epsilon.
         floor_penalty: [T, B, N] exploration-floor penalty with gradient (``None``: none),
             added with weight ``floor_coef`` (``TrainConfig.min_action_prob``).
+        old_value, value_clip: the values at collection [T, B, N] and the clip range of the
+            value error (``TrainConfig.value_clip``; both or neither).
     """
+    if (old_value is None) != (value_clip is None):
+        raise ValueError("policy_gradient_loss: old_value and value_clip go together")
     m = mask.to(value.dtype)
     n_alive = m.sum().clamp_min(1.0)
     adv = advantages.detach()
@@ -168,7 +174,12 @@ def policy_gradient_loss(log_prob: Tensor, value: Tensor, entropy: Tensor, advan
         with torch.no_grad():
             approx_kl = (((ratio - 1.0) - log_ratio) * m).sum() / n_alive
             clip_fraction = (((ratio - 1.0).abs() > clip).to(m.dtype) * m).sum() / n_alive
-    vf = (value - returns.detach()) ** 2
+    target = returns.detach()
+    vf = (value - target) ** 2
+    if value_clip is not None:
+        old = old_value.detach()
+        clipped = old + (value - old).clamp(-value_clip, value_clip)
+        vf = torch.maximum(vf, (clipped - target) ** 2)
     pg_sum, vf_sum, ent_sum = (pg * m).sum(), (vf * m).sum(), (entropy * m).sum()
     total = pg_sum + value_coef * vf_sum - entropy_coef * ent_sum
     floor_mean = None

@@ -20,7 +20,14 @@ soccer              soccer_3v2                 1 head per GAT round, GAT hidden 
                                                decoder; 500 epochs (40M)
 highway_junction    highway_junction           not a paper run: PPO (see ``ALGORITHMS``),
                                                learned graphs, 2M steps
+table4              predator_prey 5x5, 3 pred. the paper's Table 4 protocol (§6.4): vision 0,
+                    vision 0, 20 steps         20 steps, MAGIC with one learned round
 ==================  =========================  ===============================================
+
+Each paper run except soccer also has a ``<name>_mappo`` preset: the same environment and
+model, trained with the MAPPO recipe (``TrainConfig.for_algo("mappo")``, not the paper's
+algorithm) and a budget of env steps that the recipe targets (4M for PP-5, TJ easy and
+Table 4, 20M for PP-10 and TJ medium; the paper used 40M-160M).
 """
 from __future__ import annotations
 
@@ -96,7 +103,22 @@ PRESETS: Dict[str, Preset] = {p.name: p for p in [
     Preset("highway_junction", "highway_junction", policy_options=_PP_MAGIC,
            train=dict(algo="ppo", num_envs=32, rollout_steps=40, total_steps=2_000_000),
            description="the junction task on highway-env (not a paper run)"),
+    Preset("table4", "predator_prey", env_options=dict(dim=5, n_predators=3, vision=0, max_steps=20),
+           policy_options=dict(rounds=1, heads=[1], graphs=["learned"], scheduler_encoder=True,
+                               scheduler_encoder_heads=8, directed=True, self_loops="keep"),
+           train={**_PAPER, "total_steps": 100 * STEPS_PER_EPOCH},
+           description="Predator-Prey 5x5, 3 predators, one round (paper Table 4)"),
 ]}
+
+# the MAPPO recipe on the paper's runs: same env and model, MAPPO's algorithm and collection
+_MAPPO_STEPS = {"pp5": 4_000_000, "tj_easy": 4_000_000, "table4": 4_000_000,
+                "pp10": 20_000_000, "tj_medium": 20_000_000}
+for _name, _steps in _MAPPO_STEPS.items():
+    _p = PRESETS[_name]
+    PRESETS[f"{_name}_mappo"] = Preset(
+        f"{_name}_mappo", _p.env, _p.env_options, _p.policy, _p.policy_options,
+        train={"algo": "mappo", "total_steps": _steps},
+        description=f"{_p.description}, MAPPO recipe (not the paper's algorithm)")
 
 
 def get(name: str) -> Preset:

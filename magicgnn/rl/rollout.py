@@ -16,7 +16,9 @@ With ``grad=True`` the policy runs with autograd on, so the batch's ``log_prob``
 the recurrent state is detached every ``tbptt`` steps. With ``grad=False`` (PPO) the batch stores
 what :func:`replay` needs to re-evaluate the same steps later with gradient: observations, the
 initial recurrent state, and the torch RNG state, so that stochastic parts of the policy
-(Gumbel noise of a learned scheduler) draw the same noise again.
+(Gumbel noise of a learned scheduler) draw the same noise again. With ``record_noise=True`` it
+also records every Gumbel draw (:class:`magicgnn.nn.noise_tape.NoiseTape`), so that a minibatch
+of environments can be replayed alone (``replay(..., envs=rows)``) with its rows of that noise.
 
 Actions are sampled with the collector's own ``torch.Generator`` (seeded), so the global torch
 RNG is consumed by the policy's forward passes only.
@@ -32,6 +34,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..nn.noise_tape import NoiseTape
 from ..policies.base import CommPolicy, State
 
 
@@ -135,6 +138,8 @@ class Batch:
     time_forward: float = 0.0
     min_prob: float = 0.0  # the exploration floor of the batch (see act)
     floor_penalty: Optional[Tensor] = None  # [T, B, N], with min_prob > 0
+    noise: Optional[list] = None  # per step, the Gumbel draws of the forward pass (record_noise)
+    cuda_rng_state: Optional[Tensor] = None  # the policy's CUDA RNG at collection (cuda only)
 
     @property
     def env_steps(self) -> int:
@@ -175,7 +180,9 @@ class Collector:
         t = torch.as_tensor(np.asarray(array))
         if dtype is not None:
             t = t.to(dtype)
-        return t.to(self.device)
+        if self.device.type == "cuda":  # one pinned host copy, then an asynchronous upload
+            return t.pin_memory().to(self.device, non_blocking=True)
+        return t
 
     def reset(self, seed: Optional[int] = None) -> None:
         """Reset every environment (``env.reset(seed)``) and the recurrent state."""
@@ -185,8 +192,10 @@ class Collector:
         self.state = self.policy.initial_state(self.env.num_envs, self.env.num_agents)
         self.state = tuple(s.to(self.device) for s in self.state)
 
-    def collect(self, steps: int, tbptt: int, grad: bool = True) -> Batch:
+    def collect(self, steps: int, tbptt: int, grad: bool = True, record_noise: bool = False) -> Batch:
         """Step every environment ``steps`` times; see the module docstring."""
+        if record_noise and grad:
+            raise ValueError("collect: record_noise=True is for replayed batches (grad=False)")
         if self.obs is None:
             raise RuntimeError("Collector.collect: call reset() first")
         env, policy = self.env, self.policy
@@ -198,12 +207,22 @@ class Collector:
         t_env = t_fwd = 0.0
         initial_state = policy.detach_state(self.state)
         rng_state = torch.get_rng_state() if not grad else None
+        cuda_rng = (torch.cuda.get_rng_state(self.device)
+                    if not grad and self.device.type == "cuda" else None)
         state = initial_state
         obs, alive = self.obs, self.alive
+        noise = [] if record_noise else None
         for t in range(steps):
             t0 = time.perf_counter()
             with torch.set_grad_enabled(grad):
-                res = act(policy, obs, state, alive, generator=self.generator, min_prob=self.min_prob)
+                if record_noise:
+                    with NoiseTape() as tape:
+                        res = act(policy, obs, state, alive, generator=self.generator,
+                                  min_prob=self.min_prob)
+                    noise.append(tape.draws)
+                else:
+                    res = act(policy, obs, state, alive, generator=self.generator,
+                              min_prob=self.min_prob)
             t1 = time.perf_counter()
             nobs, rew, term, trunc, info = env.step(res.actions if self.torch_native
                                                     else res.actions.cpu().numpy())
@@ -260,29 +279,50 @@ class Collector:
             obs=torch.stack(cols["obs"]) if not grad else None,
             initial_state=initial_state, rng_state=rng_state, time_env=t_env, time_forward=t_fwd,
             min_prob=self.min_prob, floor_penalty=torch.stack(cols["floor"]) if cols["floor"] else None,
+            noise=noise, cuda_rng_state=cuda_rng,
         )
 
 
-def replay(policy: CommPolicy, batch: Batch, tbptt: int):
+def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] = None):
     """Re-evaluate a ``grad=False`` batch with gradient: returns (log_prob, entropy, value,
     floor_penalty), each [T, B, N] (the last ``None`` without an exploration floor), for the
     same actions and internal decisions, replaying the policy's random draws.
 
-    The global torch RNG is set to the state it had at collection and restored afterwards.
+    ``envs`` (a long tensor of environment rows, optional) replays only those environments: a
+    minibatch, [T, len(envs), N] outputs, from their recurrent state at the batch start, with
+    their rows of the recorded Gumbel noise (the batch must come from
+    ``collect(record_noise=True)``). Without ``envs`` the global torch RNG is set to the state
+    it had at collection (and restored afterwards), which replays any random draw of the policy
+    (the CUDA RNG too, for a policy on the GPU).
     """
     if batch.obs is None or batch.rng_state is None:
         raise ValueError("replay: batch was collected with grad=True (no stored observations)")
+    if envs is not None and batch.noise is None:
+        raise ValueError("replay: envs= needs a batch collected with record_noise=True")
+    rows = (lambda x: x) if envs is None else (lambda x: x.index_select(1, envs))
+    obs, alive, actions = rows(batch.obs), rows(batch.alive), rows(batch.actions)
+    aux_actions = rows(batch.aux_actions) if batch.aux_actions is not None else None
+    restarts = rows(batch.arrived | batch.dones.unsqueeze(-1))  # [T, b, N], as in collect
+    state = batch.initial_state if envs is None else tuple(s.index_select(0, envs)
+                                                           for s in batch.initial_state)
     saved = torch.get_rng_state()
     torch.set_rng_state(batch.rng_state)
+    device = obs.device
+    if batch.cuda_rng_state is not None:  # the Gumbel noise of a policy on the GPU
+        saved_cuda = torch.cuda.get_rng_state(device)
+        torch.cuda.set_rng_state(batch.cuda_rng_state, device)
     try:
-        state = batch.initial_state
         lps, ents, vals, floors = [], [], [], []
-        restarts = batch.arrived | batch.dones.unsqueeze(-1)  # [T, B, N], as in collect
         any_restart = restarts.reshape(restarts.shape[0], -1).any(1).tolist()  # one sync
-        for t in range(batch.obs.shape[0]):
-            aux = batch.aux_actions[t] if batch.aux_actions is not None else None
-            res = act(policy, batch.obs[t], state, batch.alive[t], actions=batch.actions[t],
-                      aux_actions=aux, min_prob=batch.min_prob)
+        for t in range(obs.shape[0]):
+            aux = aux_actions[t] if aux_actions is not None else None
+            if envs is None:
+                res = act(policy, obs[t], state, alive[t], actions=actions[t],
+                          aux_actions=aux, min_prob=batch.min_prob)
+            else:
+                with NoiseTape.playback([d.index_select(0, envs) for d in batch.noise[t]]):
+                    res = act(policy, obs[t], state, alive[t], actions=actions[t],
+                              aux_actions=aux, min_prob=batch.min_prob)
             if res.floor_penalty is not None:
                 floors.append(res.floor_penalty)
             lps.append(res.log_prob)
@@ -294,4 +334,6 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int):
                 state = policy.detach_state(state)
     finally:
         torch.set_rng_state(saved)
+        if batch.cuda_rng_state is not None:
+            torch.cuda.set_rng_state(saved_cuda, device)
     return torch.stack(lps), torch.stack(ents), torch.stack(vals), (torch.stack(floors) if floors else None)

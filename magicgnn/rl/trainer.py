@@ -39,6 +39,7 @@ from .config import RESUMABLE, TrainConfig, from_dict, resume_conflicts
 from .distributed import DistContext
 from .logger import Logger
 from .rollout import Collector, replay
+from .value_norm import ValueNormalizer
 from .run_dir import CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train  # noqa: F401 (re-exported)
 
 
@@ -80,6 +81,7 @@ class Trainer:
         self.ctx.broadcast_module(self.policy)
         self.seed = rank_seed(config.seed, self.ctx.rank)
         self.optimizer = self._make_optimizer()
+        self.value_norm = ValueNormalizer(config.value_norm_beta) if config.value_norm else None
         self.collector = Collector(env, policy, action_seed=self.seed + 17, device=self.device)
         self.update = 0
         self.global_step = 0
@@ -136,6 +138,7 @@ class Trainer:
                 "world_size": self.ctx.world_size, "config": self.cfg.to_dict(),
                 "run_spec": json.loads(json.dumps(self.run_spec)),
                 "model": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "value_norm": self.value_norm.state_dict() if self.value_norm is not None else None,
                 "ranks": ranks,
                 # the metrics logged so far: a lost or torn metrics.csv is rebuilt on resume
                 "log_csv": self._logger.csv_text() if self._logger is not None else self._resumed_log,
@@ -150,6 +153,11 @@ class Trainer:
                              f"this run has {self.ctx.world_size}")
         self.policy.load_state_dict(ck["model"])
         self.optimizer.load_state_dict(ck["optimizer"])
+        if self.value_norm is not None:
+            if ck.get("value_norm") is None:
+                raise ValueError("resume: the checkpoint has no value_norm statistics, the config "
+                                 "asks for value_norm")
+            self.value_norm.load_state_dict(ck["value_norm"])
         self.update, self.global_step = int(ck["update"]), int(ck["global_step"])
         self.wall_time, self.episodes = float(ck["wall_time"]), int(ck["episodes"])
         self._resumed_log = ck.get("log_csv")
@@ -167,7 +175,11 @@ class Trainer:
         c = self.cfg
         with torch.no_grad():
             values = batch.value.detach()
-            next_value = batch.next_value * batch.next_alive.to(values.dtype)
+            next_value = batch.next_value
+            if self.value_norm is not None:  # the head predicts normalised returns
+                values = self.value_norm.denormalize(values)
+                next_value = self.value_norm.denormalize(next_value)
+            next_value = next_value * batch.next_alive.to(values.dtype)
             if not c.bootstrap_rollout_end:
                 next_value = torch.zeros_like(next_value)
             if c.gae_lambda is None:
@@ -185,14 +197,30 @@ class Trainer:
                 returns = adv + values
             if c.normalize_advantage:
                 adv = L.masked_normalize(adv, batch.alive)
+            if self.value_norm is not None:  # targets in the head's units, with this batch folded in
+                self.value_norm.update(returns, batch.alive, self.ctx.all_reduce_sum)
+                returns = self.value_norm.normalize(returns)
         return adv, returns
 
-    def _normalizer(self, batch) -> float:
+    def _normalizer(self, alive, env_steps: int) -> float:
+        """The loss divisor over all processes: env steps (the paper's t_max) or alive
+        agent-steps of the (mini)batch."""
         if self.cfg.loss_normalizer == "env_steps":
-            n = torch.tensor([float(batch.env_steps)])
+            n = torch.tensor([float(env_steps)])
         else:
-            n = batch.alive.sum().to(torch.float32).reshape(1).cpu()
+            n = alive.sum().to(torch.float32).reshape(1).cpu()
         return max(float(self.ctx.all_reduce_sum(n).item()), 1.0)
+
+    def _minibatches(self, num_envs: int, epoch: int) -> list:
+        """The environment rows of each minibatch of one PPO pass: a random split, drawn from a
+        generator seeded by (seed, rank, update, epoch), so a resumed run draws the same."""
+        M = self.cfg.num_minibatches
+        if M == 1:
+            return [None]  # the whole batch (replayed with the RNG state of the collection)
+        g = torch.Generator().manual_seed(
+            (self.seed * 1_000_003 + 7919 * self.update + 104_729 * epoch) % (2**63 - 1))
+        perm = torch.randperm(num_envs, generator=g)
+        return [rows.to(self.device) for rows in torch.tensor_split(perm, M)]
 
     def _step_optimizer(self, loss) -> tuple[float, float, float]:
         """Backward, all-reduce, clip, step. Returns (backward s, optimizer s, grad norm)."""
@@ -210,48 +238,71 @@ class Trainer:
         self.optimizer.step()
         return t1 - t0, time.perf_counter() - t1, float(norm)
 
+    def _ppo_epochs(self, batch, adv, returns, entropy_coef):
+        """PPO / MAPPO: ``ppo_epochs`` passes, each over ``num_minibatches`` minibatches of
+        environments (whole rollouts), one optimiser step per minibatch. Returns the last
+        minibatch's loss terms and the grad norm, and the times (replay, backward, optimiser)."""
+        c = self.cfg
+        old_lp, old_v = batch.log_prob.detach(), batch.value.detach()
+        t_fwd = t_bwd = t_opt = 0.0
+        for epoch in range(c.ppo_epochs):
+            for rows in self._minibatches(batch.alive.shape[1], epoch):
+                pick = (lambda x: x) if rows is None else (lambda x: x.index_select(1, rows))
+                t0 = time.perf_counter()
+                lp, ent, val, floor = replay(self.policy, batch, c.tbptt, envs=rows)
+                alive = pick(batch.alive)
+                norm = self._normalizer(alive, alive.shape[0] * alive.shape[1])
+                terms = L.policy_gradient_loss(
+                    lp, val, ent, pick(adv), pick(returns), alive, norm, c.value_coef,
+                    entropy_coef, old_log_prob=pick(old_lp), clip=c.ppo_clip,
+                    floor_penalty=floor, floor_coef=c.min_action_prob_coef,
+                    old_value=pick(old_v) if c.value_clip is not None else None,
+                    value_clip=c.value_clip)
+                t_fwd += time.perf_counter() - t0
+                b, o, gnorm = self._step_optimizer(terms.loss)
+                t_bwd += b
+                t_opt += o
+        return terms, gnorm, (t_fwd, t_bwd, t_opt)
+
     def train_one_update(self) -> dict:
+        """One update: collect, advantages, gradient step(s); returns the metrics row."""
         c = self.cfg
         t_start = time.perf_counter()
         self.policy.train()
-        ppo = c.algo == "ppo"
+        replayed = c.algo in ("ppo", "mappo")  # collected without gradient, re-evaluated per step
         self.collector.min_prob = c.min_action_prob_at(self.global_step)
         entropy_coef = c.entropy_coef_at(self.global_step)
         if c.lr_decay_steps is not None:  # from global_step, so a resumed run continues the schedule
             for group in self.optimizer.param_groups:
                 group["lr"] = c.lr_at(self.global_step)
-        batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not ppo)
-        t_collect = time.perf_counter() - t_start
+        batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not replayed,
+                                       record_noise=replayed and c.num_minibatches > 1)
         adv, returns = self._advantages(batch)
-        norm = self._normalizer(batch)
-        t_bwd = t_opt = t_fwd_extra = 0.0
-        if not ppo:
+        if not replayed:
+            norm = self._normalizer(batch.alive, batch.env_steps)
             terms = L.policy_gradient_loss(batch.log_prob, batch.value, batch.entropy, adv, returns,
                                            batch.alive, norm, c.value_coef, entropy_coef,
                                            floor_penalty=batch.floor_penalty,
                                            floor_coef=c.min_action_prob_coef)
             t_bwd, t_opt, gnorm = self._step_optimizer(terms.loss)
+            t_fwd_extra = 0.0
         else:
-            old = batch.log_prob.detach()
-            for _ in range(c.ppo_epochs):
-                t0 = time.perf_counter()
-                lp, ent, val, floor = replay(self.policy, batch, c.tbptt)
-                terms = L.policy_gradient_loss(lp, val, ent, adv, returns, batch.alive, norm,
-                                               c.value_coef, entropy_coef, old_log_prob=old,
-                                               clip=c.ppo_clip, floor_penalty=floor,
-                                               floor_coef=c.min_action_prob_coef)
-                t_fwd_extra += time.perf_counter() - t0
-                b, o, gnorm = self._step_optimizer(terms.loss)
-                t_bwd += b
-                t_opt += o
+            terms, gnorm, (t_fwd_extra, t_bwd, t_opt) = self._ppo_epochs(batch, adv, returns,
+                                                                         entropy_coef)
         del batch.log_prob, batch.value, batch.entropy, batch.floor_penalty  # free the graph now
+        batch.noise = None
         dt = time.perf_counter() - t_start
-        steps = c.steps_per_update
         self.update += 1
-        self.global_step += steps
+        self.global_step += c.steps_per_update
         self.wall_time += dt
+        self.last_metrics = self._metrics(batch, terms, gnorm, entropy_coef, dt,
+                                          (t_fwd_extra, t_bwd, t_opt))
+        return self.last_metrics
 
-        # statistics over all processes
+    def _metrics(self, batch, terms, gnorm, entropy_coef, dt, times) -> dict:
+        """The metrics row of an update; episode and graph statistics summed over processes."""
+        c = self.cfg
+        t_fwd_extra, t_bwd, t_opt = times
         ep = torch.tensor([len(batch.episode_success), sum(batch.episode_success),
                            sum(batch.episode_length), sum(batch.episode_return)], dtype=torch.float64)
         R = batch.graph_edges.numel()
@@ -270,7 +321,7 @@ class Trainer:
             "losses/policy_loss": float(terms.policy_loss), "losses/value_loss": float(terms.value_loss),
             "losses/entropy": float(terms.entropy), "losses/loss": float(terms.loss.detach()),
             "losses/grad_norm": gnorm,
-            "perf/env_steps_per_s": steps / dt,
+            "perf/env_steps_per_s": c.steps_per_update / dt,
             "perf/time_env": batch.time_env, "perf/time_forward": batch.time_forward + t_fwd_extra,
             "perf/time_backward": t_bwd, "perf/time_optimizer": t_opt, "perf/time_update": dt,
         }
@@ -281,13 +332,14 @@ class Trainer:
         if c.min_action_prob > 0:
             m["charts/min_action_prob"] = batch.min_prob
             m["losses/prob_floor"] = float(terms.floor_penalty) if terms.floor_penalty is not None else 0.0
-        if ppo:
+        if terms.approx_kl is not None:
             m["losses/approx_kl"] = float(terms.approx_kl)
             m["losses/clip_fraction"] = float(terms.clip_fraction)
+        if self.value_norm is not None:
+            m["charts/value_norm_mean"], m["charts/value_norm_std"] = self.value_norm.mean_std()
         pairs = stats[4 + R].item() if R else 0.0
         for r in range(R):
             m[f"comm/density_round{r}"] = stats[4 + r].item() / pairs if pairs else nan
-        self.last_metrics = m
         return m
 
     # ------------------------------------------------------------------ the loop

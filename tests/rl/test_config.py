@@ -41,8 +41,9 @@ def test_algorithms_only_override_known_fields_and_num_updates_rounds_up():
 
 
 def test_presets_reproduce_the_published_settings():
-    assert set(presets.available()) == {"pp5", "pp10", "tj_easy", "tj_medium", "tj_hard", "soccer",
-                                        "highway_junction"}
+    paper = {"pp5", "pp10", "tj_easy", "tj_medium", "tj_hard", "soccer", "table4"}
+    mappo = {"pp5_mappo", "pp10_mappo", "tj_easy_mappo", "tj_medium_mappo", "table4_mappo"}
+    assert set(presets.available()) == paper | mappo | {"highway_junction"}
     pp5, pp10 = presets.get("pp5").config(), presets.get("pp10").config()
     assert pp5.value_coef == 0.015 and pp5.lr == 1e-3 and pp5.total_steps == 40_000_000
     assert pp10.lr == 3e-4 and pp10.total_steps == 80_000_000
@@ -52,10 +53,17 @@ def test_presets_reproduce_the_published_settings():
         assert p.policy_options["graphs"] == ["complete", "complete"]
     assert [presets.get(n).config().total_steps for n in ("tj_easy", "tj_medium", "tj_hard")] == [
         120_000_000, 160_000_000, 240_000_000]
-    for name in presets.available():
+    for name in paper:
         c = presets.get(name).config()
-        if name != "highway_junction":
-            assert c.algo == "paper" and c.steps_per_update == 8000 and c.gamma == 1.0
+        assert c.algo == "paper" and c.steps_per_update == 8000 and c.gamma == 1.0
+    for name in mappo:  # the paper run's env and model, MAPPO's algorithm and collection
+        p, base = presets.get(name), presets.get(name[: -len("_mappo")])
+        assert (p.env, p.env_options, p.policy_options) == (base.env, base.env_options,
+                                                            base.policy_options)
+        c = p.config()
+        assert c.algo == "mappo" and c.value_norm and c.steps_per_update == 64 * 20
+    assert presets.get("table4").env_options == dict(dim=5, n_predators=3, vision=0, max_steps=20)
+    assert presets.get("table4").policy_options["rounds"] == 1
     with pytest.raises(ValueError, match="unknown preset"):
         presets.get("pp7")
 
