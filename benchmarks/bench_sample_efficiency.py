@@ -4,6 +4,7 @@ for the paper's algorithm and for the MAPPO recipe.
     python benchmarks/bench_sample_efficiency.py                          # all tasks, 3 seeds
     python benchmarks/bench_sample_efficiency.py --tasks pp_small --algos paper mappo --seeds 0 1 2
     python benchmarks/bench_sample_efficiency.py --report-only            # table of finished runs
+    python benchmarks/bench_sample_efficiency.py --report-only --curves "tj_easy:mappo:runs/tj_easy/magic_mappo_seed*"
 
 Tasks (the target is checked on the training curve, see below):
 
@@ -24,16 +25,18 @@ Every run is a ``magicgnn train`` process (1 torch thread) in
 ``$MAGICGNN_RUNS/sample_efficiency/<task>_<algo>_seed<S>`` (default ``runs/``), stopped (with a
 checkpoint, SIGINT) as soon as its curve reaches the target, or at ``--max-steps`` /
 ``--max-minutes``; an unfinished run is resumed by the next invocation. The curve is the
-training metric of the episodes that ended in the last ``--window`` env steps (weighted by
-episodes; the stochastic policy, as it trains), so a lucky update does not count. The columns:
+training metric of the episodes that ended in the last ``--window`` env steps (default 20k for
+pp_small, 100k for the others; weighted by episodes; the stochastic policy, as it trains), so a lucky update does not count. The columns:
 env steps and trainer wall time to the first such point; ``cpu s`` scales the process's CPU time
 by the same fraction of its wall time (CPU time hardly moves when other jobs share the cores,
-wall time does).
+wall time does). ``--curves TASK:ALGO:GLOB`` adds rows read from other run folders (e.g. those
+of ``experiments/reproduce.py``; no CPU time there), which ran to their own budgets.
 """
 from __future__ import annotations
 
 import argparse
 import csv
+import glob
 import json
 import math
 import os
@@ -53,6 +56,7 @@ TASKS = {
     "pp5": (["predator_prey_5", "--preset", "pp5"], "charts/steps_taken", "min", 13.0),
     "tj_easy": (["traffic_junction_easy", "--preset", "tj_easy"], "charts/success", "max", 0.99),
 }
+WINDOW = {"pp_small": 20_000, "pp5": 100_000, "tj_easy": 100_000}  # env steps of the smoothing
 ALGO_ARGS = {"paper": [], "mappo": ["--algo", "mappo"],
              "paper_floor": ["--set", "min_action_prob=0.05"]}
 
@@ -116,7 +120,7 @@ def train(task: str, algo: str, seed: int, args) -> None:
     reached = None
     while proc.poll() is None:
         time.sleep(args.poll_s)
-        reached = first_reach(read_curve(path), metric, mode, target, args.window)
+        reached = first_reach(read_curve(path), metric, mode, target, args.window or WINDOW[task])
         if reached:
             proc.send_signal(signal.SIGINT)  # the trainer saves a checkpoint and stops
             break
@@ -125,7 +129,7 @@ def train(task: str, algo: str, seed: int, args) -> None:
         raise SystemExit(f"{task} {algo} seed {seed}: magicgnn train failed (rc {proc.returncode}):\n{err[-2000:]}")
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     rows = read_curve(path)
-    reached = first_reach(rows, metric, mode, target, args.window)
+    reached = first_reach(rows, metric, mode, target, args.window or WINDOW[task])
     last = rows[-1] if rows else {}
     at_cap = float(last.get("global_step", 0)) >= args.max_steps or \
         float(last.get("wall_time", 0)) >= args.max_minutes * 60 - 5
@@ -143,12 +147,33 @@ def train(task: str, algo: str, seed: int, args) -> None:
         os.replace(tmp, info_path)
 
 
-def report(tasks, algos, seeds) -> None:
+def curve_infos(spec: str, window: float) -> tuple:
+    """(task, algo, infos) of the run folders ``TASK:ALGO:GLOB`` (``--curves``)."""
+    task, algo, pattern = spec.split(":", 2)
+    if task not in TASKS:
+        raise SystemExit(f"--curves: task {task!r}: expected one of {sorted(TASKS)}")
+    _, metric, mode, target = TASKS[task]
+    infos = []
+    for path in sorted(glob.glob(pattern)):
+        rows = read_curve(path)
+        if not rows:
+            continue
+        hit = first_reach(rows, metric, mode, target, window or WINDOW[task])
+        infos.append({"reached": bool(hit), "env_steps": hit[0] if hit else None,
+                      "wall_s": hit[1] if hit else None, "cpu_s_session": math.nan,
+                      "wall_s_session": float(rows[-1]["wall_time"]),
+                      "final_steps": float(rows[-1]["global_step"])})
+    if not infos:
+        raise SystemExit(f"--curves: no run folder with a metrics.csv matches {pattern!r}")
+    return task, algo, infos
+
+
+def report(tasks, algos, seeds, extra=()) -> None:
     print(f"\nsamples to target (runs in {os.path.join(RUNS, 'sample_efficiency')})")
     print(f"{'task':<9} {'algo':<12} {'target':<22} {'reached':>7} {'env steps (median)':>19} "
           f"{'wall s':>8} {'cpu s':>8}  per seed (M env steps)")
+    groups = []
     for task in tasks:
-        _, metric, mode, target = TASKS[task]
         for algo in algos:
             infos = []
             for s in seeds:
@@ -156,6 +181,9 @@ def report(tasks, algos, seeds) -> None:
                 if os.path.isfile(p):
                     with open(p) as f:
                         infos.append(json.load(f))
+            groups.append((task, algo, infos))
+    for task, algo, infos in [*groups, *extra]:
+            _, metric, mode, target = TASKS[task]
             if not infos:
                 continue
             hit = [i for i in infos if i["reached"]]
@@ -177,16 +205,18 @@ def main(argv=None):
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--max-steps", type=float, default=4e6, help="env-step cap per run")
     p.add_argument("--max-minutes", type=float, default=60, help="trainer wall-time cap per run")
-    p.add_argument("--window", type=float, default=50_000, help="env steps of the smoothing window")
+    p.add_argument("--window", type=float, help="env steps of the smoothing window (default: per task)")
     p.add_argument("--poll-s", type=float, default=5.0)
     p.add_argument("--report-only", action="store_true")
+    p.add_argument("--curves", nargs="*", default=[], metavar="TASK:ALGO:GLOB",
+                   help="also report the run folders matching GLOB as TASK trained with ALGO")
     args = p.parse_args(argv)
     if not args.report_only:
         for task in args.tasks:
             for algo in args.algos:
                 for seed in args.seeds:
                     train(task, algo, seed, args)
-    report(args.tasks, args.algos, args.seeds)
+    report(args.tasks, args.algos, args.seeds, [curve_infos(c, args.window) for c in args.curves])
 
 
 if __name__ == "__main__":
