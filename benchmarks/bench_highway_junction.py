@@ -3,12 +3,17 @@ speed settings change in the dynamics.
 
 Usage::
 
-    python benchmarks/bench_highway_junction.py            # about 1 minute on one core
-    python benchmarks/bench_highway_junction.py --seconds 1 --repeats 3
+    python benchmarks/bench_highway_junction.py            # about 2 minutes on one core
+    python benchmarks/bench_highway_junction.py --seconds 1 --repeats 3 --skip-dynamics
 
 Table 1 (speed): env steps per second (median of ``--repeats`` runs of ``--seconds`` each),
-car-steps per second (cars present x steps), simulated seconds per wall second, mean cars present.
-Random actions everywhere. Every row is measured in the same process, one after another.
+car-steps per second (cars present x steps), simulated seconds per second, mean cars present.
+Random actions everywhere. Every row is measured in the same process, one after another, on one
+core (torch and BLAS at one thread), in this process's CPU time (``time.process_time``), so
+other jobs on a shared machine slow the wall clock but not the figures. The rows ``physics=...``
+compare the vectorised step (``physics="vectorized"``, the default) with the per-object
+highway-env path (``physics="highway_env"``) at the same B and settings, and the ratio of their
+medians is printed (with the per-repeat ratios).
 
 Table 2 (dynamics): one car alone, gas all the way, sampled every 0.2 s. For each physics rate:
 largest position error against the 15 Hz run at the same instants, largest distance from the
@@ -40,14 +45,14 @@ class StockRunner:
         self.sim_per_step = 1.0 / self.env.unwrapped.config["policy_frequency"]  # [s]
 
     def run(self, seconds: float) -> tuple[float, float]:
-        """Return (env steps/s, mean cars present) over ``seconds`` of wall time."""
-        steps, start = 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
+        """Return (env steps/s, mean cars present) over ``seconds`` of CPU time."""
+        steps, start = 0, time.process_time()
+        while time.process_time() - start < seconds:
             _, _, term, trunc, _ = self.env.step(self.env.action_space.sample())
             steps += 1
             if np.any(term) or np.any(trunc):
                 self.env.reset()
-        return steps / (time.perf_counter() - start), float(self.cars)
+        return steps / (time.process_time() - start), float(self.cars)
 
 
 class OursRunner:
@@ -63,35 +68,42 @@ class OursRunner:
 
     def run(self, seconds: float) -> tuple[float, float]:
         env = self.env
-        steps, alive, start = 0, 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
+        steps, alive, start = 0, 0, time.process_time()
+        while time.process_time() - start < seconds:
             alive += int(self.info["alive"].sum())
             a = self.rng.integers(0, env.num_actions, (env.num_envs, env.num_agents))
             _, _, _, _, self.info = env.step(a)
             steps += env.num_envs
-        return steps / (time.perf_counter() - start), alive / steps
+        return steps / (time.process_time() - start), alive / steps
 
 
 def speed_table(seconds: float, repeats: int) -> None:
     stock_timing = dict(simulation_frequency=15, policy_frequency=1)
-    no_levers = dict(fast_collision_check=False, fast_lane_lookup=False)
+    obj = dict(physics="highway_env")
+    no_levers = dict(fast_collision_check=False, fast_lane_lookup=False, **obj)
     rows = [
         ("intersection-v0 defaults (1 car + IDM traffic, 15/1 Hz)",
          lambda: StockRunner("intersection-v0")),
         ("intersection-multi-agent-v0, 4 cars (15/1 Hz)",
          lambda: StockRunner("intersection-multi-agent-v0", controlled_vehicles=4)),
-        ("ours n_max=10, 15/1 Hz, speed-ups off",
+        ("physics=highway_env n_max=10, 15/1 Hz, speed-ups off",
          lambda: OursRunner(**stock_timing, **no_levers)),
-        ("ours n_max=10, 15/1 Hz, speed-ups on",
-         lambda: OursRunner(**stock_timing)),
-        ("ours n_max=10, 10/2 Hz (defaults)",
+        ("physics=highway_env n_max=10, 15/1 Hz, speed-ups on",
+         lambda: OursRunner(**stock_timing, **obj)),
+        ("physics=highway_env n_max=10, 10/2 Hz (B=1)",
+         lambda: OursRunner(**obj)),
+        ("physics=vectorized n_max=10, 10/2 Hz (B=1)",
          lambda: OursRunner()),
-        ("ours n_max=20, p_arrive=0.3, 10/2 Hz",
-         lambda: OursRunner(n_max=20, p_arrive=0.3)),
-        ("ours n_max=20, p_arrive=0.3, 10/2 Hz, B=4",
-         lambda: OursRunner(num_envs=4, n_max=20, p_arrive=0.3)),
-        ("ours n_max=10, 5/1 Hz (coarser, see table 2)",
-         lambda: OursRunner(simulation_frequency=5, policy_frequency=1)),
+        ("physics=highway_env n_max=10, 10/2 Hz, B=64",
+         lambda: OursRunner(num_envs=64, **obj)),
+        ("physics=vectorized n_max=10, 10/2 Hz, B=64 (defaults)",
+         lambda: OursRunner(num_envs=64)),
+        ("physics=vectorized n_max=10, 10/2 Hz, B=16",
+         lambda: OursRunner(num_envs=16)),
+        ("physics=vectorized n_max=10, 10/2 Hz, B=256",
+         lambda: OursRunner(num_envs=256)),
+        ("physics=vectorized n_max=20, p_arrive=0.3, B=64",
+         lambda: OursRunner(num_envs=64, n_max=20, p_arrive=0.3)),
     ]
     runners = [make() for _, make in rows]
     samples = [[] for _ in rows]
@@ -108,10 +120,14 @@ def speed_table(seconds: float, repeats: int) -> None:
         results.append((rate, rate * cars))
         print(f"{name:<56} {rate:8.1f} {rate * cars:12.1f} {rate * runner.sim_per_step:8.1f} "
               f"{cars:5.1f}")
-    ratios = [[o[0] / b[0] for o, b in zip(samples[4], samples[0])]]
-    print(f"default config / intersection-v0 defaults: {results[4][0] / results[0][0]:.1f}x env "
-          f"steps/s (per-repeat ratios {', '.join(f'{r:.1f}' for r in ratios[0])}), "
-          f"{results[4][1] / results[0][1]:.1f}x car-steps/s")
+    for fast, slow, what in ((7, 6, "B=64"), (5, 4, "B=1")):
+        per_repeat = ", ".join(f"{o[0] / b[0]:.1f}" for o, b in zip(samples[fast], samples[slow]))
+        print(f"physics=vectorized / physics=highway_env at {what}: "
+              f"{results[fast][0] / results[slow][0]:.1f}x env steps/s (per-repeat {per_repeat})")
+    per_repeat = ", ".join(f"{o[0] / b[0]:.1f}" for o, b in zip(samples[7], samples[0]))
+    print(f"defaults (vectorized, B=64) / intersection-v0 defaults: "
+          f"{results[7][0] / results[0][0]:.1f}x env steps/s (per-repeat {per_repeat}), "
+          f"{results[7][1] / results[0][1]:.1f}x car-steps/s")
 
 
 SPAWN_POSITION = np.array([2.0, 30.0 + 11.0])  # [m] arm 0, 30 m before the junction
@@ -122,7 +138,7 @@ def drive_alone(sim_hz: int, route: int, action: int, speed: float = 9.0):
     from magicgnn.envs import make
 
     env = make("highway_junction", seed=0, n_max=1, p_arrive=0.0, max_steps=400,
-               simulation_frequency=sim_hz, policy_frequency=5)
+               simulation_frequency=sim_hz, policy_frequency=5, physics="highway_env")
     env.reset()
     env.place_car(0, arm=0, route=route, distance=30.0, speed=speed)
     positions, lateral, exit_time = [], [], None
@@ -154,9 +170,16 @@ def dynamics_table() -> None:
 
 
 def main() -> None:
+    import os
+    import sys
+
     import torch
 
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _timing import pin_to_core
+
     torch.set_num_threads(1)
+    print(f"one core ({pin_to_core()}), CPU time of this process")
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=2.0, help="wall time per repeat [s]")
     parser.add_argument("--repeats", type=int, default=3)

@@ -54,10 +54,20 @@ colliding cars are removed from the road at the end of the step of the crash (pe
 in the grid they drive on and are penalised every step they overlap); arrivals need a clear
 entry; a freed slot waits one step.
 
+**Physics.** ``physics="vectorized"`` (default) steps highway-env's kinematic bicycle model,
+lane-following and speed controllers and rectangle collision test for all cars of all B
+junctions at once in numpy (:class:`~magicgnn.envs.highway_sim.VectorJunctionPhysics`, lane
+geometry read from highway-env's road network); ``physics="highway_env"`` steps highway-env's
+own car objects one by one (the reference: a test checks that both give the same trajectories,
+crashes, arrivals and observations over 1,000 random steps). Rendering uses highway-env's
+graphics either way (the vectorised path copies its arrays into car objects for a frame only).
+The vectorised path requires cars to leave before the end of their exit lane (``exit_distance``
+at most 100 m - 2.5 m - one decision's travel).
+
 **Speed settings** (see docs/envs/highway_junction.md for measurements). Defaults differ from
 highway-env's ``intersection-v0`` (15 Hz physics, 1 Hz decisions): 10 Hz physics and 2 Hz
-decisions, and two bookkeeping speed-ups (``fast_collision_check``, ``fast_lane_lookup``) that
-leave trajectories bit-identical.
+decisions; with ``physics="highway_env"``, two bookkeeping speed-ups (``fast_collision_check``,
+``fast_lane_lookup``) leave trajectories bit-identical.
 
 Version history: v0 (this file).
 """
@@ -148,10 +158,12 @@ class HighwayJunctionConfig:
 
 
 class HighwayJunctionEnv(MultiAgentVectorEnv):
-    """B highway-env intersections stepped one after another in this process.
+    """B highway-env intersections, stepped at once (``physics="vectorized"``) or one after
+    another with highway-env's car objects (``physics="highway_env"``).
 
     See the module docstring for the task. Per-car state (slot mask, time since entry, route,
-    last action, exit-lane geometry) is kept in numpy arrays [B, N]; highway-env holds the cars.
+    last action, exit-lane geometry) is kept in numpy arrays [B, N]; so are the cars' physical
+    states with the vectorised physics (``car_state()`` reads them for either path).
 
     Args:
         config (HighwayJunctionConfig): settings (default: :obj:`HighwayJunctionConfig()`).
@@ -667,6 +679,17 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
                 )
             return "\n".join(lines)
         raise ValueError(f"mode: expected 'rgb_array' or 'ansi', got {mode!r}")
+
+    def render_pixels(self, index: int = 0) -> np.ndarray:
+        """Pixel coordinates (column, row) [N, 2] of each slot's car centre in
+        ``render("rgb_array", index)`` (zeros in empty slots): highway-env's view is centred on
+        the junction at ``render_size / (2 (spawn_distance + 16 m))`` px per metre."""
+        if not 0 <= index < self.num_envs:
+            raise ValueError(f"index: expected 0 <= index < {self.num_envs}, got {index}")
+        cfg = self.config
+        scale = cfg.render_size / (2.0 * (cfg.spawn_distance + JUNCTION_HALF_WIDTH + CAR_LENGTH))
+        pos = self.car_state()["position"][index]
+        return np.where(self.alive[index][:, None], pos * scale + cfg.render_size / 2, 0.0)
 
     def render_legend(self) -> tuple:
         """What the colours of ``render("rgb_array")`` mean: each car is drawn in the colour of

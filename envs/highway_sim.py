@@ -15,7 +15,12 @@ What is reused from highway-env 1.12.1 (subclassed or called, never copied):
   sets ``vehicle.crashed``;
 * ``RoadGraphics`` / ``WorldSurface``: offscreen pygame drawing for RGB frames.
 
-Two optional speed-ups change bookkeeping only, never the trajectories (a test checks that the
+:class:`VectorJunctionPhysics` re-implements the first three for all cars of all junctions at
+once in numpy (``physics="vectorized"``, the default of ``highway_junction``), with the lane
+geometry read from the road network's lane objects (:class:`LaneTable`); the per-object path
+below stays as the reference it is tested against.
+
+Two optional speed-ups of the per-object path change bookkeeping only, never the trajectories (a test checks that the
 positions are bit-identical with and without them):
 
 * ``fast_collision_check``: the per-pair spherical pre-check of ``handle_collisions`` is done for

@@ -1,13 +1,34 @@
-"""Train MAGIC with PPO on the highway-env junction (the ``highway_junction`` preset, shorter) and
-compare the success rate (no crash in an episode) with the untrained policy. Needs highway-env
-(``pip install magicgnn[highway]``); this simulator is much slower than the grid worlds.
+"""Train MAGIC with PPO on the highway-env junction (the ``highway_junction`` preset, a shorter
+stable recipe) and compare the success rate (no crash in an episode, 64 evaluation episodes,
+sampled actions) with the untrained policy. Needs highway-env (``pip install magicgnn[highway]``).
 
-    python examples/train_highway_junction.py [--total-steps 20000] [--run-dir runs/example_hj]
+    python examples/train_highway_junction.py [--total-steps 20000] [--seed 0] [--run-dir runs/example_hj]
 
-The same run from the command line: ``magicgnn train --preset highway_junction --total-steps 2e4``.
+The recipe, on top of the preset's PPO (Adam, GAE 0.95, 4 epochs, entropy 0.01): lr 3e-4 decayed
+linearly to 0 over the run, the entropy bonus decayed to 0 over the run, and an exploration floor
+(every action keeps probability >= 0.05, decayed to 0 over the first 80% of the run), so the
+policy cannot lock onto always-gas early and stops moving at the end of the budget instead of
+drifting away from the safe policy it found (docs/results.md, "Highway junction"). It also prints
+the training success over the last 20% of the updates and this process's CPU time.
+
+``--gif PATH`` then writes one episode of the trained policy (greedy actions) as a GIF with the
+learned communication graph drawn over the junction: a line from each sending car to each car
+that receives its message (round ``--gif-round``), thicker at the receiver's end.
+``--gif-from RUN_DIR`` only draws that GIF from a trained run or model folder (no training).
+
+The same run from the command line::
+
+    magicgnn train --preset highway_junction --num-envs 16 --rollout-steps 20 --total-steps 2e4 \\
+        --lr 3e-4 --set lr_decay_steps=20000 entropy_coef_decay_steps=20000 \\
+        min_action_prob=0.05 min_action_prob_decay_steps=16000
 """
 import argparse
+import csv
+import math
+import os
+import time
 
+import numpy as np
 import torch
 
 from magicgnn.rl import from_preset, train_and_compare
@@ -18,17 +39,83 @@ ap.add_argument("--run-dir", default="runs/example_hj")
 ap.add_argument("--seed", type=int, default=0)
 ap.add_argument("--num-envs", type=int, default=16, help="environments stepped together")
 ap.add_argument("--threads", type=int, default=1, help="torch threads")
-ap.add_argument("--eval-episodes", type=int, default=16)
+ap.add_argument("--eval-episodes", type=int, default=64)
+ap.add_argument("--gif", help="write a GIF of one trained episode with its graph here")
+ap.add_argument("--gif-from", help="only draw the GIF (--gif) from this run or model folder")
+ap.add_argument("--gif-round", type=int, default=0, help="communication round drawn")
+ap.add_argument("--gif-seed", type=int, default=2, help="seed of the GIF's episode")
 args = ap.parse_args()
 
+
+def graph_gif(policy, path: str, seed: int, round_: int, env_options: dict) -> None:
+    """One greedy episode of ``policy`` on a 300 px junction with its learned graph drawn on."""
+    from PIL import Image, ImageDraw
+
+    from magicgnn.envs import make
+    from magicgnn.rl.evaluate import record_episode, save_gif
+
+    env = make("highway_junction", num_envs=1, seed=seed, **{**env_options, "render_size": 300})
+    pixels = []  # car centres of each frame, taken as record_episode renders it
+    render = env.render
+
+    def render_and_locate(mode="rgb_array", index=0):
+        pixels.append(env.render_pixels(index))
+        return render(mode, index)
+
+    env.render = render_and_locate
+    ep = record_episode(policy, env, seed=seed, deterministic=True, frames=True)
+    frames = []
+    for frame, px, adj, alive in zip(ep["frames"], pixels, ep["graphs"], ep["alive"]):
+        img = Image.fromarray(frame)
+        draw = ImageDraw.Draw(img)
+        edges = adj[round_] * alive[:, None] * alive[None, :]  # [receiver, sender]
+        for r, s_ in zip(*np.nonzero(edges)):
+            if r == s_:
+                continue
+            (x0, y0), (x1, y1) = px[s_], px[r]
+            draw.line([(x0, y0), (x1, y1)], fill=(40, 40, 40), width=1)
+            mx, my = x0 + 0.8 * (x1 - x0), y0 + 0.8 * (y1 - y0)  # the receiver's end
+            draw.line([(mx, my), (x1, y1)], fill=(220, 30, 30), width=3)
+        frames.append(np.asarray(img))
+    legend = env.render_legend() + (("message: sender - receiver (red end)", (220, 30, 30)),)
+    save_gif(frames, path, fps=4, legend=legend,
+             title=f"MAGIC, learned graph round {round_}, {'success' if ep['success'] else 'crash'}")
+    env.close()
+    print(f"wrote {path} ({len(frames)} frames)")
+
+
+if args.gif_from:
+    from magicgnn.cli import load_trained
+
+    if not args.gif:
+        ap.error("--gif-from needs --gif PATH")
+    spec, _, policy, _ = load_trained(args.gif_from, 1, args.gif_seed)
+    graph_gif(policy, args.gif, args.gif_seed, args.gif_round, spec["env_options"])
+    raise SystemExit(0)
+
+start_cpu, start_wall = time.process_time(), time.perf_counter()
 torch.set_num_threads(args.threads)
+total = int(args.total_steps)
 run = from_preset("highway_junction", num_envs=args.num_envs, seed=args.seed,
                   eval_envs=min(8, args.eval_episodes), eval_seed=1234,
-                  total_steps=int(args.total_steps), rollout_steps=20)
+                  total_steps=total, rollout_steps=20,
+                  lr=3e-4, lr_decay_steps=total,  # settle at the end of the budget
+                  entropy_coef_decay_steps=total,
+                  min_action_prob=0.05, min_action_prob_decay_steps=max(1, int(0.8 * total)))
 # evaluate, train (logs, checkpoint and run.json in --run-dir), evaluate on the same episodes
 before, after, trainer = train_and_compare(run.env, run.policy, run.config, run.test_env,
                                            episodes=args.eval_episodes, seed=1234,
                                            run_dir=args.run_dir, run_spec=run.run_spec,
                                            force=True)  # an example starts over in its folder
+with open(os.path.join(args.run_dir, "metrics.csv")) as f:
+    rows = [r for r in csv.DictReader(f)]
+tail = [float(r["charts/success"]) for r in rows[int(0.8 * len(rows)):]]
+tail = [s for s in tail if not math.isnan(s)]  # updates in which episodes finished
 print(f"{run.preset.env}: before training success {before.success:.2f} return {before.episodic_return:.2f}"
       f" | after {trainer.global_step:,} env steps success {after.success:.2f} return {after.episodic_return:.2f}")
+if tail:
+    print(f"training success over the last 20% of updates: mean {sum(tail) / len(tail):.2f}, "
+          f"min {min(tail):.2f} ({len(tail)} updates with finished episodes)")
+print(f"CPU time {time.process_time() - start_cpu:.0f} s, wall {time.perf_counter() - start_wall:.0f} s")
+if args.gif:
+    graph_gif(run.policy, args.gif, args.gif_seed, args.gif_round, run.run_spec["env_options"])
