@@ -31,17 +31,14 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     from magicgnn.cli import load_trained
-    from magicgnn.rl.rollout import act, env_arrivals, restart_mask, restart_state
+    from magicgnn.rl.rollout import EnvLoop
 
     spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed)
     if not spec["env"].startswith("predator_prey"):
         raise SystemExit("heatmap: expected a Predator-Prey run (the split uses the prey)")
     B, N = env.num_envs, env.num_agents
-    gen = torch.Generator().manual_seed(args.seed)
-    obs, info = env.reset(seed=args.seed)
-    obs = torch.as_tensor(obs, dtype=torch.float32)
-    alive = torch.as_tensor(info["alive"], dtype=torch.bool)
-    state = policy.initial_state(B, N)
+    loop = EnvLoop(env, policy, action_seed=args.seed)
+    loop.reset(seed=args.seed)
     sums = {"before": None, "after": None}
     counts = {"before": 0, "after": 0}
     any_reached = np.zeros(B, dtype=bool)
@@ -49,21 +46,16 @@ def main(argv=None) -> int:
     policy.train()  # sampled graphs and actions, as in training
     with torch.no_grad():
         while episodes < args.episodes:
-            res = act(policy, obs, state, alive, generator=gen)
-            g = res.graphs.numpy()  # [R, B, N, N]
+            tr = loop.step()
+            g = tr.result.graphs.numpy()  # [R, B, N, N]
             for key, sel in (("before", ~any_reached), ("after", any_reached)):
                 if sel.any():
                     s = g[:, sel].sum(1)
                     sums[key] = s if sums[key] is None else sums[key] + s
                     counts[key] += int(sel.sum())
-            nobs, _, term, trunc, info = env.step(res.actions.numpy())
-            done = np.logical_or(term, trunc)
             reached = env.get_state()["reached"].any(-1)  # after the step (already reset if done)
-            any_reached = np.where(done, False, any_reached | reached)
-            episodes += int(np.asarray(info["episode_done"]).sum())
-            state = restart_state(policy, res.state, restart_mask(done, env_arrivals(info)))
-            obs = torch.as_tensor(nobs, dtype=torch.float32)
-            alive = torch.as_tensor(info["alive"], dtype=torch.bool)
+            any_reached = np.where(tr.done, False, any_reached | reached)
+            episodes += int(np.asarray(tr.info["episode_done"]).sum())
     import matplotlib
 
     matplotlib.use("Agg")

@@ -154,24 +154,20 @@ def _load(run_dir: str, num_envs: int, seed: int):
 
 
 def _rollout(policy, env, steps: int, seed: int, choose):
-    """Plays ``policy`` for ``steps`` steps from ``env.reset(seed)``; yields ``(out, alive)``
-    before each env step (``env.get_state()`` is still the state ``out`` was computed from),
-    then steps with the actions ``choose(out)``."""
+    """Plays ``policy`` for ``steps`` steps from ``env.reset(seed)`` (``magicgnn.rl.rollout.EnvLoop``);
+    yields ``(res, alive)`` before each env step (``env.get_state()`` is still the state ``res``
+    was computed from; ``res.log_probs`` [B, N, A]), then steps with the actions ``choose(res)``."""
     import torch
 
-    from magicgnn.rl.rollout import env_arrivals, restart_mask, restart_state
+    from magicgnn.rl.rollout import EnvLoop
 
-    obs, info = env.reset(seed=seed)
-    state = policy.initial_state(env.num_envs, env.num_agents)
+    loop = EnvLoop(env, policy)
+    loop.reset(seed=seed)
     with torch.no_grad():
         for _ in range(steps):
-            alive = np.asarray(info["alive"], dtype=bool)
-            out = policy(torch.as_tensor(obs, dtype=torch.float32), state, torch.as_tensor(alive))
-            yield out, alive
-            obs, _, term, trunc, info = env.step(choose(out).numpy())
-            # finished envs and new cars (info["arrived"]) start from initial_state
-            restart = restart_mask(np.logical_or(term, trunc), env_arrivals(info))
-            state = restart_state(policy, out.state, restart)
+            res = loop.act(greedy=True)  # the actions come from choose(res)
+            yield res, loop.alive.numpy()
+            loop.step(res, actions=choose(res))
 
 
 def cmd_probe(args) -> int:
@@ -182,13 +178,13 @@ def cmd_probe(args) -> int:
         raise SystemExit(f"probe: expected a traffic_junction_easy run, got {spec['env']!r}")
     gen = torch.Generator().manual_seed(args.seed)
 
-    def sample(out):
-        probs = torch.softmax(out.logits, -1)  # [B, N, 2]
+    def sample(res):
+        probs = res.log_probs.exp()  # [B, N, 2]
         return torch.multinomial(probs.reshape(-1, 2), 1, generator=gen).view(probs.shape[:-1])
 
     found = {}
-    for out, _ in _rollout(policy, env, args.steps, args.seed, sample):
-        p_brake = torch.softmax(out.logits, -1)[..., 1].numpy()
+    for res, _ in _rollout(policy, env, args.steps, args.seed, sample):
+        p_brake = res.log_probs.exp()[..., 1].numpy()
         for k, m in _situations(env.get_state()).items():
             if not k.startswith("_"):
                 found.setdefault(k, []).extend(p_brake[m].tolist())
@@ -231,8 +227,8 @@ def cmd_messages(args) -> int:
     w = policy.heads.policy_head.weight  # [A, 2H] when linear
     rows = {"h": [], "m": []}
     logit = {"h": [], "m": []}
-    sample = lambda out: torch.distributions.Categorical(logits=out.logits).sample()
-    for out, alive in _rollout(policy, env, args.steps, args.seed, sample):
+    sample = lambda res: torch.distributions.Categorical(logits=res.log_probs).sample()
+    for res, alive in _rollout(policy, env, args.steps, args.seed, sample):
         x = head_in["x"]
         for k, part, wk in (("h", x[..., :H], w[:, :H]), ("m", x[..., H:], w[:, H:])):
             rows[k].append(spread(part.numpy(), alive))

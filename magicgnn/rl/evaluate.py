@@ -24,7 +24,7 @@ from typing import List, Optional
 import numpy as np
 import torch
 
-from .rollout import act, env_arrivals, restart_mask, restart_state
+from .rollout import EnvLoop, finished_episodes
 
 
 @dataclass
@@ -79,13 +79,10 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
     if not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes: expected a positive int, got {episodes!r}")
     device = next(policy.parameters()).device
-    B, N = env.num_envs, env.num_agents
+    B = env.num_envs
     quota = -(-episodes // B)
-    gen = torch.Generator(device=device).manual_seed(int(seed or 0))
-    obs, info = env.reset(seed=seed)
-    obs = torch.as_tensor(obs, dtype=torch.float32, device=device)
-    alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
-    state = tuple(s.to(device) for s in policy.initial_state(B, N))
+    loop = EnvLoop(env, policy, action_seed=int(seed or 0), device=device)
+    loop.reset(seed=seed)
     done_count = np.zeros(B, dtype=np.int64)
     succ, lens, rets = [], [], []
     edges, pairs = None, 0.0
@@ -93,24 +90,19 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
         for _ in range(max_steps):
             if (done_count >= quota).all():
                 break
-            res = act(policy, obs, state, alive, generator=gen, greedy=deterministic)
-            counting = torch.as_tensor(done_count < quota, device=device)  # [B]
-            pair = (alive.unsqueeze(-1) & alive.unsqueeze(-2) & counting.view(B, 1, 1)).float()
-            e = (res.graphs * pair).sum(dim=(1, 2, 3))
+            counting = done_count < quota  # [B]: rows whose quota of episodes is not full
+            tr = loop.step(greedy=deterministic)
+            alive = tr.alive
+            pair = (alive.unsqueeze(-1) & alive.unsqueeze(-2)
+                    & torch.as_tensor(counting, device=device).view(B, 1, 1)).float()
+            e = (tr.result.graphs * pair).sum(dim=(1, 2, 3))
             edges = e if edges is None else edges + e
             pairs += float(pair.sum())
-            nobs, _, term, trunc, info = env.step(res.actions.cpu().numpy())
-            ep = np.asarray(info["episode_done"], dtype=bool)
-            for b in np.flatnonzero(ep & (done_count < quota)):
-                succ.append(float(info["episode_success"][b]))
-                lens.append(float(info["episode_length"][b]))
-                rets.append(float(info["episode_return"][b]))
-            done_count += ep
-            # finished envs and new agents (info["arrived"]) start from initial_state
-            restart = restart_mask(np.logical_or(term, trunc), env_arrivals(info))
-            state = restart_state(policy, res.state, restart, device)
-            obs = torch.as_tensor(nobs, dtype=torch.float32, device=device)
-            alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
+            s_, l_, r_ = finished_episodes(tr.info, rows=counting)
+            succ += s_
+            lens += l_
+            rets += r_
+            done_count += np.asarray(tr.info["episode_done"], dtype=bool)
     n = len(lens)
     density = [float(x) / pairs if pairs else math.nan for x in (edges.tolist() if edges is not None else [])]
     return EvalResult(
@@ -153,31 +145,22 @@ def record_episode(policy, env, seed: int = 0, deterministic: bool = True, frame
     has already replaced it).
     """
     device = next(policy.parameters()).device
-    B, N = env.num_envs, env.num_agents
-    gen = torch.Generator(device=device).manual_seed(int(seed))
-    obs, info = env.reset(seed=seed)
-    obs = torch.as_tensor(obs, dtype=torch.float32, device=device)
-    alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
-    state = tuple(s.to(device) for s in policy.initial_state(B, N))
+    N = env.num_agents
+    loop = EnvLoop(env, policy, action_seed=int(seed), device=device)
+    loop.reset(seed=seed)
     out = {"graphs": [], "alive": [], "actions": [], "frames": []}
     with _mode(policy, deterministic, False, seed):
         for _ in range(100_000):
             if frames:
                 out["frames"].append(np.asarray(env.render("rgb_array", index=0)))
-            res = act(policy, obs, state, alive, generator=gen, greedy=deterministic)
-            out["graphs"].append(res.graphs[:, 0].cpu().numpy())
-            out["alive"].append(alive[0].cpu().numpy())
-            out["actions"].append(res.actions[0].cpu().numpy())
-            nobs, _, term, trunc, info = env.step(res.actions.cpu().numpy())
-            if info["episode_done"][0]:
-                out["length"] = int(info["episode_length"][0])
-                out["success"] = bool(info["episode_success"][0])
+            tr = loop.step(greedy=deterministic)
+            out["graphs"].append(tr.result.graphs[:, 0].cpu().numpy())
+            out["alive"].append(tr.alive[0].cpu().numpy())
+            out["actions"].append(tr.result.actions[0].cpu().numpy())
+            if tr.info["episode_done"][0]:
+                out["length"] = int(tr.info["episode_length"][0])
+                out["success"] = bool(tr.info["episode_success"][0])
                 break
-            # finished envs and new agents (info["arrived"]) start from initial_state
-            restart = restart_mask(np.logical_or(term, trunc), env_arrivals(info))
-            state = restart_state(policy, res.state, restart, device)
-            obs = torch.as_tensor(nobs, dtype=torch.float32, device=device)
-            alive = torch.as_tensor(info["alive"], dtype=torch.bool, device=device)
     out["graphs"] = np.stack(out["graphs"]) if out["graphs"] else np.zeros((0, 0, N, N))
     out["alive"], out["actions"] = np.stack(out["alive"]), np.stack(out["actions"])
     return out

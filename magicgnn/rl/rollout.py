@@ -69,6 +69,7 @@ def restart_state(policy: CommPolicy, state: State, restart: Optional[np.ndarray
 @dataclass
 class StepResult:
     actions: Tensor  # [B, N] long
+    log_probs: Tensor  # [B, N, A] log pi(. | o) of every env action
     log_prob: Tensor  # [B, N] env action + internal decisions
     entropy: Tensor  # [B, N]
     value: Tensor  # [B, N]
@@ -107,8 +108,108 @@ def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
     floor = None
     if min_prob > 0.0:
         floor = torch.relu(math.log(min_prob) - logp_all).square().sum(-1)
-    return StepResult(actions, log_prob, entropy, out.value, out.state, out.graphs, out.aux_actions,
-                      floor)
+    return StepResult(actions, logp_all, log_prob, entropy, out.value, out.state, out.graphs,
+                      out.aux_actions, floor)
+
+
+@dataclass
+class Transition:
+    """One env step of an :class:`EnvLoop`: what the policy acted on, its step, the env's reply."""
+
+    obs: Tensor  # [B, N, D] the observation acted on
+    alive: Tensor  # [B, N] bool
+    result: StepResult
+    rewards: object  # [B, N] as the env returned them (numpy, or a tensor for torch-native envs)
+    done: np.ndarray  # [B] bool: the env's episode ended in this step (terminated or truncated)
+    arrived: np.ndarray  # [B, N] bool: ``info["arrived"]``
+    info: dict
+
+
+class EnvLoop:
+    """The one env-step loop of the library: reset, act, step, convert, restart.
+
+    The trainer's :class:`Collector`, :func:`magicgnn.rl.evaluate.evaluate`,
+    ``record_episode`` and the experiment scripts all step environments through it::
+
+        loop = EnvLoop(env, policy, action_seed=0)
+        loop.reset(seed=0)
+        for _ in range(T):
+            tr = loop.step(greedy=False)      # act on loop.obs / loop.state, then env.step
+            ... tr.result.actions, tr.rewards, tr.done, tr.info ...
+
+    After each step the rows whose episode ended and the slots a new agent entered restart
+    their recurrent state from ``policy.initial_state`` (:func:`restart_mask`). ``act`` and
+    ``step`` may be called apart, to look at the policy's step (or replace its actions) before
+    the env moves: ``res = loop.act(); loop.step(res, actions=mine)``.
+
+    A numpy env's arrays become tensors (pinned host copies for a CUDA ``device``). An env that
+    sets ``torch_native = True`` gets the sampled actions as a tensor and may return tensors,
+    used as they are.
+    """
+
+    def __init__(self, env, policy: CommPolicy, action_seed: int = 0, device="cpu"):
+        self.env, self.policy = env, policy
+        self.device = torch.device(device)
+        self.generator = torch.Generator(device=self.device).manual_seed(int(action_seed))
+        self.torch_native = bool(getattr(env, "torch_native", False))
+        self.obs: Optional[Tensor] = None
+        self.alive: Optional[Tensor] = None
+        self.state: Optional[State] = None
+
+    def to_torch(self, array, dtype=None) -> Tensor:
+        if isinstance(array, Tensor):  # a torch-native env's output: no round trip through numpy
+            return array.to(device=self.device, dtype=dtype)  # (no copy on the same device)
+        t = torch.as_tensor(np.asarray(array))
+        if dtype is not None:
+            t = t.to(dtype)
+        if self.device.type == "cuda":  # one pinned host copy, then an asynchronous upload
+            return t.pin_memory().to(self.device, non_blocking=True)
+        return t
+
+    def reset(self, seed: Optional[int] = None) -> dict:
+        """Reset every environment (``env.reset(seed)``) and the recurrent state; returns info."""
+        obs, info = self.env.reset(seed=seed)
+        self.obs = self.to_torch(obs, torch.float32)
+        self.alive = self.to_torch(info["alive"], torch.bool)
+        self.state = tuple(s.to(self.device) for s in
+                           self.policy.initial_state(self.env.num_envs, self.env.num_agents))
+        return info
+
+    def act(self, greedy: bool = False, min_prob: float = 0.0, grad: bool = False) -> StepResult:
+        """The policy's step on the current observation and state (:func:`act`)."""
+        if self.obs is None:
+            raise RuntimeError("EnvLoop: call reset() first")
+        with torch.set_grad_enabled(grad):
+            return act(self.policy, self.obs, self.state, self.alive, generator=self.generator,
+                       greedy=greedy, min_prob=min_prob)
+
+    def step(self, result: Optional[StepResult] = None, actions: Optional[Tensor] = None,
+             greedy: bool = False, min_prob: float = 0.0, grad: bool = False) -> Transition:
+        """Step the envs with ``actions`` (default: ``result.actions``; ``result`` default: a
+        fresh :meth:`act`), then move the loop to the next observation and state."""
+        if result is None:
+            result = self.act(greedy, min_prob, grad)
+        a = result.actions if actions is None else actions
+        nobs, rew, term, trunc, info = self.env.step(a if self.torch_native else a.cpu().numpy())
+        done = np.logical_or(np.asarray(term), np.asarray(trunc))
+        arrived = env_arrivals(info)
+        tr = Transition(self.obs, self.alive, result, rew, done, arrived, info)
+        self.state = restart_state(self.policy, result.state, restart_mask(done, arrived), self.device)
+        self.obs = self.to_torch(nobs, torch.float32)
+        self.alive = self.to_torch(info["alive"], torch.bool)
+        return tr
+
+
+def finished_episodes(info: dict, rows: Optional[np.ndarray] = None):
+    """(success, length, return) lists of the episodes that ended in a step (``rows``: only
+    those environments, a bool [B] mask)."""
+    ep = np.asarray(info["episode_done"], dtype=bool)
+    if rows is not None:
+        ep = ep & rows
+    if not ep.any():
+        return [], [], []
+    pick = lambda k: np.asarray(info[k])[ep].astype(float).tolist()
+    return pick("episode_success"), pick("episode_length"), pick("episode_return")
 
 
 @dataclass
@@ -147,132 +248,109 @@ class Batch:
 
 
 class Collector:
-    """Steps ``env`` with ``policy`` and carries observations and recurrent state across batches.
+    """Steps ``env`` with ``policy`` through an :class:`EnvLoop` and carries observations and
+    recurrent state across batches.
 
     Args:
         env: a ``MultiAgentVectorEnv`` (see ``magicgnn.envs.base``).
         policy: a ``CommPolicy``.
         action_seed: seed of the action-sampling generator.
         device: torch device of the policy.
-
-    A numpy env's arrays become tensors with ``torch.as_tensor`` (then moved to ``device``). An
-    env that sets ``torch_native = True`` gets the sampled actions as a tensor (no copy to the
-    host) and may return tensors for observations, rewards and masks: they are used as they are,
-    moved only if they sit on another device than the policy.
     """
 
     def __init__(self, env, policy: CommPolicy, action_seed: int = 0, device="cpu"):
-        self.env = env
-        self.policy = policy
-        self.device = torch.device(device)
-        self.generator = torch.Generator(device=self.device).manual_seed(int(action_seed))
-        self.obs: Optional[Tensor] = None
-        self.alive: Optional[Tensor] = None
-        self.state: Optional[State] = None
+        self.env, self.policy = env, policy
+        self.loop = EnvLoop(env, policy, action_seed=action_seed, device=device)
+        self.device = self.loop.device
         self.min_prob = 0.0  # exploration floor of the next batches (the trainer sets it)
-        # an env with torch_native = True (magicgnn.integrations.vmas) takes the actions as a
-        # tensor and returns tensors, which stay on their device (see _to_torch)
-        self.torch_native = bool(getattr(env, "torch_native", False))
 
-    def _to_torch(self, array, dtype=None) -> Tensor:
-        if isinstance(array, Tensor):  # a torch-native env's output: no round trip through numpy
-            return array.to(device=self.device, dtype=dtype)  # (no copy on the same device)
-        t = torch.as_tensor(np.asarray(array))
-        if dtype is not None:
-            t = t.to(dtype)
-        if self.device.type == "cuda":  # one pinned host copy, then an asynchronous upload
-            return t.pin_memory().to(self.device, non_blocking=True)
-        return t
+    @property
+    def generator(self) -> torch.Generator:
+        return self.loop.generator
+
+    @property
+    def obs(self) -> Optional[Tensor]:
+        return self.loop.obs
+
+    @property
+    def alive(self) -> Optional[Tensor]:
+        return self.loop.alive
+
+    @property
+    def state(self) -> Optional[State]:
+        return self.loop.state
 
     def reset(self, seed: Optional[int] = None) -> None:
         """Reset every environment (``env.reset(seed)``) and the recurrent state."""
-        obs, info = self.env.reset(seed=seed)
-        self.obs = self._to_torch(obs, torch.float32)
-        self.alive = self._to_torch(info["alive"], torch.bool)
-        self.state = self.policy.initial_state(self.env.num_envs, self.env.num_agents)
-        self.state = tuple(s.to(self.device) for s in self.state)
+        self.loop.reset(seed)
 
     def collect(self, steps: int, tbptt: int, grad: bool = True, record_noise: bool = False) -> Batch:
         """Step every environment ``steps`` times; see the module docstring."""
         if record_noise and grad:
             raise ValueError("collect: record_noise=True is for replayed batches (grad=False)")
-        if self.obs is None:
+        loop, policy = self.loop, self.policy
+        if loop.obs is None:
             raise RuntimeError("Collector.collect: call reset() first")
-        env, policy = self.env, self.policy
         cols = {k: [] for k in ("alive", "actions", "rewards", "dones", "arrived", "log_prob",
                                 "entropy", "value", "aux", "obs", "floor")}
         edges = None
         pairs = torch.zeros((), device=self.device)
         succ, lens, rets = [], [], []
         t_env = t_fwd = 0.0
-        initial_state = policy.detach_state(self.state)
+        loop.state = initial_state = policy.detach_state(loop.state)
         rng_state = torch.get_rng_state() if not grad else None
         cuda_rng = (torch.cuda.get_rng_state(self.device)
                     if not grad and self.device.type == "cuda" else None)
-        state = initial_state
-        obs, alive = self.obs, self.alive
         noise = [] if record_noise else None
         for t in range(steps):
             t0 = time.perf_counter()
-            with torch.set_grad_enabled(grad):
-                if record_noise:
-                    with NoiseTape() as tape:
-                        res = act(policy, obs, state, alive, generator=self.generator,
-                                  min_prob=self.min_prob)
-                    noise.append(tape.draws)
-                else:
-                    res = act(policy, obs, state, alive, generator=self.generator,
-                              min_prob=self.min_prob)
+            if record_noise:
+                with NoiseTape() as tape:
+                    res = loop.act(min_prob=self.min_prob, grad=grad)
+                noise.append(tape.draws)
+            else:
+                res = loop.act(min_prob=self.min_prob, grad=grad)
             t1 = time.perf_counter()
-            nobs, rew, term, trunc, info = env.step(res.actions if self.torch_native
-                                                    else res.actions.cpu().numpy())
-            t2 = time.perf_counter()
+            tr = loop.step(res)
             t_fwd += t1 - t0
-            t_env += t2 - t1
-            done_np = np.logical_or(term, trunc)
-            done = self._to_torch(done_np, torch.bool)
-            arrived_np = env_arrivals(info)
-            restart = restart_mask(done_np, arrived_np)
+            t_env += time.perf_counter() - t1
+            alive = tr.alive
             with torch.no_grad():
                 g = res.graphs.detach()
                 pair = (alive.unsqueeze(-1) & alive.unsqueeze(-2)).to(g.dtype)  # [B, N, N]
                 e = (g * pair).sum(dim=(1, 2, 3)) if g.shape[0] else g.new_zeros(0)
                 edges = e if edges is None else edges + e
                 pairs = pairs + pair.sum()
-            for k, v in (("alive", alive), ("actions", res.actions), ("dones", done),
-                         ("arrived", self._to_torch(arrived_np, torch.bool)),
+            for k, v in (("alive", alive), ("actions", res.actions),
+                         ("dones", loop.to_torch(tr.done, torch.bool)),
+                         ("arrived", loop.to_torch(tr.arrived, torch.bool)),
                          ("log_prob", res.log_prob), ("entropy", res.entropy), ("value", res.value),
-                         ("rewards", self._to_torch(rew, torch.float32))):
+                         ("rewards", loop.to_torch(tr.rewards, torch.float32))):
                 cols[k].append(v)
             if res.aux_actions is not None:
                 cols["aux"].append(res.aux_actions)
             if res.floor_penalty is not None:
                 cols["floor"].append(res.floor_penalty)
             if not grad:
-                cols["obs"].append(obs)
-            ep = np.asarray(info["episode_done"], dtype=bool)
-            if ep.any():
-                succ.extend(np.asarray(info["episode_success"])[ep].astype(float).tolist())
-                lens.extend(np.asarray(info["episode_length"])[ep].astype(float).tolist())
-                rets.extend(np.asarray(info["episode_return"])[ep].astype(float).tolist())
-            # finished envs and new agents restart their memory; skip the no-op on other steps
-            state = restart_state(policy, res.state, restart, self.device)
+                cols["obs"].append(tr.obs)
+            s_, l_, r_ = finished_episodes(tr.info)
+            succ += s_
+            lens += l_
+            rets += r_
             if (t + 1) % tbptt == 0:
-                state = policy.detach_state(state)
-            obs = self._to_torch(nobs, torch.float32)
-            alive = self._to_torch(info["alive"], torch.bool)
+                loop.state = policy.detach_state(loop.state)
         # bootstrap value of the observation after the batch (its state is the carried one)
         t0 = time.perf_counter()
+        loop.state = policy.detach_state(loop.state)
         with torch.no_grad():
-            next_value = policy(obs, policy.detach_state(state), alive).value
+            next_value = policy(loop.obs, loop.state, loop.alive).value
         t_fwd += time.perf_counter() - t0
-        self.obs, self.alive, self.state = obs, alive, policy.detach_state(state)
         return Batch(
             alive=torch.stack(cols["alive"]), actions=torch.stack(cols["actions"]),
             rewards=torch.stack(cols["rewards"]), dones=torch.stack(cols["dones"]),
             arrived=torch.stack(cols["arrived"]),
             log_prob=torch.stack(cols["log_prob"]), entropy=torch.stack(cols["entropy"]),
-            value=torch.stack(cols["value"]), next_value=next_value, next_alive=alive,
+            value=torch.stack(cols["value"]), next_value=next_value, next_alive=loop.alive,
             graph_edges=edges if edges is not None else torch.zeros(0), graph_pairs=pairs,
             episode_success=succ, episode_length=lens, episode_return=rets,
             aux_actions=torch.stack(cols["aux"]) if cols["aux"] else None,
