@@ -1,0 +1,249 @@
+r"""MAGIC's communication stack as a BenchMARL model (``pip install "magicgnn[benchmarl]"``).
+
+:class:`MagicConfig` is a BenchMARL ``ModelConfig``; its model, :class:`Magic`, runs
+:class:`magicgnn.integrations.torchrl.MagicComm` (encoder -> learned Scheduler + DiffGAT rounds
+-> head, the formula is in that module) over one agent group. Select it like any BenchMARL
+model::
+
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.environments import VmasTask
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from magicgnn.integrations.benchmarl import MagicConfig
+
+    experiment = Experiment(task=VmasTask.BALANCE.get_from_yaml(),
+                            algorithm_config=MappoConfig.get_from_yaml(),
+                            model_config=MagicConfig.get_from_yaml(),          # the actor
+                            critic_model_config=MagicConfig.get_from_yaml(),   # or MlpConfig
+                            seed=0, config=ExperimentConfig.get_from_yaml())
+    experiment.run()
+
+or from the command line (BenchMARL's own ``benchmarl/run.py`` only knows its built-in models,
+so this module is the entry point; it registers ``magic`` and adds its config folder to hydra's
+search path)::
+
+    python -m magicgnn.integrations.benchmarl algorithm=mappo task=vmas/balance \
+        model=layers/magic critic_model=layers/magic
+
+Works as the actor of on- and off-policy algorithms (the head is linear, so continuous
+``loc/scale`` and discrete logits or Q-values alike) and as a decentralised (IPPO) or
+centralised (MAPPO) critic, with parameter sharing on or off. The graphs of every forward pass
+are written to ``(group, "comm_graph")`` (the critic's to ``(group, "critic_comm_graph")``),
+``[*batch, N, L, N]``, and :class:`MagicGraphLogger` logs their density per round.
+
+Not supported (a one-line ``ValueError`` names the case): inputs without the agent dimension
+(a task's global ``state`` fed to a centralised critic: use another ``critic_model_config``),
+inputs with more than one feature dimension (images: put a CNN first in a
+``SequenceModelConfig``), and agent groups whose size differs from the spec. Communication is
+within one agent group (BenchMARL builds one model per group).
+"""
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import unravel_key_list
+from torchrl.data import Composite, Unbounded
+
+from benchmarl.experiment.callback import Callback
+from benchmarl.models import model_config_registry
+from benchmarl.models.common import Model, ModelConfig, parse_model_config
+from benchmarl.utils import _read_yaml_config
+
+from .torchrl import MagicComm, graphs_deterministic
+
+#: the folder holding ``model/layers/magic.yaml`` (hydra's search path entry for this model)
+CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
+YAML_PATH = os.path.join(CONF_DIR, "model", "layers", "magic.yaml")
+
+_FIELDS = ("hidden_size", "recurrent", "rounds", "gat_hidden_size", "heads", "graphs",
+           "scheduler_encoder", "scheduler_encoder_channels", "scheduler_encoder_heads",
+           "directed", "self_loops", "tau", "attention")
+
+
+class Magic(Model):
+    """The BenchMARL model of :class:`MagicConfig` (built by BenchMARL, not by hand).
+
+    Reads the concatenated input keys ``[*batch, N, F]``, writes ``out_key``
+    (``[*batch, N, O]``, or ``[*batch, O]`` for a centralised critic sharing parameters), the
+    graphs to ``graph_key`` and, when recurrent, the state to ``("next", group, "_magic_h_k")``
+    / ``..._c_k``. Recurrent semantics are BenchMARL's ``Lstm``'s: with the state in the input
+    (collection) one step; without it (the loss, a critic) a ``[B, T]`` sequence from a zero
+    state, reset where ``is_init``.
+    """
+
+    def __init__(self, **kwargs):
+        options = {k: kwargs.pop(k) for k in _FIELDS}
+        super().__init__(**kwargs)
+        self.net = MagicComm(self.input_features, self.output_leaf_spec.shape[-1], self.n_agents,
+                             share_params=self.share_params, centralised=self.centralised,
+                             **{k: (tuple(v) if isinstance(v, list) else v)
+                                for k, v in options.items()}).to(self.device)
+        self.recurrent = self.net.recurrent
+        suffix = f"_{self.model_index}" if self.model_index else ""
+        # one config object passed as both model_config and critic_model_config is marked
+        # is_critic for both: the actor is then still told apart by its "logits" output
+        critic = self.is_critic and _leaf(self.out_key) not in ("logits", "param")
+        self.graph_key = (self.agent_group, ("critic_" if critic else "") + "comm_graph" + suffix)
+        self.hidden_keys = ((self.agent_group, f"_magic_h_{self.model_index}"),
+                            (self.agent_group, f"_magic_c_{self.model_index}"))
+        self.obs_keys = list(self.in_keys)
+        if self.recurrent:
+            self.rnn_keys = unravel_key_list(["is_init", *self.hidden_keys])
+            self.in_keys = self.obs_keys + self.rnn_keys
+        self.out_keys = [self.out_key, self.graph_key]
+
+    @property
+    def input_features(self) -> int:
+        return sum(spec.shape[-1] for spec in self.input_spec.values(True, True))
+
+    def _perform_checks(self):
+        super()._perform_checks()
+        if not self.input_has_agent_dim:
+            raise ValueError(
+                "MagicConfig needs per-agent inputs [n_agents, features] to communicate; this "
+                "input has no agent dimension (a task's global state for a centralised critic): "
+                "give the critic another model (critic_model_config=MlpConfig...)")
+        for key, spec in self.input_spec.items(True, True):
+            if len(spec.shape) != 2 or spec.shape[0] != self.n_agents:
+                raise ValueError(
+                    f"MagicConfig input {key!r} must have shape [n_agents={self.n_agents}, "
+                    f"features], got {tuple(spec.shape)} (images need a CNN first in a "
+                    f"SequenceModelConfig)")
+        want = 2 if self.output_has_agent_dim else 1
+        shape = tuple(self.output_leaf_spec.shape)
+        if len(shape) != want or (want == 2 and shape[0] != self.n_agents):
+            raise ValueError(f"MagicConfig output {self.out_key!r} must have shape "
+                             f"{'[n_agents, features]' if want == 2 else '[features]'}, got {shape}")
+
+    def _forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        xs = [tensordict.get(k) for k in self.obs_keys]
+        obs = xs[0] if len(xs) == 1 else torch.cat(xs, dim=-1)
+        det = True if graphs_deterministic() else None
+        h0 = tensordict.get(self.hidden_keys[0], None) if self.recurrent else None
+        if self.recurrent and h0 is None:  # the loss / a critic: whole [B, T] sequences
+            is_init = tensordict.get("is_init")
+            if obs.dim() == 3:  # no time dimension (one step from a zero state)
+                obs, is_init = obs.unsqueeze(1), is_init.unsqueeze(1)
+                out, graphs, _ = self.net.forward_sequence(obs, is_init, deterministic=det)
+                out, graphs = out.squeeze(1), graphs.squeeze(1)
+            else:
+                lead = obs.shape[:-3]
+                flat = obs.reshape(-1, *obs.shape[-3:])
+                out, graphs, _ = self.net.forward_sequence(
+                    flat, is_init.reshape(*flat.shape[:2], 1), deterministic=det)
+                out = out.reshape(*lead, *out.shape[1:])
+                graphs = graphs.reshape(*lead, *graphs.shape[1:])
+        elif self.recurrent:  # collection: one step, carry the state
+            state = (h0, tensordict.get(self.hidden_keys[1]))
+            out, graphs, (h, c) = self.net(obs, state, tensordict.get("is_init"), deterministic=det)
+            tensordict.set(("next", *self.hidden_keys[0]), h)
+            tensordict.set(("next", *self.hidden_keys[1]), c)
+        else:
+            out, graphs, _ = self.net(obs, deterministic=det)
+        tensordict.set(self.out_key, out)
+        tensordict.set(self.graph_key, graphs.detach().transpose(-3, -2))  # [*, N, L, N]
+        return tensordict
+
+
+def _leaf(key) -> str:
+    return key if isinstance(key, str) else key[-1]
+
+
+@dataclass
+class MagicConfig(ModelConfig):
+    """BenchMARL ``ModelConfig`` of :class:`Magic`; the defaults are the paper's (and those of
+    ``conf/model/layers/magic.yaml``, read by :meth:`get_from_yaml`).
+
+    Fields: ``hidden_size`` (encoder / LSTM / message size, 128), ``recurrent`` (LSTM core,
+    False), ``rounds`` (2), ``gat_hidden_size`` (per-head size of intermediate rounds, 32),
+    ``heads`` (per round, ``None`` = (4, 1)), ``graphs`` (per round ``"learned"`` /
+    ``"shared"`` / ``"complete"``, ``None`` = all learned), ``scheduler_encoder`` (True),
+    ``scheduler_encoder_channels`` (32), ``scheduler_encoder_heads`` (8), ``directed`` (True),
+    ``self_loops`` (``"keep"``), ``tau`` (Gumbel temperature, 1.0), ``attention``
+    (``"gat"`` or ``"gatv2"``); see :class:`magicgnn.nn.CommStack`.
+    """
+
+    hidden_size: int = 128
+    recurrent: bool = False
+    rounds: int = 2
+    gat_hidden_size: int = 32
+    heads: Optional[Sequence[int]] = None
+    graphs: Optional[Sequence[str]] = None
+    scheduler_encoder: bool = True
+    scheduler_encoder_channels: int = 32
+    scheduler_encoder_heads: int = 8
+    directed: bool = True
+    self_loops: str = "keep"
+    tau: float = 1.0
+    attention: str = "gat"
+
+    @staticmethod
+    def associated_class():
+        return Magic
+
+    @property
+    def is_rnn(self) -> bool:
+        return bool(self.recurrent)
+
+    def get_model_state_spec(self, model_index: int = 0) -> Composite:
+        if not self.recurrent:
+            return Composite()
+        return Composite({f"_magic_{x}_{model_index}": Unbounded(shape=(self.hidden_size,))
+                          for x in ("h", "c")})
+
+    @classmethod
+    def get_from_yaml(cls, path: Optional[str] = None) -> "MagicConfig":
+        """The config of ``path``, or of the yaml shipped with magicgnn (the paper's defaults)."""
+        config = parse_model_config(_read_yaml_config(path or YAML_PATH))
+        return cls(**config)
+
+
+class MagicGraphLogger(Callback):
+    """Logs the density of each round's communication graph of every collected batch:
+    ``collection/<group>/comm_graph_density_round<l>`` (mean of ``G[i, j]`` over steps,
+    receivers and senders) with the experiment's loggers; the last values are kept in
+    ``self.last`` (``{name: float}``)."""
+
+    def __init__(self):
+        super().__init__()
+        self.last = {}
+
+    def on_batch_collected(self, batch: TensorDictBase):
+        logged = {}
+        for group in self.experiment.group_map:
+            graphs = batch.get((group, "comm_graph"), None)
+            if graphs is None:
+                continue
+            density = graphs.float().transpose(-3, -2).flatten(-2).flatten(0, -3).mean(0).mean(-1)
+            for l, d in enumerate(density.tolist()):
+                logged[f"collection/{group}/comm_graph_density_round{l}"] = d
+        if logged:
+            self.last = logged
+            self.experiment.logger.log(logged, step=self.experiment.n_iters_performed)
+
+
+def register() -> None:
+    """Adds ``magic`` to BenchMARL's model registry (what its hydra loader looks names up in)."""
+    model_config_registry.setdefault("magic", MagicConfig)
+
+
+register()
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    """BenchMARL's hydra command line with ``model=layers/magic`` available."""
+    from benchmarl.run import hydra_experiment
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    sys.argv = [sys.argv[0]] + args + [f"hydra.searchpath=[file://{CONF_DIR}]"]
+    hydra_experiment()
+
+
+__all__ = ["MagicConfig", "Magic", "MagicGraphLogger", "register", "CONF_DIR", "YAML_PATH"]
+
+if __name__ == "__main__":
+    main()

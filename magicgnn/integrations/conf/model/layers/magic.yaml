@@ -1,0 +1,18 @@
+# MAGIC's communication stack as a BenchMARL model (magicgnn.integrations.benchmarl.MagicConfig).
+# Defaults close to the paper (Niu, Paleja and Gombolay, AAMAS 2021): hidden 128, two rounds of
+# GAT (4 heads x 32, then 1 head), each round's graph learned by a scheduler, directed graphs.
+name: magic
+
+hidden_size: 128
+recurrent: False
+rounds: 2
+gat_hidden_size: 32
+heads: [4, 1]
+graphs: [learned, learned]
+scheduler_encoder: True
+scheduler_encoder_channels: 32
+scheduler_encoder_heads: 8
+directed: True
+self_loops: keep
+tau: 1.0
+attention: gat

@@ -1,0 +1,114 @@
+"""magicgnn.integrations.benchmarl: MagicConfig as a BenchMARL model (MAPPO / IPPO on VMAS)."""
+import csv
+import glob
+import os
+
+import pytest
+
+pytest.importorskip("benchmarl")
+pytest.importorskip("vmas")
+torch = pytest.importorskip("torch")
+
+from benchmarl.algorithms import IppoConfig, MappoConfig  # noqa: E402
+from benchmarl.environments import VmasTask  # noqa: E402
+from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
+from benchmarl.models import model_config_registry  # noqa: E402
+from torchrl.data import Composite, Unbounded  # noqa: E402
+
+from magicgnn.integrations import benchmarl as magic_bm  # noqa: E402
+from magicgnn.integrations.benchmarl import Magic, MagicConfig, MagicGraphLogger  # noqa: E402
+
+N = 4  # agents of BenchMARL's vmas/balance
+
+
+def small(config: MagicConfig, recurrent=False) -> MagicConfig:
+    config.hidden_size, config.recurrent = 16, recurrent
+    config.scheduler_encoder_heads = 2
+    return config
+
+
+def experiment(tmp_path, algorithm, actor, critic, share=True, iters=1, callbacks=()):
+    cfg = ExperimentConfig.get_from_yaml()
+    cfg.max_n_iters, cfg.max_n_frames = iters, None
+    cfg.on_policy_collected_frames_per_batch = 16
+    cfg.on_policy_n_envs_per_worker = 2
+    cfg.on_policy_n_minibatch_iters = 1
+    cfg.on_policy_minibatch_size = 8
+    cfg.evaluation, cfg.render, cfg.create_json = False, False, False
+    cfg.loggers = ["csv"]
+    cfg.checkpoint_interval = 0
+    cfg.share_policy_params = share
+    cfg.save_folder = str(tmp_path)
+    task = VmasTask.BALANCE.get_from_yaml()
+    task.config["max_steps"] = 5  # episodes end inside the 8 steps of a batch
+    algorithm.share_param_critic = share
+    return Experiment(task=task, algorithm_config=algorithm, model_config=actor,
+                      critic_model_config=critic, seed=0, config=cfg, callbacks=list(callbacks))
+
+
+def test_yaml_is_shipped_with_the_paper_defaults():
+    assert os.path.isfile(magic_bm.YAML_PATH)
+    assert magic_bm.YAML_PATH.startswith(os.path.dirname(magic_bm.__file__))
+    c = MagicConfig.get_from_yaml()
+    assert (c.hidden_size, c.rounds, c.gat_hidden_size, tuple(c.heads), tuple(c.graphs),
+            c.directed, c.recurrent) == (128, 2, 32, (4, 1), ("learned", "learned"), True, False)
+    assert model_config_registry["magic"] is MagicConfig  # what BenchMARL's hydra loader reads
+
+
+def test_mappo_two_iterations_on_balance_log_the_graph(tmp_path):
+    logger = MagicGraphLogger()
+    exp = experiment(tmp_path, MappoConfig.get_from_yaml(), small(MagicConfig.get_from_yaml()),
+                     small(MagicConfig.get_from_yaml()), iters=2, callbacks=[logger])
+    actor = exp.group_policies["agents"]
+    before = {k: v.clone() for k, v in actor.state_dict().items()}
+    exp.run()
+    assert exp.n_iters_performed == 2 and exp.total_frames == 32
+    changed = [k for k, v in actor.state_dict().items() if not torch.equal(v, before[k])]
+    assert any("schedulers" in k for k in changed)  # the scheduler was trained
+    density = logger.last
+    assert set(density) == {f"collection/agents/comm_graph_density_round{l}" for l in (0, 1)}
+    assert all(0.0 <= d <= 1.0 for d in density.values())
+    # and it reached the experiment's CSV logger
+    files = glob.glob(str(tmp_path / "**" / "*comm_graph_density_round0*"), recursive=True)
+    assert files, os.listdir(tmp_path)
+    with open(files[0]) as f:
+        assert len(list(csv.reader(f))) == 2  # one row per iteration
+
+
+@pytest.mark.parametrize("algo,share,recurrent", [
+    ("mappo", False, True),   # centralised critic, own parameters per agent, LSTM actor
+    ("ippo", True, True),     # decentralised critic
+    ("ippo", False, False),
+])
+def test_actor_and_critic_with_sharing_on_and_off(tmp_path, algo, share, recurrent):
+    algorithm = (MappoConfig if algo == "mappo" else IppoConfig).get_from_yaml()
+    exp = experiment(tmp_path, algorithm, small(MagicConfig.get_from_yaml(), recurrent),
+                     small(MagicConfig.get_from_yaml(), recurrent), share=share)
+    exp.run()
+    assert exp.n_iters_performed == 1
+    critics = [m for m in exp.losses["agents"].critic_network.modules() if isinstance(m, Magic)]
+    assert len(critics) == 1
+    assert critics[0].centralised == (algo == "mappo") and critics[0].share_params == share
+    assert critics[0].graph_key == ("agents", "critic_comm_graph")
+
+
+def spec(shape):
+    return Composite({"agents": Composite({"observation": Unbounded(shape=shape)}, shape=(N,))})
+
+
+def build(input_spec, input_has_agent_dim=True, centralised=False, share=True):
+    out = Composite({"agents": Composite({"logits": Unbounded(shape=(N, 3))}, shape=(N,))})
+    return MagicConfig(hidden_size=8).get_model(
+        input_spec=input_spec, output_spec=out, agent_group="agents",
+        input_has_agent_dim=input_has_agent_dim, n_agents=N, centralised=centralised,
+        share_params=share, device="cpu", action_spec=Composite())
+
+
+def test_unsupported_inputs_are_one_line_errors():
+    state = Composite({"state": Unbounded(shape=(10,))})
+    with pytest.raises(ValueError, match="no agent dimension.*critic_model_config"):
+        build(state, input_has_agent_dim=False, centralised=True)
+    with pytest.raises(ValueError, match="must have shape \\[n_agents=4, features\\].*CNN"):
+        build(spec((N, 8, 8, 3)))  # images
+    model = build(spec((N, 6)))
+    assert isinstance(model, Magic) and model.graph_key == ("agents", "comm_graph")
