@@ -34,25 +34,16 @@ from collections import defaultdict
 
 import numpy as np
 
-from reproduce import VARIANTS  # same folder (the script's directory is on sys.path)
+if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): the repository root
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # on the path
 
-RUNS = os.environ.get("MAGICGNN_RUNS", "/work/runs")
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from experiments.common import REPO, RUNS, metric_of  # noqa: E402
+from experiments.reproduce import VARIANTS  # noqa: E402
+
 DOCS = os.path.join(REPO, "docs")
 # run folders are named by reproduce.run_name; longest variant first ("paper_floor" before "paper")
 NAME = re.compile(r"^(?P<method>.+)_(?P<variant>%s)_seed(?P<seed>\d+)$"
                   % "|".join(sorted(map(re.escape, VARIANTS), key=len, reverse=True)))
-# what the paper reports per environment
-METRIC = {"predator_prey": "charts/steps_taken", "traffic_junction": "charts/success",
-          "soccer": "charts/success"}
-
-
-def _metric(env: str) -> str:
-    for k, v in METRIC.items():
-        if env.startswith(k):
-            return v
-    return "charts/success"
-
 
 def read_csv(path: str) -> dict:
     with open(path, newline="") as f:
@@ -85,7 +76,7 @@ def collect(exp: str) -> list:
         metrics = read_csv(os.path.join(path, "metrics.csv"))
         if not metrics:
             continue
-        metric = _metric(spec["env"])
+        metric = metric_of(spec["env"])
         sessions = []
         if os.path.isfile(os.path.join(path, "sessions.jsonl")):
             sessions = [json.loads(l) for l in open(os.path.join(path, "sessions.jsonl")) if l.strip()]

@@ -13,7 +13,7 @@ its budget is spent, and skips finished ones. So a long experiment can be split 
     python experiments/reproduce.py eval pp5                  # magicgnn eval on every finished run
     python experiments/reproduce.py pp5 --dry-run             # print the commands only
 
-Run folders: ``$MAGICGNN_RUNS`` (default ``/work/runs``) ``/<experiment>/<method>_<variant>_seed<S>``.
+Run folders: ``$MAGICGNN_RUNS`` (default ``runs/``) ``/<experiment>/<method>_<variant>_seed<S>``.
 Each holds the trainer's ``run.json``, ``metrics.csv``, ``checkpoint.pt`` and ``sessions.jsonl``
 (one line per session: command, start and end time, elapsed seconds, exit status), and after
 ``eval`` the evaluator's ``eval.json``. ``experiments/build_results.py`` turns them into the
@@ -57,8 +57,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
-RUNS = os.environ.get("MAGICGNN_RUNS", "/work/runs")
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): the repository root
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # on the path
+
+from experiments.common import REPO, RUNS, machine_description  # noqa: E402
+
 PYTHON = sys.executable
 STARTUP_S = 25  # allowance for imports and env construction before the first update
 MAX_SESSIONS = 6  # per invocation and run: a run that keeps stopping short is reported, not looped on
@@ -239,6 +242,7 @@ class Job:
         self.proc = subprocess.Popen(["timeout", "-s", "TERM", "-k", "120", str(limit)] + self.cmd,
                                      cwd=REPO, stdout=self.log, stderr=subprocess.STDOUT)
         self.started = time.time()
+        self.machine = machine_description()  # measured at the start: cores, load, CPU model
         self.sessions += 1
         print(f"[{_now()}] start {self.exp}/{run_name(self.method, self.variant, self.seed)} "
               f"(session {self.sessions}, limit {limit}s)", flush=True)
@@ -251,7 +255,7 @@ class Job:
         rec = {"start": _iso(self.started), "end": _iso(end), "elapsed_s": round(end - self.started, 1),
                "rc": self.proc.returncode, "cmd": shlex.join(self.cmd),
                "trainer_wall_time_s": round(trained_wall_time(self.path), 1),
-               "machine": "2-core CPU VM, shared with other work during the run",
+               "machine": self.machine,
                "code": self.code}
         with open(os.path.join(self.path, "sessions.jsonl"), "a") as f:
             f.write(json.dumps(rec) + "\n")

@@ -23,7 +23,10 @@ import json
 import os
 import sys
 
-from build_results import _metric  # same folder: what the paper reports per environment
+if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): the repository root
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # on the path
+
+from experiments.common import metric_of  # noqa: E402
 
 
 def evaluate(snapshot: str, episodes: int, num_envs: int) -> dict:
@@ -52,7 +55,7 @@ def points(run: str, episodes: int, num_envs: int) -> list:
         if not os.path.isfile(os.path.join(snap, "checkpoint.pt")):
             continue
         ev = evaluate(snap, episodes, num_envs)
-        key = "steps" if _metric(ev["env"]) == "charts/steps_taken" else "success"
+        key = "steps" if metric_of(ev["env"]) == "charts/steps_taken" else "success"
         det, eff = ev["deterministic"], ev.get("efficiency_deterministic") or {}
         value = det["steps_taken"] if key == "steps" else det["success"]
         blocked = eff.get("blocked_steps" if key == "steps" else "blocked_success", float("nan"))

@@ -3,14 +3,10 @@ snapshot evaluations in env-step order."""
 import csv
 import json
 import math
-import os
-import sys
 
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "experiments"))
-build_results = pytest.importorskip("build_results")
-snapshot_curve = pytest.importorskip("snapshot_curve")
+from experiments import build_results, snapshot_curve  # a broken import fails, not a skip
 
 
 def _write(path, rows):
@@ -81,7 +77,7 @@ def test_a_named_variant_of_a_method_gets_the_papers_number():
 
 
 def test_credit_leak_reports_handovers_and_the_per_slot_error(capsys):
-    import credit_leak  # a broken import fails here, not a skip
+    from experiments import credit_leak
     assert credit_leak.main(["--num-envs", "16", "--batches", "2"]) == 0
     row = capsys.readouterr().out.strip().splitlines()[-1].strip("|").split("|")
     handovers, agent_steps, worst = int(row[2]), int(row[3]), float(row[4])
