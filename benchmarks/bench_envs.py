@@ -2,7 +2,7 @@
 
 For each preset and batch size B, both forms run the same step (same settings, random actions,
 same-step autoreset, observations built in full): the batched env of ``magicgnn.envs`` and
-``magicgnn.envs.reference_loop`` (per-agent Python loops, one env after another, the way the
+``tests/envs/reference_loop.py`` (per-agent Python loops, one env after another, the way the
 original code is written). Env steps/s counts B environment steps per batched step. Each rate is
 the median of ``--repeats`` timed runs of about ``--seconds`` each, all in this one process,
 pinned to one CPU core and one thread. Time is this thread's CPU time (``time.thread_time``), so
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -26,7 +27,9 @@ import numpy as np  # noqa: E402
 from _timing import pin_to_core, timed_rate  # noqa: E402  (this folder; scripts run from it)
 
 from magicgnn.envs import make  # noqa: E402
-from magicgnn.envs.reference_loop import LoopBatch, LoopPredatorPrey, LoopTrafficJunction  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                "tests", "envs"))  # the per-agent loop versions: the tests' oracle
+from reference_loop import LoopBatch, LoopPredatorPrey, LoopTrafficJunction  # noqa: E402
 
 PRESETS = ("predator_prey_5", "predator_prey_10", "traffic_junction_easy", "traffic_junction_medium",
            "traffic_junction_hard")

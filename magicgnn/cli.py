@@ -1,4 +1,4 @@
-"""The command line: ``magicgnn train``, ``eval``, ``export``, ``plot`` and ``presets``.
+"""The command line: ``magicgnn train``, ``eval``, ``export``, ``plot``, ``presets`` and ``fields``.
 
 This is the one place that wires environments, policies and the trainer together by name::
 
@@ -410,6 +410,28 @@ def cmd_presets(args) -> int:
     return 0
 
 
+def cmd_fields(args) -> int:
+    """Every TrainConfig field (what ``--set FIELD=VALUE`` takes), its value for ``--algo`` or
+    ``--preset``, and its docstring."""
+    import textwrap
+
+    from .rl import presets
+    from .rl.config import TrainConfig, field_docs
+
+    if args.preset:
+        try:
+            cfg = presets.get(args.preset).config(**({"algo": args.algo} if args.algo else {}))
+        except ValueError as err:
+            raise CLIError(str(err)) from None
+    else:
+        cfg = TrainConfig.for_algo(args.algo or "paper")
+    values = cfg.to_dict()
+    for name, doc in field_docs().items():
+        print(f"{name} = {values[name]!r}")
+        print(textwrap.fill(doc, width=96, initial_indent="    ", subsequent_indent="    "))
+    return 0
+
+
 # ---------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="magicgnn", description="Train and evaluate communication policies.")
@@ -438,7 +460,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, help="torch threads per process (default 1)")
     t.add_argument("--time-limit", type=float, help="stop with a checkpoint after this many seconds of training")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
-    t.add_argument("--set", nargs="*", metavar="FIELD=VALUE", help="any TrainConfig field")
+    t.add_argument("--set", nargs="*", metavar="FIELD=VALUE",
+                   help="any TrainConfig field (list them: magicgnn fields [--algo A] [--preset P])")
     t.add_argument("--env-opt", nargs="*", metavar="KEY=VALUE", help="environment overrides")
     t.add_argument("--policy-opt", nargs="*", metavar="KEY=VALUE", help="policy options")
     t.add_argument("--import", dest="imports", nargs="*", metavar="FILE_OR_MODULE",
@@ -489,6 +512,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("presets", help="list the named run presets")
     s.set_defaults(func=cmd_presets)
+
+    f = sub.add_parser("fields", help="the training settings (--set FIELD=VALUE): values and meaning")
+    f.add_argument("--algo", choices=["paper", "a2c", "ppo", "mappo"], help="values of this algorithm")
+    f.add_argument("--preset", help="values of this preset (with --algo: switched to it)")
+    f.set_defaults(func=cmd_fields)
     return ap
 
 

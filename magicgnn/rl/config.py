@@ -277,7 +277,7 @@ def resume_conflicts(stored: TrainConfig, given: TrainConfig) -> dict[str, tuple
 
 
 def field_docs() -> dict[str, str]:
-    """Field name -> its docstring (parsed from this file; used by the CLI help and the docs)."""
+    """Field name -> its docstring (parsed from this file; printed by ``magicgnn fields``)."""
     import ast
     import inspect
 

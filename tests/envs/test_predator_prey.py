@@ -3,7 +3,7 @@ import pytest
 
 from magicgnn.envs import make
 from magicgnn.envs.predator_prey import PredatorPreyConfig, make_predator_prey
-from magicgnn.envs.reference_loop import LoopBatch, LoopPredatorPrey
+from reference_loop import LoopBatch, LoopPredatorPrey
 
 
 def cell(env, obs_row, k):

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from magicgnn.envs import make
-from magicgnn.envs.reference_loop import LoopBatch, LoopTrafficJunction
+from reference_loop import LoopBatch, LoopTrafficJunction
 from magicgnn.envs.traffic_junction import LEVELS, make_traffic_junction
 
 GAS, BRAKE = 0, 1

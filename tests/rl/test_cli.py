@@ -103,3 +103,20 @@ def test_sigterm_saves_a_checkpoint_and_exits_cleanly(tmp_path):
     cli.main(["train", "--run-dir", str(run), "--resume", "--total-steps", str((ck["update"] + 1) * 40),
               "--no-progress"])
     assert load_checkpoint(run / "checkpoint.pt")["update"] == ck["update"] + 1
+
+
+def test_fields_lists_every_setting_with_the_algorithms_and_presets_values(capsys):
+    import dataclasses
+
+    from magicgnn.cli import main
+    from magicgnn.rl.config import TrainConfig
+
+    assert main(["fields", "--algo", "mappo"]) == 0
+    out = capsys.readouterr().out
+    assert "num_minibatches = 2" in out and "value_norm = True" in out
+    names = [line.split(" = ")[0] for line in out.splitlines() if not line.startswith(" ")]
+    assert names == [f.name for f in dataclasses.fields(TrainConfig)]
+    assert main(["fields", "--preset", "pp10"]) == 0
+    assert "lr = 0.0003" in capsys.readouterr().out
+    assert main(["fields", "--preset", "pp7"]) == 2
+    assert "unknown preset" in capsys.readouterr().err

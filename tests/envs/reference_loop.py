@@ -15,8 +15,8 @@ import random
 
 import numpy as np
 
-from .predator_prey import PredatorPreyConfig
-from .traffic_junction import TrafficJunctionConfig, build_routes
+from magicgnn.envs.predator_prey import PredatorPreyConfig
+from magicgnn.envs.traffic_junction import TrafficJunctionConfig, build_routes
 
 _MOVES = [(-1, 0), (0, 1), (1, 0), (0, -1), (0, 0)]
 
