@@ -3,13 +3,20 @@
 
 Card
 ----
-Needs the ``gfootball`` package (a C++ engine built from source with SDL2, Boost.Python and
-OpenGL; its release needs ``gym <= 0.25``). It is imported only inside :func:`make_grf`, which
+Needs the ``gfootball`` package (2.10.2: a C++ engine built from its source with SDL2 and
+Boost.Python; ``scripts/install_gfootball.sh`` installs it into the active venv, with gym
+0.25.2, whose wrappers gfootball's match). It is imported only inside :func:`make_grf`, which
 raises ``ImportError`` with install instructions when it is missing.
 
 B copies of ``gfootball.env.create_environment(scenario, representation="raw",
 rewards="scoring", number_of_left_players_agent_controls=3)`` are stepped one after another
-(the engine is not batched), copy ``i`` seeded with ``game_engine_random_seed = seed + i``.
+(the engine is not batched). **Seeding**: GRF seeds each episode's engine from
+``config["game_engine_random_seed"]``, drawn from Python's unseeded ``random`` unless fixed,
+and a fixed value makes every episode the same one; so before each episode of copy ``i`` the
+adapter sets it to a draw of ``numpy.random.default_rng([seed, i])`` and GRF's
+``reverse_team_processing`` to that draw's parity (GRF's own rule, applied to the first, unseeded
+draw), ``reset(seed)`` restarting those streams. Same seed and actions: the same episodes (checked on the real engine
+in the tests); ``seed=None``: fresh entropy.
 
 * **Agents**: the three controlled left players; agent ``i`` is the player that GRF reports as
   ``active`` in its ``i``-th raw observation.
@@ -21,16 +28,18 @@ rewards="scoring", number_of_left_players_agent_controls=3)`` are stepped one af
   ``left_team_direction``, ``right_team_direction`` and ``ball_direction``;
   ``include_sticky_actions`` GRF's ``sticky_actions``. This equals MAGIC's 25 values.
 * **Reward**: GRF's ``scoring`` reward per controlled player (+1 for a goal, -1 for conceding).
-* **Termination**: GRF's own ``done`` (the scenario ends on a goal, out of play, or a change of
-  possession) is ``terminated``; ``max_steps`` (80, MAGIC's cap) truncates. Same-step autoreset
-  and the ``info`` keys of ``envs.base``; ``episode_success`` is "the attackers scored";
-  ``end_reason`` is 1 on a goal, 3 when the right team ends up with the ball, 2 otherwise, 4 at
-  the cap.
+* **Termination**: GRF's own ``done`` (the scenario ends on a goal, when the game leaves
+  normal play, e.g. a throw-in, corner or goal kick, or when the team owning the ball changes;
+  the keeper catching a shot is a change of possession) is ``terminated``; ``max_steps`` (80,
+  MAGIC's cap) truncates. Same-step autoreset and the ``info`` keys of ``envs.base``;
+  ``episode_success`` is "the attackers scored"; ``end_reason`` is 1 on a goal (reward > 0),
+  2 when the final game mode is not normal play (out of play), 3 when the right team owns the
+  ball, 2 otherwise, 4 at the cap.
 * **Rendering**: the same top view as ``soccer_3v2`` (drawn from the raw positions), not GRF's
   3-D renderer.
 
-Untested here: ``gfootball`` is not installable in the development environment; the tests use
-a stand-in module with the same ``create_environment`` call and raw-observation format.
+Checked against the real engine (gfootball 2.10.2) in ``tests/envs/test_grf_adapter.py``
+(those tests skip without it; the plumbing also runs against a stand-in module).
 """
 from __future__ import annotations
 
@@ -38,15 +47,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import MultiAgentVectorEnv, check_actions, configure, episode_info
+from .base import MultiAgentVectorEnv, check_actions, check_seed, configure, episode_info
 from .soccer import (ACTION_NAMES, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, TIME_LIMIT,
                      encode_observation)
 
 INSTALL_HINT = (
-    "grf_3v2 needs Google Research Football: install it with `pip install gfootball` (it builds a "
-    "C++ engine: see https://github.com/google-research/football#installation for the SDL2, "
-    "Boost.Python and OpenGL packages it needs, and note its release requires gym<=0.25), or use "
-    "the numpy stand-in `soccer_3v2`, which needs nothing else."
+    "grf_3v2 needs Google Research Football: `bash scripts/install_gfootball.sh` with the venv "
+    "active installs it (the SDL2/Boost packages, gym==0.25.2, then "
+    "`pip install --no-build-isolation gfootball`, which builds a C++ engine; docs/envs/soccer.md), "
+    "or use the numpy stand-in `soccer_3v2`, which needs nothing else."
 )
 
 
@@ -97,19 +106,19 @@ class GRFEnv(MultiAgentVectorEnv):
     Args:
         envs (list): B ``gfootball`` environments (raw representation, 3 controlled players).
         config (GRFConfig): settings.
-        seeds (list[int], optional): engine seeds of the copies, re-applied by ``reset(seed)``.
+        seed (int, optional): seed of the per-copy streams of engine seeds (see the card).
     """
 
     name = "grf_3v2"
     action_names = ACTION_NAMES
 
-    def __init__(self, envs: list, config: GRFConfig, seeds: list[int] | None = None):
+    def __init__(self, envs: list, config: GRFConfig, seed: int | None = None):
         self._envs = list(envs)
         self.config = config
         self.num_envs = len(self._envs)
         self.num_agents = config.num_controlled
         self.num_actions = len(ACTION_NAMES)
-        self._seeds = seeds
+        self._seed_streams(seed)
         self._raw: list[list[dict]] = [None] * self.num_envs
         self.t = np.zeros(self.num_envs, np.int64)
         self.ep_return = np.zeros(self.num_envs, np.float32)
@@ -128,7 +137,18 @@ class GRFEnv(MultiAgentVectorEnv):
         self.obs_dim = obs.shape[-1]
         return obs
 
+    def _seed_streams(self, seed: int | None):
+        self._engine_rngs = [np.random.default_rng(None if seed is None else [int(seed), b])
+                             for b in range(self.num_envs)]
+
     def _reset_one(self, b: int):
+        cfg = getattr(getattr(self._envs[b], "unwrapped", self._envs[b]), "_config", None)
+        if cfg is not None:     # the next episode's engine seed (read when the episode is built)
+            engine_seed = int(self._engine_rngs[b].integers(0, 2 ** 31 - 1))
+            cfg["game_engine_random_seed"] = engine_seed
+            # GRF derives the order in which it processes the teams from the first seed it
+            # drew (an unseeded one, at construction); derive it from this one instead
+            cfg["reverse_team_processing"] = bool(engine_seed % 2)
         raw = self._envs[b].reset()
         self._raw[b] = list(raw)
         self.t[b] = 0
@@ -136,11 +156,7 @@ class GRFEnv(MultiAgentVectorEnv):
 
     def reset(self, seed: int | None = None):
         if seed is not None:
-            # best effort (unverified here): GRF reads the engine seed from its config
-            for b, env in enumerate(self._envs):
-                cfg = getattr(getattr(env, "unwrapped", env), "_config", None)
-                if cfg is not None:
-                    cfg.set_scenario_value("game_engine_random_seed", int(seed) + b)
+            self._seed_streams(seed)
         for b in range(self.num_envs):
             self._reset_one(b)
         return self._encode(self._raw), {"alive": np.ones((self.num_envs, self.num_agents), bool)}
@@ -162,9 +178,11 @@ class GRFEnv(MultiAgentVectorEnv):
         obs = self._encode(self._raw)
         goal = terminated & (rewards.max(1) > 0)
         owner = np.array([int(r[0]["ball_owned_team"]) for r in self._raw])
+        stopped = np.array([int(r[0]["game_mode"]) != 0 for r in self._raw])
         reason = np.zeros(B, np.int8)
         reason[truncated] = TIME_LIMIT
         reason[terminated] = np.where(owner[terminated] == 1, POSSESSION_CHANGE, OUT_OF_PLAY)
+        reason[terminated & stopped] = OUT_OF_PLAY
         reason[goal] = GOAL
         alive = np.ones((B, N), bool)
         info = {
@@ -210,18 +228,15 @@ def make_grf(num_envs: int = 1, seed: int | None = None, **overrides) -> GRFEnv:
         import gfootball.env as football_env
     except ImportError as exc:
         raise ImportError(INSTALL_HINT) from exc
-    base = 0 if seed is None else int(seed)
-    seeds = [base + b for b in range(num_envs)]
+    seed = check_seed(seed)
     envs = []
-    for s in seeds:
-        options = {"game_engine_random_seed": s} if seed is not None else {}
+    for _ in range(num_envs):
         envs.append(football_env.create_environment(
             env_name=config.scenario, representation="raw", rewards="scoring", stacked=False,
             number_of_left_players_agent_controls=config.num_controlled,
             write_goal_dumps=False, write_full_episode_dumps=False, render=False,
-            other_config_options=options,
         ))
-    env = GRFEnv(envs, config, seeds if seed is not None else None)
+    env = GRFEnv(envs, config, seed)
     env.reset()
     return env
 

@@ -44,6 +44,13 @@ def _policy(name: str):
             "passing": S.passing_policy}[name]
 
 
+def _write_trace(path: str, trace: list) -> None:
+    arrays = {k: np.stack([row[k] for row in trace]) for k in trace[0]}
+    tmp = f"{path}.tmp{os.getpid()}.npz"
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
 def _write_json(path: str, payload) -> None:
     tmp = f"{path}.tmp{os.getpid()}"
     with open(tmp, "w") as fh:
@@ -66,27 +73,62 @@ def _make(env_name: str, seed: int, calibrated: bool):
     return make(env_name, num_envs=1, seed=seed, include_sticky_actions=True, **overrides)
 
 
-def play(env_name: str, policy: str, episodes: int, seed: int, calibrated: bool = False) -> dict:
-    """``episodes`` episodes of one scripted policy on one copy of ``env_name``; per-episode
-    ``success`` (0/1), ``length`` (steps) and ``end_reason``, and the wall time."""
-    env = _make(env_name, seed, calibrated)
-    act = _policy(policy)
-    obs, _ = env.reset(seed=seed)
-    success, length, reason = [], [], []
-    t0 = time.perf_counter()
-    steps = 0
-    while len(success) < episodes:
-        obs, _, _, _, info = env.step(act(obs))
-        steps += 1
-        if info["episode_done"][0]:
-            success.append(int(info["episode_success"][0]))
-            length.append(int(info["episode_length"][0]))
-            reason.append(int(info["end_reason"][0]))
-    wall = time.perf_counter() - t0
-    env.close()
-    return dict(env=env_name, policy=policy, calibrated=calibrated, seed=seed, episodes=episodes,
-                steps=steps, wall_s=round(wall, 2), steps_per_s=round(steps / wall, 1),
-                success=success, length=length, end_reason=reason)
+def _trace_row(raw: list, actions: np.ndarray) -> dict:
+    """The parts of GRF's raw observation (controlled player 0's view) that ``measure`` uses."""
+    o = raw[0]
+    return dict(actions=np.asarray(actions, np.int8).ravel(), ball=np.asarray(o["ball"], np.float32),
+                ball_direction=np.asarray(o["ball_direction"], np.float32),
+                left=np.asarray(o["left_team"], np.float32), right=np.asarray(o["right_team"], np.float32),
+                left_dir=np.asarray(o["left_team_direction"], np.float32),
+                right_dir=np.asarray(o["right_team_direction"], np.float32),
+                owner_team=np.int8(o["ball_owned_team"]), owner_player=np.int8(o["ball_owned_player"]),
+                game_mode=np.int8(o["game_mode"]), active=np.asarray([r["active"] for r in raw], np.int8))
+
+
+def play(env_name: str, policies, episodes: int, seed: int, calibrated: bool = False,
+         flush=None, trace: list | None = None) -> list[dict]:
+    """``episodes`` episodes of each scripted policy (one copy of ``env_name`` per policy, all
+    seeded with ``seed``), played round-robin, one episode of each in turn, so that a run cut
+    short still covers every policy; per-episode ``success`` (0/1), ``length`` (steps) and
+    ``end_reason``. ``flush(runs)`` is called every 10 rounds; ``trace`` (GRF only) collects
+    per-step raw data, one dict per step (``episode`` numbers the episodes of the trace)."""
+    runs, envs, obs, acts = [], [], [], []
+    for policy in policies:
+        env = _make(env_name, seed, calibrated)
+        o, _ = env.reset(seed=seed)
+        envs.append(env)
+        obs.append(o)
+        acts.append(_policy(policy))
+        runs.append(dict(env=env_name, policy=policy, calibrated=calibrated, seed=seed, episodes=0,
+                         steps=0, wall_s=0.0, success=[], length=[], end_reason=[]))
+    episode_id = 0
+    for rnd in range(episodes):
+        for k, run in enumerate(runs):
+            t0 = time.perf_counter()
+            while True:
+                a = acts[k](obs[k])
+                if trace is not None:
+                    row = _trace_row(envs[k]._raw[0], a)
+                    row.update(policy=np.int8(k), episode=np.int32(episode_id))
+                obs[k], _, _, _, info = envs[k].step(a)
+                run["steps"] += 1
+                if trace is not None:
+                    row.update(end_reason=np.int8(info["end_reason"][0]))
+                    trace.append(row)
+                if info["episode_done"][0]:
+                    run["success"].append(int(info["episode_success"][0]))
+                    run["length"].append(int(info["episode_length"][0]))
+                    run["end_reason"].append(int(info["end_reason"][0]))
+                    run["episodes"] += 1
+                    episode_id += 1
+                    break
+            run["wall_s"] = round(run["wall_s"] + time.perf_counter() - t0, 2)
+            run["steps_per_s"] = round(run["steps"] / max(run["wall_s"], 1e-9), 1)
+        if flush is not None and (rnd + 1) % 10 == 0:
+            flush(runs)
+    for env in envs:
+        env.close()
+    return runs
 
 
 def summarise(run: dict) -> dict:
@@ -222,6 +264,7 @@ def main(argv=None) -> int:
     p_run.add_argument("--calibrated", action="store_true",
                        help="soccer_3v2 with envs.soccer.GRF_CALIBRATED")
     p_run.add_argument("--out", required=True)
+    p_run.add_argument("--trace", help="grf_3v2: also store per-step raw data here (.npz) for `measure`")
     p_tab = sub.add_parser("table", help="Markdown table of run files")
     p_tab.add_argument("files", nargs="+")
     p_meas = sub.add_parser("measure", help="the game's quantities from GRF raw observations")
@@ -239,11 +282,16 @@ def main(argv=None) -> int:
     if args.cmd == "run":
         if args.episodes < 1:
             parser.error(f"--episodes: expected a positive int, got {args.episodes}")
-        runs = []
-        for policy in args.policies:
-            runs.append(play(args.env, policy, args.episodes, args.seed, args.calibrated))
-            print(f"{args.env} {policy}: {runs[-1]['steps']} steps in {runs[-1]['wall_s']} s", file=sys.stderr)
+        trace = [] if args.trace else None
+
+        def flush(runs):
             _write_json(args.out, {"runs": runs})
+            if trace:
+                _write_trace(args.trace, trace)
+            print(f"{args.env}: {min(r['episodes'] for r in runs)} episodes per policy", file=sys.stderr, flush=True)
+
+        runs = play(args.env, args.policies, args.episodes, args.seed, args.calibrated, flush, trace)
+        flush(runs)
         print(table(runs))
     elif args.cmd == "table":
         runs = []

@@ -1,8 +1,9 @@
 """Tests of the gfootball adapter (envs/grf_adapter.py).
 
-The real engine is not installable here: those tests skip. The plumbing (observation layout,
-rewards, same-step autoreset, info keys) runs against a stand-in ``gfootball`` module that
-answers ``create_environment`` with games emitting GRF's raw-observation format."""
+The plumbing (observation layout, rewards, same-step autoreset, info keys) runs against a
+stand-in ``gfootball`` module that answers ``create_environment`` with games emitting GRF's
+raw-observation format. The ``real_`` tests run against the real engine where it is installed
+(``bash scripts/install_gfootball.sh``) and skip cleanly without it."""
 import importlib.util
 import sys
 import types
@@ -73,7 +74,7 @@ def fake_gfootball(monkeypatch):
 
 @pytest.mark.skipif(HAS_GFOOTBALL, reason="gfootball is installed")
 def test_missing_gfootball_gives_a_clear_error():
-    with pytest.raises(ImportError, match="pip install gfootball") as info:
+    with pytest.raises(ImportError, match="scripts/install_gfootball.sh") as info:
         make("grf_3v2")
     assert "soccer_3v2" in str(info.value)
     assert INSTALL_HINT in str(info.value)
@@ -127,7 +128,128 @@ def test_adapter_contract_with_a_stand_in_engine(fake_gfootball):
     assert "K" in env.render("ansi")
 
 
-@pytest.mark.skipif(not HAS_GFOOTBALL, reason="gfootball is not installed")
+real = pytest.mark.skipif(not HAS_GFOOTBALL, reason="gfootball is not installed (scripts/install_gfootball.sh)")
+
+
+def _magic_observation(raws):
+    """MAGIC's 25 values, as its GRF fork's MultiAgentStateWrapper builds them ('pos' part):
+    left team, right team and ball relative to the active player, owner team one-hot, game mode
+    one-hot; written out here independently of the adapter's encoder."""
+    out = []
+    for o in raws:
+        me = np.asarray(o["left_team"][o["active"]])
+        v = list((np.asarray(o["left_team"]) - me).ravel()) + list((np.asarray(o["right_team"]) - me).ravel())
+        v += list(np.asarray(o["ball"]) - np.append(me, 0.0))
+        v += [1, 0, 0] if o["ball_owned_team"] == -1 else [0, 1, 0] if o["ball_owned_team"] == 0 else [0, 0, 1]
+        v += list(np.eye(7)[o["game_mode"]])
+        out.append(v)
+    return np.asarray(out, np.float32)
+
+
+def _episodes(env, policy, n, max_steps=300):
+    """Finished episodes (reason, length, return, final obs) of ``policy(obs)`` on copy 0."""
+    obs, _ = env.reset()
+    out = []
+    for _ in range(max_steps):
+        obs, rewards, terminated, truncated, info = env.step(policy(obs))
+        if info["episode_done"][0]:
+            out.append((int(info["end_reason"][0]), int(info["episode_length"][0]),
+                        float(info["episode_return"][0]), info["final_obs"][0], bool(terminated[0]), rewards[0].copy()))
+            if len(out) == n:
+                break
+    return out
+
+
+@real
+def test_real_gfootball_actions_and_observation_layout():
+    from gfootball.env import football_action_set
+
+    from magicgnn.envs.soccer import ACTION_NAMES
+
+    assert tuple(str(a) for a in football_action_set.action_set_v1) == ACTION_NAMES
+    env = make("grf_3v2", num_envs=1, seed=0)
+    obs, _ = env.reset()
+    assert obs.shape == (1, 3, 25) and obs.dtype == np.float32
+    np.testing.assert_allclose(obs[0], _magic_observation(env._raw[0]), atol=1e-6)
+    # GRF hands agent 0 its own keeper on the reset step, then the attacker nearest the ball
+    assert [o["active"] for o in env._raw[0]] == [0, 2, 3]
+    obs, *_ = env.step(np.zeros((1, 3), np.int64))
+    assert [o["active"] for o in env._raw[0]] == [1, 2, 3]
+    np.testing.assert_allclose(obs[0, 1, 8:12], [1.0 - 0.7, -0.2, 0.75 - 0.7, -0.2], atol=0.03)
+    for _ in range(4):
+        obs, *_ = env.step(np.full((1, 3), 5))          # right
+        np.testing.assert_allclose(obs[0], _magic_observation(env._raw[0]), atol=1e-6)
+    assert env._raw[0][0]["left_team_direction"][1][0] > 0.003      # "right" runs towards +x
+    env.close()
+
+
+@real
+def test_real_gfootball_possession_change_cap_and_autoreset():
+    from magicgnn.envs.soccer import OUT_OF_PLAY, POSSESSION_CHANGE, TIME_LIMIT
+    from magicgnn.envs.soccer_scripted import idle_policy, run_and_shoot_policy
+
+    env = make("grf_3v2", num_envs=1, seed=0)
+    # run-and-shoot mostly loses the ball to the defender or the keeper: a change of possession
+    episodes = _episodes(env, run_and_shoot_policy, 3)
+    assert POSSESSION_CHANGE in [e[0] for e in episodes]
+    for reason, length, ret, final, terminated, rewards in episodes:
+        assert terminated == (reason != TIME_LIMIT) and ret == (3.0 if reason == GOAL else 0.0)
+        if reason == POSSESSION_CHANGE:
+            np.testing.assert_array_equal(final[:, 15:18], np.tile([0, 0, 1], (3, 1)))   # right team owns it
+        if reason == OUT_OF_PLAY:
+            assert final[0, 18] == 0                                                     # not normal play
+    # the autoreset observation is the next episode's start: ball free near (0.62, 0)
+    obs, _ = env.reset()
+    assert abs(obs[0, 0, 12] - (0.62 - (-1.0))) < 0.03 and obs[0, 0, 15] == 1   # agent 0: own keeper
+    env.close()
+    capped = make("grf_3v2", num_envs=1, seed=0, max_steps=3)
+    (reason, length, ret, final, terminated, rewards), = _episodes(capped, idle_policy, 1)
+    assert reason == TIME_LIMIT and length == 3 and not terminated
+    capped.close()
+
+
+@real
+def test_real_gfootball_goal_and_out_of_play():
+    from magicgnn.envs.soccer import OUT_OF_PLAY
+
+    # GRF's empty-goal scenario, one controlled player: a shot scores; running over the goal
+    # line beside the goal gives a goal kick (out of play)
+    env = make("grf_3v2", num_envs=1, seed=0, scenario="academy_empty_goal_close", num_controlled=1)
+    ends = []
+    for script in ([0, 12] + [0] * 30, [0] + [6] * 80):
+        env.reset()
+        for a in script:
+            _, rewards, terminated, truncated, info = env.step(np.array([[a]]))
+            if info["episode_done"][0]:
+                ends.append((int(info["end_reason"][0]), float(info["episode_return"][0]), bool(terminated[0]),
+                             info["final_obs"][0, 0, -7:].argmax()))
+                break
+    assert ends[0][:3] == (GOAL, 1.0, True)
+    assert ends[1][:3] == (OUT_OF_PLAY, 0.0, True) and ends[1][3] != 0    # not normal play
+    env.close()
+
+
+@real
+def test_real_gfootball_seeding():
+    from magicgnn.envs.soccer_scripted import run_and_shoot_policy
+
+    def trajectory(seed):
+        env = make("grf_3v2", num_envs=2, seed=seed)
+        obs, _ = env.reset()
+        out = [obs]
+        for _ in range(40):
+            obs, *_ = env.step(run_and_shoot_policy(obs))
+            out.append(obs)
+        env.close()
+        return np.stack(out)
+
+    a, b, c = trajectory(3), trajectory(3), trajectory(4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert not np.array_equal(a[:, 0], a[:, 1]), "copies of one batch must differ"
+
+
+@real
 def test_real_gfootball_contract():
     env = make("grf_3v2", num_envs=1, seed=0)
     counts = check_batched_env(env, num_steps=30)
