@@ -83,9 +83,11 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
         self._reset_gat()
 
     def forward(self, x: Tensor, adj: Tensor, mask: Optional[Tensor] = None, *,
-                _trusted: bool = False) -> Tensor:
+                _trusted: bool = False, _complete: bool = False) -> Tensor:
         # ``_trusted`` is private: only CommStack / Scheduler internals pass True, for inputs they
         # built themselves; it skips the value checks (``adj`` in [0, 1], finite ``x``).
+        # ``_complete`` (private, the Scheduler's encoder): ``adj`` is all ones; without a mask
+        # the weighted softmax is then a plain softmax over the senders (one fused op).
         check_rank("x", x, 3, "[B, N, F]")
         B, N, Fin = x.shape
         if Fin != self.in_channels:
@@ -109,7 +111,11 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
         h = self.lin(x).view(B, N, H, C)  # [B, N, H, C]
         logits = self._gat_logits(x, h) if self.attention == "gat" else self._v2_scores(
             h.unsqueeze(1), self.lin_dst(x).view(B, N, 1, H, C))  # [B, N(i), N(j), H]
-        alpha = weighted_softmax_dense(logits, g.unsqueeze(-1))  # [B, N, N, H]
+        if _complete and mask is None and self.self_loops != "remove":
+            # g = 1 everywhere: g e^s / sum_k g e^s is softmax(s) (same value up to rounding)
+            alpha = torch.softmax(logits, dim=2)  # [B, N, N, H]
+        else:
+            alpha = weighted_softmax_dense(logits, g.unsqueeze(-1))  # [B, N, N, H]
         alpha = F.dropout(alpha, p=self.dropout, training=self.training)
 
         if self.concat:

@@ -146,8 +146,9 @@ class Scheduler(torch.nn.Module):
         B, N, _ = x.shape
         complete = x.new_ones(B, N, N)  # complete graph among alive agents (masked in the conv)
         if isinstance(self.encoder, DenseDiffGATConv):
-            # private flag: our own all-ones graph needs no [0, 1] range check
-            return self.encoder(x, complete, mask, _trusted=True)
+            # private flags: our own all-ones graph needs no [0, 1] range check, and without a
+            # mask its weighted softmax is a plain one
+            return self.encoder(x, complete, mask, _trusted=True, _complete=True)
         return self.encoder(x, complete, mask)
 
     def pair_logits(self, z: Tensor) -> Tensor:

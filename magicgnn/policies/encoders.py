@@ -9,30 +9,51 @@ from __future__ import annotations
 from typing import Optional, Tuple
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 # Observations denser than this go through the dense GEMM (see ``sparse_linear``).
 _SPARSE_MAX_DENSITY = 0.05
 
 
+def _nonzeros(flat: Tensor) -> Tensor:
+    """Indices of the nonzero entries of a contiguous 1-D float tensor, in increasing order
+    (``flat.nonzero().squeeze(1)``), found in two passes: first the nonzero 64-bit words (two
+    float32 or one float64 per word, so half the entries for float32; a scan that is ~2x faster
+    than the float one at PP's sizes), then the entries of those words. A word with bits set
+    but values equal to zero (``-0.0``) is dropped by the second pass, so the result is exactly
+    that of ``flat.nonzero()``."""
+    per_word = 8 // flat.element_size()
+    if (per_word < 1 or flat.numel() % per_word or flat.storage_offset() % per_word
+            or not flat.is_contiguous()):
+        return flat.nonzero().squeeze(1)
+    words = flat.view(torch.int64).nonzero().squeeze(1)  # words holding a nonzero bit pattern
+    if per_word == 1:
+        sub = flat.index_select(0, words).nonzero().squeeze(1)
+        return words.index_select(0, sub)
+    pairs = flat.view(-1, per_word).index_select(0, words)  # [k, per_word]
+    k, j = pairs.nonzero(as_tuple=True)  # row-major: increasing word, then position
+    return words.index_select(0, k) * per_word + j
+
+
 class _SparseInputLinear(torch.autograd.Function):
-    """``x @ W^T + b`` for a mostly-zero ``x`` without gradient, as a sparse (COO) matmul.
+    """``x @ W^T + b`` for a mostly-zero ``x`` without gradient, from its nonzeros.
 
     The predator-prey observations are ~1% ones (one-hot grids of ~900 entries): the dense GEMM
-    and its weight-gradient GEMM spend ~99% of their FLOPs on zeros; the sparse products cost a
-    small fraction of that (the nonzero scan dominates). Same function up to float32
-    summation order; no gradient w.r.t. ``x``.
+    and its weight-gradient GEMM spend ~99% of their FLOPs on zeros. The forward product is an
+    ``embedding_bag`` (per row, the sum of ``vals * W^T[cols]``; ~5x faster than a COO matmul
+    here), the weight gradient a COO matmul ``x^T grad``. Same function up to float32 summation
+    order; no gradient w.r.t. ``x``. ``weight_t`` is ``W^T`` ``[d, out]``, contiguous.
     """
 
     @staticmethod
-    def forward(ctx, rows: Tensor, cols: Tensor, vals: Tensor, n: int, weight: Tensor,
+    def forward(ctx, rows: Tensor, cols: Tensor, vals: Tensor, n: int, weight_t: Tensor,
                 bias: Optional[Tensor]) -> Tensor:
-        d = weight.size(1)
-        # nonzero() lists entries in row-major order: the indices are sorted and unique
-        x = torch.sparse_coo_tensor(torch.stack([rows, cols]), vals, (n, d), is_coalesced=True,
-                                    check_invariants=False)  # valid by construction
-        # a contiguous W^T: the COO product with the transposed view is ~3x slower
-        out = torch.sparse.mm(x, weight.t().contiguous())  # [n, out]
+        d = weight_t.size(0)
+        # bag b = the nonzeros of row b (``rows`` is sorted: nonzero() lists them row-major)
+        counts = torch.bincount(rows, minlength=n)
+        offsets = torch.cumsum(counts, 0) - counts
+        out = F.embedding_bag(cols, weight_t, offsets, mode="sum", per_sample_weights=vals)
         if bias is not None:
             out = out + bias
         ctx.save_for_backward(rows, cols, vals)
@@ -45,13 +66,32 @@ class _SparseInputLinear(torch.autograd.Function):
         n, d = ctx.shape
         grad_w = grad_b = None
         if ctx.needs_input_grad[4]:
-            # dW = grad^T x = (x^T grad)^T, with x^T as a sparse [d, n] matrix
+            # d(W^T) = x^T grad, with x^T as a sparse [d, n] matrix
             xt = torch.sparse_coo_tensor(torch.stack([cols, rows]), vals, (d, n),
                                          check_invariants=False)
-            grad_w = torch.sparse.mm(xt, grad).t().contiguous()
+            grad_w = torch.sparse.mm(xt, grad)
         if ctx.needs_input_grad[5]:
             grad_b = grad.sum(0)
         return None, None, None, None, grad_w, grad_b
+
+
+def _sparse_eligible(x: Tensor, w: Tensor) -> bool:
+    """Whether ``x @ w^T`` may take the sparse path: CPU, ``w``'s float dtype, no gradient
+    wanted for ``x``, strided, not empty, no autocast."""
+    return not (x.device.type != "cpu" or w.device.type != "cpu" or x.dtype != w.dtype
+                or x.requires_grad or x.layout != torch.strided or x.numel() == 0
+                or torch.is_autocast_enabled("cpu"))
+
+
+def _sparse_parts(x: Tensor):
+    """``(rows, cols, vals, n)`` of ``x`` viewed as ``[n, d]``, or ``None`` when more than
+    ``_SPARSE_MAX_DENSITY`` of its entries are nonzero."""
+    flat = x.reshape(-1)
+    idx = _nonzeros(flat)  # on CPU no device sync is involved
+    if idx.numel() > _SPARSE_MAX_DENSITY * flat.numel():
+        return None
+    d = x.size(-1)
+    return idx // d, idx % d, flat.index_select(0, idx), flat.numel() // d
 
 
 def sparse_linear(lin: nn.Linear, x: Tensor) -> Optional[Tensor]:
@@ -60,19 +100,36 @@ def sparse_linear(lin: nn.Linear, x: Tensor) -> Optional[Tensor]:
     ``_SPARSE_MAX_DENSITY`` nonzeros; ``None`` when ``x`` has more nonzeros (the caller then uses
     the dense ``lin(x)``); ``lin(x)`` itself in the other cases."""
     w = lin.weight
-    if (x.device.type != "cpu" or w.device.type != "cpu" or x.dtype != w.dtype
-            or x.requires_grad or x.layout != torch.strided or x.numel() == 0
-            or torch.is_autocast_enabled("cpu")):
+    if not _sparse_eligible(x, w):
         return lin(x)
-    flat = x.reshape(-1)
-    idx = flat.nonzero().squeeze(1)  # one scan; on CPU no device sync is involved
-    if idx.numel() > _SPARSE_MAX_DENSITY * flat.numel():
+    parts = _sparse_parts(x)
+    if parts is None:
         return None
-    d = x.size(-1)
-    n = flat.numel() // d
-    rows, cols = idx // d, idx % d
-    out = _SparseInputLinear.apply(rows, cols, flat.index_select(0, idx), n, w, lin.bias)
+    rows, cols, vals, n = parts
+    # a contiguous W^T (a copy that is part of the graph, so the gradient reaches W)
+    out = _SparseInputLinear.apply(rows, cols, vals, n, w.t().contiguous(), lin.bias)
     return out.view(*x.shape[:-1], w.size(0))
+
+
+class _FoldCache:
+    """Holds the folded input weights of a :class:`RecurrentEncoder` between calls. Not part of
+    the module's state: a copy or an unpickled module starts empty."""
+
+    def __init__(self):
+        self.key = None
+        self.value = None
+
+    def clear(self, *_):
+        self.key = self.value = None
+
+    def __deepcopy__(self, memo):
+        return _FoldCache()
+
+    def __getstate__(self):
+        return {}
+
+    def __setstate__(self, state):
+        self.clear()
 
 
 def check_state(state, batch_size: int, num_agents: int, shapes, name: str = "state") -> None:
@@ -96,6 +153,18 @@ class RecurrentEncoder(nn.Module):
 
     where :math:`u_i` is an optional extra input (CommNet's communication vector).
 
+    :meth:`encode_step` computes ``step(encode(obs), h, c)`` (no :math:`u`). For a mostly-zero
+    observation batch (see :func:`sparse_linear`) it folds the encoder into the cell's input
+    product, :math:`W_{ih}(W_e o + b_e) + b_{ih} = (W_{ih} W_e)\, o + (W_{ih} b_e + b_{ih})`,
+    so that the step costs one sparse product with the nonzeros of :math:`o` instead of the
+    sparse one plus a dense ``[B N, H] x [H, 4H]`` GEMM (and the two GEMMs of its backward). The
+    folded weight :math:`(W_{ih} W_e)^\top` is computed once and reused while the parameters
+    stay the same (the cache key holds their identity, storage, version counter and sums, and
+    grad mode; a backward pass through it also clears it), so the rollout's steps share one
+    node of the autograd graph and its gradient is back-propagated to :math:`W_{ih}, W_e` once
+    per backward instead of once per step. Same function as ``step(encode(obs), h, c)`` up to
+    float32 rounding.
+
     Args:
         obs_dim (int): observation size :math:`D`.
         hidden_size (int): size of :math:`x`, :math:`h` and :math:`c`.
@@ -112,6 +181,7 @@ class RecurrentEncoder(nn.Module):
         # Grid observations are mostly zeros: encode them from their nonzeros (sparse_linear).
         # Once an observation batch turns out dense, stop scanning for nonzeros (not saved).
         self._sparse_obs = True
+        self._fold = _FoldCache()
 
     def initial_state(self, batch_size: int, num_agents: int) -> Tuple[Tensor, Tensor]:
         """Zero ``(h, c)``, each [B, N, H], with the parameters' dtype and device."""
@@ -132,6 +202,50 @@ class RecurrentEncoder(nn.Module):
         B, N, H = x.shape
         h, c = self.lstm_cell(x.reshape(B * N, H), (h.reshape(B * N, H), c.reshape(B * N, H)))
         return h.view(B, N, H), c.view(B, N, H)
+
+    def encode_step(self, obs: Tensor, h: Tensor, c: Tensor) -> Tuple[Tensor, Tensor]:
+        """``step(encode(obs), h, c)``, with the encoder folded into the cell's input product for
+        a mostly-zero ``obs`` (see the class docstring)."""
+        cell = self.lstm_cell
+        if self._sparse_obs and cell.bias and _sparse_eligible(obs, cell.weight_ih):
+            parts = _sparse_parts(obs)
+            if parts is not None:
+                rows, cols, vals, n = parts
+                B, N = obs.shape[:2]
+                H = cell.hidden_size
+                wt, b = self._folded_input()  # [D, 4H], [4H]
+                gates = _SparseInputLinear.apply(rows, cols, vals, n, wt, b)  # [B N, 4H]
+                gates = torch.addmm(gates, h.reshape(n, H), cell.weight_hh.t())
+                i, f, g, o = gates.chunk(4, dim=1)  # LSTMCell's gate order
+                c = torch.sigmoid(f) * c.reshape(n, H) + torch.sigmoid(i) * torch.tanh(g)
+                h = torch.sigmoid(o) * torch.tanh(c)
+                return h.view(B, N, H), c.view(B, N, H)
+            self._sparse_obs = False
+        return self.step(self.encode(obs), h, c)
+
+    def _folded_input(self) -> Tuple[Tensor, Tensor]:
+        """``((W_ih W_e)^T, W_ih b_e + b_ih + b_hh)``, cached while the parameters are unchanged."""
+        cell, enc = self.lstm_cell, self.obs_encoder
+        params = (enc.weight, enc.bias, cell.weight_ih, cell.bias_ih, cell.bias_hh)
+        grad = torch.is_grad_enabled()
+        key = (grad, torch.is_inference_mode_enabled(),
+               tuple((id(p), p.data_ptr(), p._version, p.dtype, p.device) for p in params))
+        cache = self._fold
+        if cache.key == key:
+            # the version counter misses writes through ``p.data`` (e.g. a broadcast): compare
+            # the parameters' sums too (five reductions, far cheaper than the fold)
+            sums = torch.stack([p.detach().sum() for p in params]).tolist()
+            if sums == cache.value[2]:
+                return cache.value[0], cache.value[1]
+        w_e, b_e, w_ih, b_ih, b_hh = params
+        wt = torch.mm(w_e.t(), w_ih.t())  # [D, 4H] = (W_ih W_e)^T
+        b = torch.addmv(b_ih + b_hh, w_ih, b_e)  # [4H]
+        sums = torch.stack([p.detach().sum() for p in params]).tolist()
+        cache.key, cache.value = key, (wt, b, sums)
+        if wt.requires_grad:
+            # once a backward pass went through the folded weight, its graph is freed: fold anew
+            wt.register_hook(cache.clear)
+        return wt, b
 
 
 class ActorCriticHeads(nn.Module):

@@ -152,19 +152,25 @@ class MAGIC(CommPolicy):
         B, N, _ = obs.shape
         check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
         a = alive.to(obs.dtype).unsqueeze(-1)  # [B, N, 1]
-        h, c = self.core.step(self.core.encode(obs), state[0], state[1])  # [B, N, H]
+        h, c = self.core.encode_step(obs, state[0], state[1])  # [B, N, H]
         if self.comm_blocked:
             m = torch.zeros_like(h)
             graphs = h.new_zeros(self.rounds, B, N, N)
         else:
             m0 = h if self.message_encoder is None else self.message_encoder(h)
-            m0 = m0 * a  # absent agents send nothing
-            sched_in = h * a if self.scheduler_input == "hidden" else None
+            # everyone alive (always in Predator-Prey): no mask, so the stack skips its masking
+            # multiplies (by ones: the same values and gradients); one host sync on CPU
+            mask = None if bool(alive.all()) else alive
+            if mask is not None:
+                m0 = m0 * a  # absent agents send nothing
+            sched_in = None
+            if self.scheduler_input == "hidden":
+                sched_in = h if mask is None else h * a
             # absent agents receive nothing: the stack's last (dense) GAT round already zeroes
             # their output rows, so no extra ``m * a`` multiply (and its backward) is needed
             # (_trusted: m0 and sched_in are this policy's own activations; the hot path skips
             # the layers' finiteness checks, a host sync each)
-            m, graphs = self.comm(m0, mask=alive, scheduler_input=sched_in,
+            m, graphs = self.comm(m0, mask=mask, scheduler_input=sched_in,
                                   deterministic=not self.training, _trusted=True)  # [B, N, H], [L, B, N, N]
         if self.message_decoder is not None:
             m = self.message_decoder(m)
