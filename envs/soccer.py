@@ -261,6 +261,16 @@ class SoccerConfig:
         keeper_charge_fraction (float): within this fraction of ``keeper_rush_distance`` it goes
             for the ball (default: :obj:`0.5`).
         keeper_dive_range (float): ``|y|`` reach of a dive (default: :obj:`0.07`).
+
+    Own keeper:
+        own_keeper_line (float): the ``x`` the attackers' own keeper walks out to, on ``y = 0``
+            (default: :obj:`-1.0`, its start) ...
+        own_keeper_speed (float): ... at this speed per step (default: :obj:`0.0`: it never
+            moves; GRF's walks out to about ``-0.83`` in its first 20 steps, see
+            :data:`GRF_CALIBRATED`).
+        carried_ball_leaves (bool): a ball carried over a line leaves the pitch too (a goal if
+            it crosses the goal mouth), as in GRF, where a player can dribble the ball into the
+            net (default: :obj:`False`, v0: only a free ball can leave).
     """
 
     max_steps: int = 80
@@ -340,6 +350,10 @@ class SoccerConfig:
     keeper_narrow_fraction: float = 0.5
     keeper_charge_fraction: float = 0.5
     keeper_dive_range: float = 0.07
+    # own keeper
+    own_keeper_line: float = -1.0
+    own_keeper_speed: float = 0.0
+    carried_ball_leaves: bool = False
 
     def __post_init__(self):
         if not isinstance(self.max_steps, (int, np.integer)) or self.max_steps < 1:
@@ -374,7 +388,7 @@ class SoccerConfig:
                      "intercept_min_factor", "defender_goal_side", "defender_lookahead", "defender_max_lookahead",
                      "dribble_tackle_factor", "sprint_tackle_factor", "behind_tackle_factor", "keeper_line_offset",
                      "keeper_track", "keeper_track_max", "keeper_narrow_max", "keeper_narrow_fraction",
-                     "keeper_charge_fraction", "keeper_dive_range"):
+                     "keeper_charge_fraction", "keeper_dive_range", "own_keeper_speed"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"{name}: expected a float >= 0, got {getattr(self, name)!r}")
         for name in ("kick_cooldown_steps", "slide_steps", "slide_recovery_steps", "tackle_recovery_steps"):
@@ -573,6 +587,7 @@ class SoccerEnv(MultiAgentVectorEnv):
         self._apply_commands(act)
         self._kick(act, noise)
         self._move_attackers()
+        self._move_own_keeper()
         carrier_pos = self._carrier_position()
         self._move_defender(carrier_pos, noise[:, 3], unif[:, 0])
         self._move_keeper(carrier_pos, unif[:, 1])
@@ -756,6 +771,19 @@ class SoccerEnv(MultiAgentVectorEnv):
         moving = self.move_dir > 0
         self.facing[:, att] = np.where(moving[..., None], direction, self.facing[:, att])
 
+    def _move_own_keeper(self):
+        """The attackers' own keeper walks to ``(own_keeper_line, 0)`` at ``own_keeper_speed``
+        (bounded acceleration); with the default speed 0 it stands still."""
+        cfg = self.config
+        if cfg.own_keeper_speed <= 0:
+            return
+        kp = self.pos[:, OWN_KEEPER]
+        to_line = np.array([cfg.own_keeper_line, 0.0], np.float32) - kp
+        want = _unit(to_line) * np.minimum(cfg.own_keeper_speed, _norm(to_line))[:, None]
+        v = _steer(self.vel[:, OWN_KEEPER], want, cfg.acceleration)
+        self.vel[:, OWN_KEEPER] = v
+        self.pos[:, OWN_KEEPER] = self._clip_players(kp + v)
+
     def _clip_players(self, p: np.ndarray) -> np.ndarray:
         """Players may stray a little past the lines, not far: ``|x| <= player_bounds[0]``,
         ``|y| <= player_bounds[1]``."""
@@ -931,13 +959,28 @@ class SoccerEnv(MultiAgentVectorEnv):
         outside = (np.abs(b0[:, 0]) > PITCH_X) | (np.abs(b0[:, 1]) > PITCH_Y)
         return np.where(outside, 0.0, s_exit), s_goal_line
 
+    def _carried_ball_leaves(self, before: np.ndarray, carried: np.ndarray):
+        """With ``carried_ball_leaves``: did a carried ball's move ``before -> now`` cross a line
+        (a goal through the goal mouth, else out of play)? ``(goal [B], out [B])``."""
+        if not self.config.carried_ball_leaves:
+            none = np.zeros(self.num_envs, bool)
+            return none, none
+        now = self.ball
+        s_exit, s_goal_line = self._leaving_point(before, now)
+        leaves = carried & np.isfinite(s_exit)
+        y_at_line = before[:, 1] + np.where(np.isfinite(s_goal_line), s_goal_line, 0.0) * (now[:, 1] - before[:, 1])
+        goal = leaves & (s_exit == s_goal_line) & (np.abs(y_at_line) < GOAL_HALF_WIDTH)
+        return goal, leaves & ~goal
+
     def _move_ball(self, unif: np.ndarray):
         """Carry an owned ball; move a free one (:meth:`_integrate_ball`), which the first
         player to touch it (:meth:`_first_touch`) controls unless it left the pitch before
         (:meth:`_leaving_point`): a goal if it crossed the goal mouth under the bar, else out
         of play. Returns ``(goal [B], out [B])``."""
         free = self.owner == _NO_OWNER
+        before = self.ball.copy()
         self._attach_ball_to_owner()
+        carried_goal, carried_out = self._carried_ball_leaves(before, ~free)
         b0, b1, new_vel = self._integrate_ball()
         first, s_first = self._first_touch(b0, b1, unif)
         s_exit, s_goal_line = self._leaving_point(b0, b1)
@@ -950,6 +993,8 @@ class SoccerEnv(MultiAgentVectorEnv):
         z_at_line = b0[:, 2] + s_line * (b1[:, 2] - b0[:, 2])
         goal = leaves & (s_exit == s_goal_line) & (np.abs(y_at_line) < GOAL_HALF_WIDTH) & (z_at_line < CROSSBAR)
         out = leaves & ~goal
+        goal |= carried_goal
+        out |= carried_out
 
         self.ball = np.where(free[:, None], b1, self.ball).astype(np.float32)
         self.ball_vel = np.where(free[:, None], new_vel, self.ball_vel)
@@ -1030,9 +1075,25 @@ def encode_observation(players, agents, ball, owner_team, game_mode, player_vel=
     return np.concatenate(parts, -1).astype(np.float32)
 
 
+# SoccerConfig overrides that bring soccer_3v2 closer to the real game (grf_3v2), from GRF's raw
+# observations and the end-of-episode table of experiments/sim_vs_grf.py (docs/results.md,
+# "Soccer: simulator vs Google Research Football"). Measured: the rolling ball loses about
+# 0.0005 per step (median over ground passes), a short pass leaves the foot at about 0.016 per
+# step (median), GRF's own keeper walks out to x = -0.83 at up to 0.012-0.014 per step in the
+# first 20 steps, and a player can dribble the ball over the goal line (a goal through the
+# mouth). Fitted: after a failed tackle GRF's defender stands off instead of pressing again
+# (idle attackers reach the 80-step cap in about 40 % of episodes): tackle_recovery_steps 40.
+# The defaults stay v0's, on which every soccer_3v2 result so far was trained.
+GRF_CALIBRATED = dict(
+    ball_deceleration=0.0005, pass_arrival_speed=0.01, own_keeper_line=-0.83, own_keeper_speed=0.012,
+    carried_ball_leaves=True, tackle_recovery_steps=40,
+)
+
+
 def make_soccer(num_envs: int = 1, seed: int | None = None, **overrides) -> SoccerEnv:
     """Build :class:`SoccerEnv`; ``overrides`` are :class:`SoccerConfig` fields."""
     return SoccerEnv(num_envs=num_envs, seed=seed, config=configure(SoccerConfig, overrides))
 
 
-__all__ = ["SoccerEnv", "SoccerConfig", "make_soccer", "encode_observation", "ACTION_NAMES", "DIRECTIONS"]
+__all__ = ["SoccerEnv", "SoccerConfig", "make_soccer", "encode_observation", "ACTION_NAMES", "DIRECTIONS",
+           "GRF_CALIBRATED"]

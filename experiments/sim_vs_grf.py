@@ -15,13 +15,14 @@ play, 3 possession change, 4 the 80-step cap) in a JSON file (written atomically
 
     python experiments/sim_vs_grf.py table grf.json sim.json sim_cal.json
 
-``measure``: the game's physical quantities from GRF's raw observations, over episodes of the
-reference scripts (needs ``gfootball``): ball speed (pitch units per 0.1 s step) in the steps
+``measure``: the game's physical quantities from GRF's raw observations recorded by ``run
+--trace`` (the episodes of the reference scripts): ball speed (pitch units per 0.1 s step) in the steps
 after a shot and after a short pass, its loss of speed per step while rolling, the defender's,
 keeper's and attackers' speeds, how many steps the keeper takes to start moving after a shot,
 and how the episodes end after a shot::
 
-    python experiments/sim_vs_grf.py measure --episodes 300 --out grf_measure.json
+    python experiments/sim_vs_grf.py run --env grf_3v2 --out grf.json --trace grf_trace.npz
+    python experiments/sim_vs_grf.py measure grf_trace.npz --out grf_measure.json
 """
 from __future__ import annotations
 
@@ -131,6 +132,45 @@ def play(env_name: str, policies, episodes: int, seed: int, calibrated: bool = F
     return runs
 
 
+def play_batched(env_name: str, policies, episodes: int, seed: int, calibrated: bool = False,
+                 num_envs: int = 50) -> list[dict]:
+    """:func:`play` for the batched simulator: ``num_envs`` copies (seed ``seed``), each
+    contributing its first ``episodes / num_envs`` episodes (so short episodes are not
+    over-represented)."""
+    from magicgnn.envs import make
+
+    if episodes % num_envs:
+        raise ValueError(f"episodes: expected a multiple of {num_envs}, got {episodes}")
+    per = episodes // num_envs
+    overrides = {}
+    if calibrated:
+        from magicgnn.envs.soccer import GRF_CALIBRATED
+
+        overrides = dict(GRF_CALIBRATED)
+    runs = []
+    for policy in policies:
+        env = make(env_name, num_envs=num_envs, seed=seed, include_sticky_actions=True, **overrides)
+        act = _policy(policy)
+        obs, _ = env.reset(seed=seed)
+        count = np.zeros(num_envs, int)
+        success, length, reason = [], [], []
+        t0 = time.perf_counter()
+        steps = 0
+        while (count < per).any():
+            obs, _, _, _, info = env.step(act(obs))
+            steps += num_envs
+            take = info["episode_done"] & (count < per)
+            success += info["episode_success"][take].astype(int).tolist()
+            length += info["episode_length"][take].astype(int).tolist()
+            reason += info["end_reason"][take].astype(int).tolist()
+            count += info["episode_done"]
+        wall = time.perf_counter() - t0
+        runs.append(dict(env=env_name, policy=policy, calibrated=calibrated, seed=seed, episodes=len(success),
+                         num_envs=num_envs, steps=steps, wall_s=round(wall, 2), steps_per_s=round(steps / wall, 1),
+                         success=success, length=length, end_reason=reason))
+    return runs
+
+
 def summarise(run: dict) -> dict:
     """Means and standard errors of one :func:`play` result."""
     n = len(run["success"])
@@ -159,86 +199,71 @@ def table(runs: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def measure(episodes: int, seed: int) -> dict:
-    """Physical quantities of the real game from GRF's raw observations (see the module doc)."""
-    from magicgnn.envs import make
+def measure(trace_path: str) -> dict:
+    """Physical quantities of the real game from a ``run --trace`` file (GRF's raw
+    observations before every step, the step's actions and how the episode ended). GRF's
+    ``*_direction`` vectors are displacements per step (checked: ``ball_direction`` against the
+    next step's change of ``ball``, ``ratio_direction_to_displacement``)."""
     from magicgnn.envs.soccer import SHORT_PASS, SHOT
 
-    env = make("grf_3v2", num_envs=1, seed=seed, include_sticky_actions=True)
-    m = {k: [] for k in ("shot_speed", "shot_speed_z", "pass_speed", "pass_speed_z", "roll_decel",
-                         "defender_speed", "keeper_speed", "attacker_speed", "carrier_speed",
-                         "keeper_react_steps", "shot_outcome", "shot_distance", "direction_vs_diff",
-                         "start_owner_step", "idle_tackle_step")}
-    for policy in ("run_and_shoot", "passing", "idle"):
-        act = _policy(policy)
-        obs, _ = env.reset(seed=seed)
-        done_eps = 0
-        prev = env._raw[0][0]
-        kick = None          # (kind, step of the kick) while the kicked ball is free
-        since_kick = []      # ball speeds after the kick
-        keeper_moved = None
-        t = 0
-        owned_at = None
-        while done_eps < episodes:
-            a = act(obs)
-            raw_before = env._raw[0]
-            carrier = [i for i, o in enumerate(raw_before) if o["ball_owned_team"] == 0
-                       and o["ball_owned_player"] == o["active"]]
-            obs, _, _, _, info = env.step(a)
-            t += 1
-            done = bool(info["episode_done"][0])
-            cur = env._raw[0][0] if not done else None
-            if carrier and a[0, carrier[0]] in (SHOT, SHORT_PASS) and kick is None:
-                kick = ("shot" if a[0, carrier[0]] == SHOT else "pass", t,
-                        float(np.linalg.norm(np.asarray(raw_before[0]["ball"][:2]) - [1.0, 0.0])))
-                since_kick, keeper_moved = [], None
-            if cur is not None:
-                bd = np.asarray(cur["ball_direction"], float)
-                dpos = np.asarray(cur["ball"], float) - np.asarray(prev["ball"], float)
-                m["direction_vs_diff"].append([float(np.linalg.norm(bd[:2])), float(np.linalg.norm(dpos[:2]))])
-                rd = np.linalg.norm(np.asarray(cur["right_team_direction"], float), axis=1)
-                ld = np.linalg.norm(np.asarray(cur["left_team_direction"], float), axis=1)
-                m["keeper_speed"].append(float(rd[0]))
-                m["defender_speed"].append(float(rd[1]))
-                m["attacker_speed"].extend(float(x) for x in ld[1:])
-                if cur["ball_owned_team"] == 0:
-                    m["carrier_speed"].append(float(ld[cur["ball_owned_player"]]))
-                    if owned_at is None:
-                        owned_at = t
-                if kick is not None and cur["ball_owned_team"] == -1:
-                    since_kick.append([float(np.linalg.norm(bd[:2])), float(bd[2])])
-                    if keeper_moved is None and rd[0] > 0.004 and kick[0] == "shot":
-                        keeper_moved = t - kick[1]
-                elif kick is not None:
-                    kick = _close_kick(m, kick, since_kick, keeper_moved, None)
-                prev = cur
-            if done:
-                reason = int(info["end_reason"][0])
-                if kick is not None:
-                    kick = _close_kick(m, kick, since_kick, keeper_moved, reason)
-                if policy == "idle":
-                    m["idle_tackle_step"].append(int(info["episode_length"][0]))
-                m["start_owner_step"].append(owned_at)
-                owned_at = None
-                done_eps += 1
-                prev = env._raw[0][0]
-    env.close()
+    t = np.load(trace_path)
+    ep, acts = t["episode"], t["actions"]
+    n = len(ep)
+    nxt_same = np.r_[ep[1:] == ep[:-1], False]             # row i + 1 is the same episode
+    bd = t["ball_direction"]
+    speed_xy = np.linalg.norm(bd[:, :2], axis=1)
+    disp = np.r_[np.linalg.norm(np.diff(t["ball"][:, :2], axis=0), axis=1), np.nan]
+    moving = nxt_same & (disp > 0.003)
+    m = {"ratio_direction_to_displacement": (speed_xy[1:][moving[:-1]] / disp[:-1][moving[:-1]]).tolist()}
+    rd = np.linalg.norm(t["right_dir"], axis=2)
+    ld = np.linalg.norm(t["left_dir"], axis=2)
+    m["defender_speed"] = rd[:, 1].tolist()
+    m["keeper_speed"] = rd[:, 0].tolist()
+    owner_left = t["owner_team"] == 0
+    carrier_speed = ld[np.arange(n), np.clip(t["owner_player"], 0, 3)]
+    m["carrier_speed"] = carrier_speed[owner_left].tolist()
+    m["attacker_speed"] = ld[:, 1:].ravel().tolist()
+    m["ball_height_at_rest"] = t["ball"][owner_left, 2].tolist()
+    # the carrier's command at each step: agent i controls left player active[i]
+    carrier_act = np.full(n, -1)
+    for i in range(acts.shape[1]):
+        mine = owner_left & (t["active"][:, i] == t["owner_player"])
+        carrier_act[mine] = acts[mine, i]
+    for kind, code in (("shot", SHOT), ("pass", SHORT_PASS)):
+        speeds, speeds_z, react, decel, outcome, dist = [], [], [], [], [], []
+        for i in np.flatnonzero(carrier_act == code):
+            # the ball leaves the foot within a few steps (GRF plays a kick animation)
+            j, k = i + 1, None
+            while j < n and ep[j] == ep[i] and j <= i + 6:
+                if t["owner_team"][j] == -1:
+                    k = j
+                    break
+                j += 1
+            if k is None:
+                continue
+            run = [k]
+            while run[-1] + 1 < n and ep[run[-1] + 1] == ep[i] and t["owner_team"][run[-1] + 1] == -1 and len(run) < 12:
+                run.append(run[-1] + 1)
+            sp = speed_xy[run]
+            speeds.append(float(sp[:2].max()))
+            speeds_z.append(float(bd[run[0], 2]))
+            if len(sp) >= 4:
+                decel.extend((sp[1:-1] - sp[2:]).tolist())
+            outcome.append(int(t["end_reason"][ep == ep[i]][-1]))
+            dist.append(float(np.linalg.norm(t["ball"][i, :2] - [1.0, 0.0])))
+            if kind == "shot":
+                moved = [r - i for r in run if rd[r, 0] > 0.004]
+                react.append(moved[0] if moved else None)
+            if kind == "shot":
+                m.setdefault("shot_kick_delay_steps", []).append(k - i)
+        m[f"{kind}_speed"] = speeds
+        m[f"{kind}_speed_z"] = speeds_z
+        m[f"{kind}_rolling_speed_loss"] = decel
+        m[f"{kind}_end_reason"] = outcome
+        m[f"{kind}_distance_to_goal"] = dist
+        if kind == "shot":
+            m["keeper_reaction_steps"] = react
     return m
-
-
-def _close_kick(m, kick, since_kick, keeper_moved, reason):
-    kind, _, dist = kick
-    if since_kick:
-        m[f"{kind}_speed"].append(since_kick[0][0])
-        m[f"{kind}_speed_z"].append(since_kick[0][1])
-        sp = [s for s, _ in since_kick]
-        if len(sp) >= 3:
-            m["roll_decel"].extend(float(a - b) for a, b in zip(sp[1:-1], sp[2:]))
-    if kind == "shot":
-        m["keeper_react_steps"].append(keeper_moved)
-        m["shot_outcome"].append(reason)
-        m["shot_distance"].append(dist)
-    return None
 
 
 def _describe(m: dict) -> str:
@@ -267,9 +292,8 @@ def main(argv=None) -> int:
     p_run.add_argument("--trace", help="grf_3v2: also store per-step raw data here (.npz) for `measure`")
     p_tab = sub.add_parser("table", help="Markdown table of run files")
     p_tab.add_argument("files", nargs="+")
-    p_meas = sub.add_parser("measure", help="the game's quantities from GRF raw observations")
-    p_meas.add_argument("--episodes", type=int, default=300, help="per reference policy")
-    p_meas.add_argument("--seed", type=int, default=0)
+    p_meas = sub.add_parser("measure", help="the game's quantities from a run --trace file")
+    p_meas.add_argument("trace")
     p_meas.add_argument("--out", required=True)
     args = parser.parse_args(argv)
 
@@ -290,7 +314,10 @@ def main(argv=None) -> int:
                 _write_trace(args.trace, trace)
             print(f"{args.env}: {min(r['episodes'] for r in runs)} episodes per policy", file=sys.stderr, flush=True)
 
-        runs = play(args.env, args.policies, args.episodes, args.seed, args.calibrated, flush, trace)
+        if args.env == "soccer_3v2" and args.episodes % 50 == 0:
+            runs = play_batched(args.env, args.policies, args.episodes, args.seed, args.calibrated)
+        else:
+            runs = play(args.env, args.policies, args.episodes, args.seed, args.calibrated, flush, trace)
         flush(runs)
         print(table(runs))
     elif args.cmd == "table":
@@ -300,7 +327,7 @@ def main(argv=None) -> int:
                 runs.extend(json.load(fh)["runs"])
         print(table(runs))
     else:
-        m = measure(args.episodes, args.seed)
+        m = measure(args.trace)
         _write_json(args.out, m)
         print(_describe(m))
     return 0

@@ -6,7 +6,7 @@ import pytest
 from magicgnn.envs import make, make_parallel
 from magicgnn.envs.conformance import check_batched_env
 from magicgnn.envs.soccer import (ACTION_NAMES, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, SHOT, SHORT_PASS,
-                                  SoccerConfig, SoccerEnv, make_soccer)
+                                  GRF_CALIBRATED, SoccerConfig, SoccerEnv, make_soccer)
 from magicgnn.envs.soccer_scripted import idle_policy, passing_policy, random_policy, run_and_shoot_policy
 
 GRF_ACTION_SET_V1 = (
@@ -402,3 +402,24 @@ def test_passing_policy_turns_then_passes_when_pressed():
     assert (passing_policy(obs)[:, 0] == SHORT_PASS).all()
     far = env.set_state(player_pos=_players((0.4, 0.0), defender=FAR_DEFENDER), owner=0, move_dir=[5, 0, 0])
     np.testing.assert_array_equal(passing_policy(far), run_and_shoot_policy(far))
+
+
+def test_grf_calibrated_own_keeper_walks_out_and_a_dribble_can_score():
+    # (no tackles, so that no episode ends and restarts the keeper's walk)
+    env = make_soccer(num_envs=2, seed=0, **{**GRF_CALIBRATED, "tackle_prob": (0.0, 0.0)})
+    env.reset()
+    for _ in range(25):
+        env.step(np.zeros((2, 3), np.int64))
+    np.testing.assert_allclose(env.pos[:, 0], [[-0.83, 0.0]] * 2, atol=1e-3)   # GRF's keeper line
+    assert (make_soccer(num_envs=1, seed=0).pos[:, 0] == [-1.0, 0.0]).all()
+    # a carrier running into the goal mouth scores; over the goal line beside it: out of play
+    for y, want in ((0.0, GOAL), (0.2, OUT_OF_PLAY)):
+        reasons = []
+        for cfg in ({}, GRF_CALIBRATED):
+            env = make_soccer(num_envs=1, seed=0, **cfg)
+            env.reset()
+            env.set_state(player_pos=_players((0.985, y), keeper=FAR_KEEPER), owner=0, move_dir=[5, 0, 0],
+                          facing=[(1, 0)] * 3)
+            ends = [int(env.step(np.array([[5, 0, 0]]))[4]["end_reason"][0]) for _ in range(4)]
+            reasons.append(max(ends))
+        assert reasons == [0, want], (y, reasons)    # v0: a carried ball never leaves the pitch
