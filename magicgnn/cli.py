@@ -131,37 +131,37 @@ _FIXED_FLAGS = (("--algo", "algo"), ("--seed", "seed"), ("--num-envs", "num_envs
                 ("--rollout-steps", "rollout_steps"), ("--lr", "lr"))
 
 
-def _resume_config(args, stored: dict):
-    """The config of a resumed run: the stored one, with the options that may change applied;
-    any other option that differs from the run is refused (one line naming each)."""
-    from .rl.config import RESUMABLE, from_dict
+def _resume_spec(args, stored):
+    """The stored run (a ``RunSpec``) with the options that may change applied
+    (``RunSpec.resumed``); any other option that differs from the run is refused, in one line
+    naming each by its flag."""
+    from .rl.config import RESUMABLE
 
-    train = stored["train"]
+    train = stored.train.to_dict()
     conflicts = []
 
     def differs(flag, given, have):
         if given is not None and given != have:
             conflicts.append(f"{flag} {given!r} (the run has {have!r})")
 
-    differs("ENV", args.env, stored["env"])
-    differs("--policy", args.policy, stored["policy"])
+    differs("ENV", args.env, stored.env)
+    differs("--policy", args.policy, stored.policy)
     if args.preset:
         conflicts.append(f"--preset {args.preset!r} (the run's settings are in its run.json)")
     for flag, name in _FIXED_FLAGS:
         differs(flag, getattr(args, name), train.get(name))
-    for flag, given, have in (("--env-opt", args.env_opt, stored["env_options"]),
-                              ("--policy-opt", args.policy_opt, stored["policy_options"])):
+    for flag, given, have in (("--env-opt", args.env_opt, stored.env_options),
+                              ("--policy-opt", args.policy_opt, stored.policy_options)):
         for k, v in _pairs(given, flag).items():
             differs(f"{flag} {k}=", v, have.get(k, "<unset>"))
-    keep = {"total_steps": train["total_steps"], "checkpoint_every": train["checkpoint_every"],
-            "progress": not args.no_progress}
+    keep = {"progress": not args.no_progress}
     for k, v in _coerce_train(_pairs(args.set, "--set")).items():
         if k in RESUMABLE:
             keep[k] = v
         elif k in train:
             differs(f"--set {k}=", v, train[k])
         else:
-            keep[k] = v  # unknown: from_dict names it
+            keep[k] = v  # unknown: RunSpec.resumed names it
     if conflicts:
         raise CLIError("--resume keeps the run's settings, but got " + "; ".join(conflicts)
                        + ". Only --total-steps, --time-limit, --checkpoint-every, --threads, "
@@ -171,7 +171,10 @@ def _resume_config(args, stored: dict):
                         ("checkpoint_every", args.checkpoint_every), ("torch_threads", args.threads)):
         if value is not None:
             keep[name] = value
-    return from_dict({**train, **keep})  # unknown (stale) fields: a clear error
+    try:
+        return stored.resumed(keep)
+    except ValueError as err:
+        raise CLIError(f"--resume: {err}") from None
 
 
 def _steps(text: Optional[str]) -> Optional[int]:
@@ -184,9 +187,9 @@ def _steps(text: Optional[str]) -> Optional[int]:
 
 
 def cmd_train(args) -> int:
-    from .rl import distributed, presets
-    from .rl.config import TrainConfig
-    from .rl.run_dir import check_folder, load_run_spec
+    from .rl import distributed
+    from .rl.run_dir import check_folder
+    from .rl.run_spec import RunSpec
     from .rl.trainer import train_run
 
     ctx = distributed.init()
@@ -196,31 +199,25 @@ def cmd_train(args) -> int:
                 raise CLIError("--resume: expected --run-dir of the run to continue")
             if args.force:
                 raise CLIError("--resume and --force: choose one (continue the run, or replace it)")
-            stored = load_run_spec(args.run_dir)
-            import_user_code(run_imports(stored, args.run_dir, args.imports, args.trust_imports))
-            cfg = _resume_config(args, stored)
+            stored = RunSpec.load(args.run_dir)
+            import_user_code(run_imports(stored.to_dict(), args.run_dir, args.imports,
+                                         args.trust_imports))
+            spec = _resume_spec(args, stored)
             if ctx.is_main:
-                _rounding_note(cfg)
-            result = train_run(stored["env"], stored["policy"], stored["env_options"],
-                               stored["policy_options"], config=cfg, run_dir=args.run_dir,
-                               resume=True, dist_ctx=ctx)
+                _rounding_note(spec.train)
+            result = train_run(spec, run_dir=args.run_dir, resume=True, dist_ctx=ctx)
             return _report(result, args.run_dir, ctx)
         imports = list(args.imports or [])
         import_user_code(imports)
-        preset = None
         if args.preset:
+            from .rl import presets
+
             try:
-                preset = presets.get(args.preset)
+                presets.get(args.preset)
             except (KeyError, ValueError) as err:
                 raise CLIError(f"--preset: {err.args[0] if err.args else err}")
-        env = args.env or (preset.env if preset else None)
-        if env is None:
+        if not (args.env or args.preset):
             raise CLIError("train: expected an environment name or --preset")
-        policy = args.policy or (preset.policy if preset else "magic")
-        env_opts = {**(preset.env_options if preset and env == preset.env else {}),
-                    **_pairs(args.env_opt, "--env-opt")}
-        pol_opts = {**(preset.policy_options if preset and policy == preset.policy else {}),
-                    **_pairs(args.policy_opt, "--policy-opt")}
         overrides = _coerce_train(_pairs(args.set, "--set"))
         for name, value in (("algo", args.algo), ("seed", args.seed), ("num_envs", args.num_envs),
                             ("rollout_steps", args.rollout_steps), ("lr", args.lr),
@@ -233,12 +230,13 @@ def cmd_train(args) -> int:
         if args.no_progress:
             overrides["progress"] = False
         try:
-            if preset:
-                cfg = preset.config(**overrides)
-            else:
-                cfg = TrainConfig.for_algo(overrides.pop("algo", "paper"), **overrides)
+            spec = RunSpec.build(preset=args.preset, env=args.env, policy=args.policy,
+                                 env_options=_pairs(args.env_opt, "--env-opt"),
+                                 policy_options=_pairs(args.policy_opt, "--policy-opt"),
+                                 train=overrides, imports=[_norm(i) for i in imports])
         except ValueError as err:
             raise CLIError(f"train: {err}")
+        env, policy, cfg = spec.env, spec.policy, spec.train
         # (a colon, as in pettingzoo:MODULE, is not a valid file name character everywhere)
         run_dir = args.run_dir or os.path.join(
             "runs", f"{args.preset or env}_{policy}_seed{cfg.seed}".replace(":", "_"))
@@ -248,9 +246,7 @@ def cmd_train(args) -> int:
                   f"({cfg.num_updates} updates x {cfg.steps_per_update} env steps, "
                   f"{ctx.world_size} process(es))", flush=True)
             _rounding_note(cfg)
-        imports = [_norm(i) for i in imports]
-        result = train_run(env, policy, env_options=env_opts, policy_options=pol_opts, config=cfg,
-                           run_dir=run_dir, dist_ctx=ctx, imports=imports, force=args.force)
+        result = train_run(spec, run_dir=run_dir, dist_ctx=ctx, force=args.force)
         return _report(result, run_dir, ctx)
     finally:
         ctx.close()
@@ -278,15 +274,15 @@ def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[st
 
     The imports ``run.json`` lists are imported only with ``trust_imports`` (or when named in
     ``imports``); see the module docstring."""
-    from . import envs, policies
     from .rl.model_folder import load_model_payload, weights_path
-    from .rl.run_dir import load_run_spec
+    from .rl.run_spec import RunSpec
 
-    spec = load_run_spec(run_dir)
+    run = RunSpec.load(run_dir)
+    spec = run.to_dict()
     import_user_code(run_imports(spec, run_dir, imports, trust_imports))
     ck = load_model_payload(weights_path(run_dir, checkpoint))
-    env = envs.make(spec["env"], num_envs=num_envs, seed=seed, **spec["env_options"])
-    policy = policies.make(spec["policy"], env.obs_dim, env.num_actions, **spec["policy_options"])
+    env = run.make_env(num_envs=num_envs, seed=seed)
+    policy = run.make_policy(env)
     policy.load_state_dict(ck["model"])
     return spec, env, policy, ck
 

@@ -1,4 +1,4 @@
-"""Training: batched rollouts, the paper's policy gradient (and A2C / PPO), checkpoints, logs,
+"""Training: batched rollouts, the paper's policy gradient (and A2C / PPO / MAPPO), checkpoints, logs,
 data-parallel scale-out, evaluation and plots. See docs/training.md.
 
 The trainer depends on the env contract (``magicgnn.envs.base``) and the policy interface
@@ -6,11 +6,12 @@ The trainer depends on the env contract (``magicgnn.envs.base``) and the policy 
 """
 from .config import ALGORITHMS, TrainConfig
 from .trainer import Trainer, train_run
-from .rollout import Collector, Batch
+from .rollout import Collector, Batch, EnvLoop
+from .run_spec import RunSpec
 from .evaluate import evaluate, communication_efficiency
 from .presets import PRESETS, Preset
 from .quickstart import Comparison, PresetRun, from_preset, train_and_compare
 
 __all__ = ["TrainConfig", "ALGORITHMS", "Trainer", "train_run", "Collector", "Batch", "evaluate",
            "communication_efficiency", "PRESETS", "Preset", "from_preset", "train_and_compare",
-           "PresetRun", "Comparison"]
+           "PresetRun", "Comparison", "RunSpec", "EnvLoop"]

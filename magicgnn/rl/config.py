@@ -269,13 +269,6 @@ RESUMABLE = ("total_steps", "time_limit_s", "checkpoint_every", "progress", "tor
              "log_every", "tensorboard")
 
 
-def resume_conflicts(stored: TrainConfig, given: TrainConfig) -> dict[str, tuple]:
-    """Fields outside :data:`RESUMABLE` where ``given`` differs from the run's ``stored``
-    config: ``name -> (stored value, given value)``."""
-    a, b = stored.to_dict(), given.to_dict()
-    return {k: (a[k], b[k]) for k in a if k not in RESUMABLE and a[k] != b[k]}
-
-
 def field_docs() -> dict[str, str]:
     """Field name -> its docstring (parsed from this file; printed by ``magicgnn fields``)."""
     import ast

@@ -18,21 +18,28 @@ import torch
 from . import presets
 from .config import TrainConfig
 from .evaluate import EvalResult, evaluate
+from .run_spec import RunSpec
 from .trainer import Trainer
 
 
 @dataclass
 class PresetRun:
     """What :func:`from_preset` builds: the training ``env``, the ``policy``, the ``config``, a
-    separate ``test_env`` for evaluation and the ``run_spec`` (for ``RUN_DIR/run.json``, so that
-    ``magicgnn eval RUN_DIR`` can rebuild the run)."""
+    separate ``test_env`` for evaluation and the :class:`RunSpec` ``spec`` (``run_spec``, its
+    env and policy part, goes to ``RUN_DIR/run.json``, so that ``magicgnn eval RUN_DIR`` can
+    rebuild the run)."""
 
     preset: presets.Preset
     env: Any
     policy: Any
     config: TrainConfig
     test_env: Any
-    run_spec: dict
+    spec: RunSpec
+
+    @property
+    def run_spec(self) -> dict:
+        d = self.spec.to_dict()
+        return {k: d[k] for k in ("env", "env_options", "policy", "policy_options")}
 
 
 def from_preset(name: str, *, num_envs: int, seed: int = 0, eval_envs: int = 20,
@@ -52,18 +59,14 @@ def from_preset(name: str, *, num_envs: int, seed: int = 0, eval_envs: int = 20,
             ``{"head_hidden": 128}``. (default: :obj:`None`)
         **config_overrides: other :class:`TrainConfig` fields, e.g. ``total_steps``.
     """
-    from .. import envs, policies  # (here: importing magicgnn.rl loads no simulator)
-
     preset = presets.get(name)
-    config = preset.config(num_envs=num_envs, seed=seed, **config_overrides)
-    env = envs.make(preset.env, num_envs=config.num_envs, seed=seed, **preset.env_options)
+    spec = RunSpec.build(preset=name, policy_options=policy_options,
+                         train=dict(num_envs=num_envs, seed=seed, **config_overrides))
+    env = spec.make_env()
     torch.manual_seed(seed)
-    policy_options = {**preset.policy_options, **(policy_options or {})}
-    policy = policies.make(preset.policy, env.obs_dim, env.num_actions, **policy_options)
-    test_env = envs.make(preset.env, num_envs=eval_envs, seed=eval_seed, **preset.env_options)
-    run_spec = {"env": preset.env, "env_options": preset.env_options, "policy": preset.policy,
-                "policy_options": policy_options}
-    return PresetRun(preset, env, policy, config, test_env, run_spec)
+    policy = spec.make_policy(env)
+    test_env = spec.make_env(num_envs=eval_envs, seed=eval_seed)
+    return PresetRun(preset, env, policy, spec.train, test_env, spec)
 
 
 class Comparison(NamedTuple):

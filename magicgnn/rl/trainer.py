@@ -35,12 +35,13 @@ from ..policies.base import CommPolicy
 from . import losses as L
 from .checkpoint import (from_safe, load_checkpoint, rng_states, save_checkpoint, set_rng_states,
                          to_safe, write_atomic)
-from .config import RESUMABLE, TrainConfig, from_dict, resume_conflicts
+from .config import TrainConfig
 from .distributed import DistContext
 from .logger import Logger
 from .rollout import Collector, replay
 from .value_norm import ValueNormalizer
 from .run_dir import CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train  # noqa: F401 (re-exported)
+from .run_spec import RunSpec
 
 
 def rank_seed(seed: int, rank: int) -> int:
@@ -429,22 +430,24 @@ class Trainer:
 
 
 # ---------------------------------------------------------------------- build by name
-def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = None,
+def train_run(env, policy: str = "magic", env_options: Optional[dict] = None,
               policy_options: Optional[dict] = None, config: Optional[TrainConfig] = None,
               run_dir: Optional[str] = None, resume: bool = False,
               dist_ctx: Optional[DistContext] = None, policy_factory=None,
               imports: tuple = (), force: bool = False) -> dict:
-    """Build the environment and policy by name and train.
+    """Build the environment and policy of a run and train.
 
     Args:
-        env: environment name (``magicgnn.envs.make``); env_options: its config overrides.
+        env: a :class:`~magicgnn.rl.run_spec.RunSpec` (then ``policy``, the options, ``config``
+            and ``imports`` are not given), or an environment name (``magicgnn.envs.make``),
+            with ``env_options`` its config overrides.
         policy: policy name (``magicgnn.policies.make``); policy_options: its keyword options.
         config: :class:`TrainConfig` (default: the paper's settings).
         run_dir: logs and checkpoints; the run's description is written to ``RUN_DIR/run.json``.
-        resume: continue from ``RUN_DIR/checkpoint.pt`` (the stored env/policy/config are used;
-            a ``config`` given here may only change the fields in ``config.RESUMABLE``, and
-            ``env`` / ``policy`` / their options must be the run's: a conflict raises
-            ``ValueError``).
+        resume: continue from ``RUN_DIR/checkpoint.pt`` with the stored run
+            (:meth:`RunSpec.resumed`: a ``config`` given here may only change the fields in
+            ``config.RESUMABLE``, and ``env`` / ``policy`` / their options must be the run's: a
+            conflict raises ``ValueError``).
         dist_ctx: the process group (default: one process).
         policy_factory: called as ``factory(name, obs_dim, num_actions, **options)`` instead of
             ``magicgnn.policies.make``.
@@ -453,50 +456,36 @@ def train_run(env: str, policy: str = "magic", env_options: Optional[dict] = Non
     Returns:
         the trainer's final metrics (see :meth:`Trainer.train`).
     """
-    from .. import envs as env_registry
-    from .. import policies
-
     ctx = dist_ctx or DistContext()
     if run_dir is not None or resume:  # before anything is built (a file, a read-only folder, ...)
         if ctx.is_main:
             prepare_train(run_dir, resume, force)
         ctx.barrier()
-    explicit = config is not None
-    config = config or TrainConfig()
-    spec = {"env": env, "env_options": dict(env_options or {}), "policy": policy,
-            "policy_options": dict(policy_options or {}), "train": config.to_dict(),
-            "imports": list(imports)}
+    if isinstance(env, RunSpec):
+        if env_options or policy_options or config is not None or imports or policy != "magic":
+            raise ValueError("train_run: a RunSpec carries the policy, options, config and "
+                             "imports; pass them inside it")
+        spec, explicit = env, True
+    else:
+        explicit = config is not None
+        spec = RunSpec(env, policy, env_options or {}, policy_options or {},
+                       config or TrainConfig(), tuple(imports))
     if resume:
         if run_dir is None:
             raise ValueError("resume: expected a run_dir")
-        stored = load_run_spec(run_dir)
-        given = {"env": env, "policy": policy, "env_options": spec["env_options"],
-                 "policy_options": spec["policy_options"]}
-        for name, value in given.items():
-            if value != stored[name] and not (name.endswith("_options") and not value):
-                raise ValueError(f"resume: {name} {value!r} differs from the run's "
-                                 f"{stored[name]!r} (a resumed run keeps its settings)")
-        keep = {}
-        if explicit:
-            conflicts = resume_conflicts(from_dict(stored["train"]), config)
-            if conflicts:
-                raise ValueError("resume: " + ", ".join(f"{k}={b!r} differs from the run's {a!r}"
-                                                        for k, (a, b) in conflicts.items())
-                                 + f" (only {', '.join(RESUMABLE)} may change)")
-            keep = {k: getattr(config, k) for k in RESUMABLE}
-        spec = {**stored, "train": {**stored["train"], **keep}}
-        config = from_dict(spec["train"])
+        stored = RunSpec.load(run_dir)
+        stored.check_same_run(spec)
+        spec = stored.resumed(spec.train.to_dict() if explicit else None)
+    config = spec.train
     if config.num_envs % ctx.world_size:
         raise ValueError(f"num_envs: expected a multiple of the world size {ctx.world_size}, "
                          f"got {config.num_envs}")
-    e = env_registry.make(spec["env"], num_envs=config.num_envs // ctx.world_size,
-                          seed=rank_seed(config.seed, ctx.rank), **spec["env_options"])
+    e = spec.make_env(num_envs=config.num_envs // ctx.world_size,
+                      seed=rank_seed(config.seed, ctx.rank))
     torch.manual_seed(config.seed)  # the same initial parameters on every process
-    factory = policy_factory or policies.make
-    p = factory(spec["policy"], e.obs_dim, e.num_actions, **spec["policy_options"])
-    trainer = Trainer(e, p, config, run_dir=run_dir, dist_ctx=ctx, run_spec=spec)
+    p = spec.make_policy(e, policy_factory)
+    trainer = Trainer(e, p, config, run_dir=run_dir, dist_ctx=ctx, run_spec=spec.to_dict())
     try:
         return trainer.train(resume=resume)
     finally:
         e.close()
-
