@@ -20,9 +20,13 @@ SCRIPTS = {
     "custom_policy.py": ["--total-steps", "1", "--num-envs", "4"],
     "train_pettingzoo.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "2"],
     "train_vmas.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4"],
+    "benchmarl_vmas.py": ["--minutes", "0.01", "--frames", "20", "--n-envs", "2",
+                          "--frames-per-batch", "10", "--minibatch", "10", "--epochs", "1",
+                          "--max-steps", "5"],
 }
 # scripts whose --run-dir holds one run folder per policy
-RUN_FOLDERS = {"train_pettingzoo.py": ["magic_seed0", "commnet_seed0"]}
+RUN_FOLDERS = {"train_pettingzoo.py": ["magic_seed0", "commnet_seed0"],
+               "benchmarl_vmas.py": ["magic", "mlp", "gnn"]}
 
 
 def test_every_example_is_listed():
@@ -31,7 +35,7 @@ def test_every_example_is_listed():
 
 
 def test_examples_run_with_a_tiny_budget(tmp_path):
-    for module in ("highway_env", "vmas", "scipy"):
+    for module in ("highway_env", "vmas", "scipy", "benchmarl"):
         pytest.importorskip(module)
     runner = textwrap.dedent(f"""
         import runpy, sys, os, torch

@@ -22,7 +22,7 @@ so this module is the entry point; it registers ``magic`` and adds its config fo
 search path)::
 
     python -m magicgnn.integrations.benchmarl algorithm=mappo task=vmas/balance \
-        model=layers/magic critic_model=layers/magic
+        model=layers/magic model@critic_model=layers/magic model.hidden_size=64
 
 Works as the actor of on- and off-policy algorithms (the head is linear, so continuous
 ``loc/scale`` and discrete logits or Q-values alike) and as a decentralised (IPPO) or
@@ -246,4 +246,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
 __all__ = ["MagicConfig", "Magic", "MagicGraphLogger", "register", "CONF_DIR", "YAML_PATH"]
 
 if __name__ == "__main__":
-    main()
+    # run with python -m: register the importable module's class (what pickles and checkpoints
+    # name), not this __main__ copy
+    from magicgnn.integrations import benchmarl as _module
+
+    model_config_registry["magic"] = _module.MagicConfig
+    _module.main()

@@ -55,6 +55,23 @@ def test_yaml_is_shipped_with_the_paper_defaults():
     assert model_config_registry["magic"] is MagicConfig  # what BenchMARL's hydra loader reads
 
 
+def test_hydra_selects_the_model_by_name():
+    """What ``python -m magicgnn.integrations.benchmarl ... model=layers/magic`` composes."""
+    import benchmarl
+    from benchmarl.hydra_config import load_model_config_from_hydra
+    from hydra import compose, initialize_config_dir
+
+    conf = os.path.join(os.path.dirname(benchmarl.__file__), "conf")
+    with initialize_config_dir(config_dir=conf, version_base=None):
+        cfg = compose(config_name="config", overrides=[
+            "algorithm=mappo", "task=vmas/balance", "model=layers/magic",
+            "model@critic_model=layers/magic", "model.hidden_size=64",
+            f"hydra.searchpath=[file://{magic_bm.CONF_DIR}]"])
+    actor = load_model_config_from_hydra(cfg.model)
+    assert isinstance(actor, MagicConfig) and actor.hidden_size == 64
+    assert load_model_config_from_hydra(cfg.critic_model) == MagicConfig.get_from_yaml()
+
+
 def test_mappo_two_iterations_on_balance_log_the_graph(tmp_path):
     logger = MagicGraphLogger()
     exp = experiment(tmp_path, MappoConfig.get_from_yaml(), small(MagicConfig.get_from_yaml()),
