@@ -120,11 +120,33 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
     assert os.listdir(tmp_path) == ["ck.pt"]
 
 
-def test_team_return_and_agent_step_normaliser_run():
-    t = trainer(cfg(team_return=True, loss_normalizer="agent_steps", normalize_advantage=True,
-                    max_grad_norm=0.1))
-    out = t.train()
-    assert out["losses/grad_norm"] > 0 and out["update"] == 4
+def test_team_return_agent_step_normaliser_and_gradient_clip_do_what_they_say():
+    t = trainer(cfg(team_return=True, loss_normalizer="agent_steps", max_grad_norm=0.01))
+    t._seed_everything()
+    t.collector.reset(seed=t.seed)
+    batch = t.collector.collect(6, tbptt=3, grad=True)
+    adv, returns = t._advantages(batch)
+    m = batch.alive
+    assert m.any() and not m.all()  # some agents absent: the mean must skip them
+    # every alive agent of an env-step gets that step's mean return over its alive agents
+    # (the paper's Monte-Carlo path: A = R_team - V_i)
+    lo = torch.where(m, returns, torch.full_like(returns, float("inf"))).amin(-1)
+    hi = torch.where(m, returns, torch.full_like(returns, -float("inf"))).amax(-1)
+    some = m.any(-1)
+    torch.testing.assert_close(lo[some], hi[some])
+    assert t._normalizer(batch.alive, batch.env_steps) == float(m.sum())  # alive agent-steps
+    norms = []
+    step = t.optimizer.step
+
+    def spy():  # the gradient the optimiser sees is clipped to max_grad_norm
+        grads = [p.grad.reshape(-1) for p in t.policy.parameters() if p.grad is not None]
+        norms.append(float(torch.linalg.vector_norm(torch.cat(grads))))
+        return step()
+
+    t.optimizer.step = spy
+    out = t.train_one_update()
+    assert out["losses/grad_norm"] > 0.01  # the norm before clipping, as logged
+    assert norms and norms[-1] <= 0.01 + 1e-6
 
 
 def test_env_batch_must_match_config():
