@@ -1082,11 +1082,13 @@ def encode_observation(players, agents, ball, owner_team, game_mode, player_vel=
 # step (median), GRF's own keeper walks out to x = -0.83 at up to 0.012-0.014 per step in the
 # first 20 steps, and a player can dribble the ball over the goal line (a goal through the
 # mouth). Fitted: after a failed tackle GRF's defender stands off instead of pressing again
-# (idle attackers reach the 80-step cap in about 40 % of episodes): tackle_recovery_steps 40.
-# The defaults stay v0's, on which every soccer_3v2 result so far was trained.
+# (idle attackers reach the 80-step cap in about 40 % of episodes): tackle_recovery_steps 40;
+# GRF's opponents pick off most passes of the passing script: intercept_prob (0.6, 0.4) and
+# control_radius 0.035. The defaults stay v0's, on which every soccer_3v2 result so far was
+# trained.
 GRF_CALIBRATED = dict(
     ball_deceleration=0.0005, pass_arrival_speed=0.01, own_keeper_line=-0.83, own_keeper_speed=0.012,
-    carried_ball_leaves=True, tackle_recovery_steps=40,
+    carried_ball_leaves=True, tackle_recovery_steps=40, intercept_prob=(0.6, 0.4), control_radius=0.035,
 )
 
 
