@@ -9,7 +9,9 @@ backward -- done two ways:
   backward on the summed loss -- the way the original code runs (float64, one env per process).
 
 The loop column runs *our* vectorised layers one env at a time; the original code is slower
-still where it also loops over agents, agent pairs or heads (GA-Comm, its GAT layer).
+still where it also loops over agents, agent pairs or heads (GA-Comm, its GAT layer). The
+``x commnet`` column is the batched time over CommNet's batched time at the same N, measured in
+the same run (CommNet is timed first whenever it is listed).
 
 Usage::
 
@@ -92,12 +94,18 @@ def main():
           f"default options (hidden 128), 1 thread; median of {args.repeats} (loop: "
           f"{max(1, args.repeats // 2)})")
     print(f"{'policy':<14}{'N':>4}{'batched f32 ms':>16}{'us/env-step':>13}"
-          f"{'loop f64 ms':>13}{'us/env-step':>13}{'speed-up':>10}")
-    for name in args.policies:
+          f"{'loop f64 ms':>13}{'us/env-step':>13}{'speed-up':>10}{'x commnet':>11}")
+    names = sorted(args.policies, key=lambda n: n != "commnet")  # the reference first
+    commnet = {}
+    for name in names:
         for N in args.agents:
             tb, tl = bench(name, N, args.batch, args.obs_dim, args.actions, args.repeats)
+            if name == "commnet":
+                commnet[N] = tb
+            ratio = f"{tb / commnet[N]:>10.1f}x" if N in commnet else f"{'-':>11}"
             print(f"{name:<14}{N:>4}{tb * 1e3:>16.2f}{tb / args.batch * 1e6:>13.1f}"
-                  f"{tl * 1e3:>13.1f}{tl / args.batch * 1e6:>13.1f}{tl / tb:>9.1f}x", flush=True)
+                  f"{tl * 1e3:>13.1f}{tl / args.batch * 1e6:>13.1f}{tl / tb:>9.1f}x{ratio}",
+                  flush=True)
 
 
 if __name__ == "__main__":

@@ -5,9 +5,9 @@ Two-stage attention after the LSTM step. Hard attention: for each receiver :math
 bidirectional LSTM reads the sequence :math:`([h_i \| h_j])_{j \ne i}` over the other agents and
 a linear layer plus a hard Gumbel-softmax decides each edge. Soft attention: scaled dot product
 over the kept edges. The original builds the pair sequences with Python loops over agents; here
-all receivers of all environments run as one batch of sequences (the recurrence steps over the
-N - 1 positions), and each sequence holds only the alive others, so absent agents cannot
-influence anyone.
+both directions of all receivers of all environments run as one batch of sequences (one
+recurrence over the N - 1 positions with a hand-written backward pass, ``_BiLSTMRecurrence``),
+and each sequence holds only the alive others, so absent agents cannot influence anyone.
 """
 from __future__ import annotations
 
@@ -81,39 +81,36 @@ class GAComm(CommPolicy):
         r"""The BiLSTM over each receiver's sequence ``([h_i || h_{others[i, t]}])_t``.
 
         Same function and parameters as ``self.hard_lstm`` on those sequences (packed to their
-        valid prefix), computed step by step so that the input projection splits into a receiver
-        and a sender part, :math:`W [h_i \| h_j] = W_r h_i + W_s h_j`: two ``[B, N]`` products
-        instead of one per pair. ``valid`` ``[B, N, N-1]`` marks each sequence's prefix.
-        Returns ``[B, N, N-1, 2 * hard_hidden_size]``.
+        valid prefix). The input projection splits into a receiver and a sender part,
+        :math:`W [h_i \| h_j] = W_r h_i + W_s h_j`: two ``[B, N]`` products instead of one per
+        pair; the recurrence of both directions over all ``B N`` sequences is one
+        :class:`_BiLSTMRecurrence` (a ``[2, B N]`` batch). ``valid`` ``[B, N, N-1]`` marks each
+        sequence's prefix. Returns ``[B, N, N-1, 2 * hard_hidden_size]``.
         """
         B, N, H = h.shape
         T, hh = N - 1, self.hard_hidden_size
         lstm = self.hard_lstm
-        idx = others.reshape(B, N * T, 1)
-        outputs = []
-        for suffix, steps in (("", range(T)), ("_reverse", range(T - 1, -1, -1))):
-            w_ih = getattr(lstm, "weight_ih_l0" + suffix)  # [4hh, 2H]
-            w_hh = getattr(lstm, "weight_hh_l0" + suffix)  # [4hh, hh]
-            bias = getattr(lstm, "bias_ih_l0" + suffix) + getattr(lstm, "bias_hh_l0" + suffix)
-            recv = h @ w_ih[:, :H].t() + bias  # [B, N, 4hh]
-            send = h @ w_ih[:, H:].t()  # [B, N, 4hh]
-            send = send.gather(1, idx.expand(-1, -1, 4 * hh)).view(B, N, T, 4 * hh)
-            # time-major, unbound once: indexing per step would make backward allocate a full
-            # [B*N, T, 4hh] gradient per step
-            pre = (recv.unsqueeze(2) + send).reshape(B * N, T, 4 * hh).transpose(0, 1).unbind(0)
-            z = h.new_zeros(B * N, hh)
-            c = h.new_zeros(B * N, hh)
-            out = [None] * T
-            keep = valid.reshape(B * N, T, 1).to(h.dtype).transpose(0, 1)  # [T, B*N, 1]
-            for t in steps:  # the recurrence over the sequence (N - 1 steps), batched over pairs
-                gi, gf, gg, go = torch.addmm(pre[t], z, w_hh.t()).chunk(4, dim=-1)
-                c = torch.sigmoid(gf) * c + torch.sigmoid(gi) * torch.tanh(gg)
-                z = torch.sigmoid(go) * torch.tanh(c)
-                if suffix:  # reverse direction: start afresh at each sequence's last valid entry
-                    c, z = c * keep[t], z * keep[t]
-                out[t] = z
-            outputs.append(torch.stack(out, dim=1))  # [B*N, T, hh]
-        return torch.cat(outputs, dim=-1).view(B, N, T, 2 * hh)
+        w_ih = torch.stack([lstm.weight_ih_l0, lstm.weight_ih_l0_reverse])  # [2, 4hh, 2H]
+        bias = torch.stack([lstm.bias_ih_l0 + lstm.bias_hh_l0,
+                            lstm.bias_ih_l0_reverse + lstm.bias_hh_l0_reverse])  # [2, 4hh]
+        flat = h.reshape(1, B * N, H).expand(2, -1, -1)
+        recv = torch.baddbmm(bias.unsqueeze(1), flat, w_ih[:, :, :H].transpose(1, 2))  # [2, BN, 4hh]
+        send = torch.bmm(flat, w_ih[:, :, H:].transpose(1, 2)).reshape(2 * B * N, 4 * hh)
+        # row (s, d, b, i) of the input: sender others[b, i, s] of direction d's processing
+        # order (the reverse direction reads the sequence backwards); one index_select (whose
+        # backward is an index_add) builds it in the layout of the recurrence
+        base = torch.arange(B, device=h.device).view(B, 1, 1) * N
+        order = torch.stack([others, others.flip(-1)]) + base  # [2, B, N, T]
+        order = order + torch.arange(2, device=h.device).view(2, 1, 1, 1) * (B * N)
+        send = send.index_select(0, order.permute(3, 0, 1, 2).reshape(-1))
+        pre = send.view(T, 2, B * N, 4 * hh) + recv  # [T, 2, BN, 4hh]
+        keep = valid.reshape(B * N, T).to(h.dtype).t()  # [T, BN]
+        keep = torch.stack([torch.ones_like(keep), keep.flip(0)], dim=1).unsqueeze(-1)  # [T, 2, BN, 1]
+        w_hh = torch.stack([lstm.weight_hh_l0, lstm.weight_hh_l0_reverse])  # [2, 4hh, hh]
+        z = _BiLSTMRecurrence.apply(pre, w_hh, keep)  # [T, 2, BN, hh], processing order
+        z_fwd, z_rev = z.unbind(1)
+        z = torch.cat([z_fwd, z_rev.flip(0)], dim=-1)  # [T, BN, 2hh], position order
+        return z.transpose(0, 1).reshape(B, N, T, 2 * hh)
 
     def edge_logits(self, h: Tensor, alive: Tensor) -> Tensor:
         """Two-channel hard-attention scores ``[B, N, N, 2]`` (row = receiver) from hidden
@@ -162,3 +159,87 @@ class GAComm(CommPolicy):
     def __repr__(self) -> str:
         return (f"GAComm({self.obs_dim}, {self.num_actions}, hidden_size={self.hidden_size}, "
                 f"key_channels={self.key_channels}, hard_hidden_size={self.hard_hidden_size}, tau={self.tau})")
+
+
+class _BiLSTMRecurrence(torch.autograd.Function):
+    r"""The recurrence of a bidirectional LSTM layer over a batch of sequences whose input
+    projections are given, both directions in one ``[2, M]`` batch (``d = 0`` forward,
+    ``d = 1`` reverse, each in its own processing order ``s = 0 .. T-1``):
+
+    .. math::
+        (i, f, g, o) &= (\sigma, \sigma, \tanh, \sigma)(p_{s,d} + W_{hh,d}\, z_{s-1,d}) \\
+        c_{s,d} &= k_{s,d} (f \odot c_{s-1,d} + i \odot g), \qquad z_{s,d} = o \odot \tanh c_{s,d}
+
+    with :math:`z_{-1} = c_{-1} = 0` and :math:`k \in \{0, 1\}` a keep mask (a zero restarts
+    the state: the reverse direction of a padded sequence starts at its last valid entry).
+    ``pre`` ``[T, 2, M, 4h]`` (gate order i, f, g, o, biases included), ``w_hh`` ``[2, 4h, h]``,
+    ``keep`` ``[T, 2, M, 1]`` (no gradient). Returns ``z`` ``[T, 2, M, h]``.
+
+    The same function as ``torch.nn.LSTM``'s cell applied step by step; the backward pass is
+    written out (back-propagation through time, with the gradient of :math:`W_{hh}` as one
+    batched product over all steps), so a step is a handful of batched operations instead of an
+    autograd graph of ~20 nodes per direction, and the products with the zero initial state
+    are skipped.
+    """
+
+    @staticmethod
+    def forward(ctx, pre: Tensor, w_hh: Tensor, keep: Tensor) -> Tensor:
+        pre = pre.contiguous()
+        T, D, M, G = pre.shape
+        h = G // 4
+        acts = torch.empty_like(pre)  # activated gates of step s
+        cs = pre.new_zeros(T + 1, D, M, h)  # c_{s-1} at index s
+        zs = pre.new_zeros(T + 1, D, M, h)  # z_{s-1} at index s
+        tcs = pre.new_empty(T, D, M, h)  # tanh(c_s)
+        w_t = w_hh.transpose(1, 2)  # [2, h, 4h]
+        for s in range(T):  # the recurrence over the sequence, batched over both directions
+            a = acts[s]
+            if s == 0:
+                a.copy_(pre[0])  # z_{-1} = 0
+            else:
+                torch.baddbmm(pre[s], zs[s], w_t, out=a)
+            a[..., :2 * h].sigmoid_()
+            a[..., 2 * h:3 * h].tanh_()
+            a[..., 3 * h:].sigmoid_()
+            i, f, g, o = a.split(h, dim=-1)
+            torch.mul(torch.addcmul(f * cs[s], i, g), keep[s], out=cs[s + 1])
+            torch.tanh(cs[s + 1], out=tcs[s])
+            torch.mul(o, tcs[s], out=zs[s + 1])
+        ctx.save_for_backward(acts, cs, zs, tcs, w_hh, keep)
+        return zs[1:]
+
+    @staticmethod
+    def backward(ctx, grad_z: Tensor):
+        acts, cs, zs, tcs, w_hh, keep = ctx.saved_tensors
+        T, D, M, G = acts.shape
+        h = G // 4
+        d_pre = torch.empty_like(acts)
+        dz = dc = None
+        for s in range(T - 1, -1, -1):
+            i, f, g, o = acts[s].split(h, dim=-1)
+            tc = tcs[s]
+            dz = grad_z[s] if dz is None else dz + grad_z[s]
+            dgi, dgf, dgg, dgo = d_pre[s].split(h, dim=-1)
+            torch.mul(dz, tc, out=dgo)  # d o
+            dcs = dz * o * (1 - tc * tc)  # d c_s through z_s
+            dc = dcs if dc is None else dc + dcs
+            dc = dc * keep[s]  # d of f c_{s-1} + i g
+            torch.mul(dc, g, out=dgi)  # d i
+            torch.mul(dc, i, out=dgg)  # d g
+            torch.mul(dc, cs[s], out=dgf)  # d f
+            dc = dc * f  # d c_{s-1}
+            dgi.mul_(i * (1 - i))
+            dgf.mul_(f * (1 - f))
+            dgg.mul_(1 - g * g)
+            dgo.mul_(o * (1 - o))
+            if s > 0:
+                dz = torch.bmm(d_pre[s], w_hh)  # d z_{s-1}
+        grad_w = None
+        if ctx.needs_input_grad[1] and T > 1:
+            # sum over steps s >= 1 and sequences of d_gates^T z_{s-1}, one product per direction
+            dg = d_pre[1:].transpose(0, 1).reshape(D, (T - 1) * M, G)
+            zp = zs[1:T].transpose(0, 1).reshape(D, (T - 1) * M, h)
+            grad_w = torch.bmm(dg.transpose(1, 2), zp)
+        elif ctx.needs_input_grad[1]:
+            grad_w = torch.zeros_like(w_hh)
+        return d_pre, grad_w, None
