@@ -12,8 +12,9 @@ torch.set_num_threads(1)
 out = sys.argv[1]
 ctx = distributed.init()
 torch.manual_seed(0)
-cfg = TrainConfig(num_envs=8, rollout_steps=5, total_steps=8 * 5 * 3, progress=False, tensorboard=False,
-                  checkpoint_every=0)
+algo = sys.argv[2] if len(sys.argv) > 2 else "paper"  # mappo: minibatches, value normalisation
+cfg = TrainConfig.for_algo(algo, num_envs=8, rollout_steps=5, total_steps=8 * 5 * 3, progress=False,
+                           tensorboard=False, checkpoint_every=0)
 init = {}
 
 

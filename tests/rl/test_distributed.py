@@ -2,6 +2,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 import torch
 
 from magicgnn.rl.checkpoint import load_checkpoint
@@ -9,9 +10,10 @@ from magicgnn.rl.checkpoint import load_checkpoint
 HERE = os.path.dirname(__file__)
 
 
-def test_two_process_gloo_training_stays_in_sync(tmp_path):
+@pytest.mark.parametrize("algo", ["paper", "mappo"])
+def test_two_process_gloo_training_stays_in_sync(tmp_path, algo):
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
-           os.path.join(HERE, "ddp_worker.py"), str(tmp_path)]
+           os.path.join(HERE, "ddp_worker.py"), str(tmp_path), algo]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -32,3 +34,6 @@ def test_two_process_gloo_training_stays_in_sync(tmp_path):
     assert ck["world_size"] == 2 and len(ck["ranks"]) == 2
     assert not torch.equal(ck["ranks"][0]["rng"]["torch"], ck["ranks"][1]["rng"]["torch"])
     assert ck["global_step"] == 8 * 5 * 3
+    if algo == "mappo":  # the running return statistics agree too (reduced over both ranks)
+        assert ck["value_norm"]["debias"] > 0
+        assert r0["metrics"]["charts/value_norm_std"] == r1["metrics"]["charts/value_norm_std"]
