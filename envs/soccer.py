@@ -92,7 +92,8 @@ an episode ended: 0 running, 1 goal, 2 out of play, 3 possession change, 4 time 
   for 3 steps.
 
 **Differences from GRF**: a 2-D point-mass model (the ball has a height only in lofted passes),
-no player stamina, collisions, fouls, offside, headers or ball spin; the own keeper never moves;
+no player stamina, collisions, fouls, offside, headers or ball spin; the own keeper never moves
+and a carried ball never leaves the pitch (both as in GRF with :data:`GRF_CALIBRATED`);
 an own goal (ball over ``x = -1``) counts as out of play with reward 0 (GRF's scoring reward
 would give -1; it cannot practically happen here); opponents are simple scripts, not GRF's
 built-in AI, so success rates are not comparable with the paper's numbers.

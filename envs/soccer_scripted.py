@@ -19,8 +19,10 @@ Reference points for tests, benchmarks and sanity checks of learning curves:
 ``experiments/sim_vs_grf.py`` plays on ``soccer_3v2`` and on the real game (``grf_3v2``).
 
 The agent's absolute position is read from the observation: the own keeper never moves from
-``(-1, 0)``, so ``own = (-1, 0) - obs[0:2]`` (true in ``soccer_3v2``; only approximately so
-in the real GRF).
+``(-1, 0)``, so ``own = (-1, 0) - obs[0:2]`` (true in ``soccer_3v2`` with its default settings;
+in the real GRF, and with ``GRF_CALIBRATED``, the own keeper walks out to ``x = -0.83`` in the
+first 20 steps, so the estimate is up to 0.17 short and ``run_and_shoot_policy`` does not reach
+its shooting distance there).
 """
 from __future__ import annotations
 
