@@ -435,7 +435,10 @@ class SoccerEnv(MultiAgentVectorEnv):
     name = "soccer_3v2"
     action_names = ACTION_NAMES
 
-    def __init__(self, num_envs: int = 1, seed: int | None = None, config: SoccerConfig | None = None):
+    def __init__(self, config: SoccerConfig | None = None, num_envs: int = 1, seed: int | None = None):
+        # (config, num_envs, seed): the order of every simulator's constructor
+        if config is not None and not isinstance(config, SoccerConfig):
+            raise ValueError(f"config: expected a SoccerConfig or None, got {type(config).__name__}")
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
         self.config = config if config is not None else SoccerConfig()
