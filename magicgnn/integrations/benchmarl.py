@@ -28,7 +28,9 @@ Works as the actor of on- and off-policy algorithms (the head is linear, so cont
 ``loc/scale`` and discrete logits or Q-values alike) and as a decentralised (IPPO) or
 centralised (MAPPO) critic, with parameter sharing on or off. The graphs of every forward pass
 are written to ``(group, "comm_graph")`` (the critic's to ``(group, "critic_comm_graph")``),
-``[*batch, N, L, N]``, and :class:`MagicGraphLogger` logs their density per round.
+``[*batch, N, L, N]``, and :class:`MagicGraphLogger` logs their density per round. The actor
+stores the Gumbel draws of a collection step under ``(group, "magic_noise")`` and the loss pass
+replays them, so PPO's re-evaluated policy uses the collection's graphs.
 
 Not supported (a one-line ``ValueError`` names the case): inputs without the agent dimension
 (a task's global ``state`` fed to a centralised critic: use another ``critic_model_config``),
@@ -45,6 +47,7 @@ from typing import Optional, Sequence
 
 import torch
 from tensordict import TensorDictBase
+from torch import Tensor
 from tensordict.utils import unravel_key_list
 from torchrl.data import Composite, Unbounded
 
@@ -53,6 +56,7 @@ from benchmarl.models import model_config_registry
 from benchmarl.models.common import Model, ModelConfig, parse_model_config
 from benchmarl.utils import _read_yaml_config
 
+from ..nn.noise_tape import NoiseTape
 from .torchrl import MagicComm, graphs_deterministic
 
 #: the folder holding ``model/layers/magic.yaml`` (hydra's search path entry for this model)
@@ -86,15 +90,18 @@ class Magic(Model):
         suffix = f"_{self.model_index}" if self.model_index else ""
         # one config object passed as both model_config and critic_model_config is marked
         # is_critic for both: the actor is then still told apart by its "logits" output
-        critic = self.is_critic and _leaf(self.out_key) not in ("logits", "param")
+        self.critic = critic = self.is_critic and _leaf(self.out_key) not in ("logits", "param")
         self.graph_key = (self.agent_group, ("critic_" if critic else "") + "comm_graph" + suffix)
+        # the actor's Gumbel draws of a collection step, replayed in the loss (no leading "_":
+        # TorchRL's collectors and buffers drop such keys)
+        self.noise_key = None if critic else (self.agent_group, "magic_noise" + suffix)
         self.hidden_keys = ((self.agent_group, f"_magic_h_{self.model_index}"),
                             (self.agent_group, f"_magic_c_{self.model_index}"))
         self.obs_keys = list(self.in_keys)
         if self.recurrent:
             self.rnn_keys = unravel_key_list(["is_init", *self.hidden_keys])
             self.in_keys = self.obs_keys + self.rnn_keys
-        self.out_keys = [self.out_key, self.graph_key]
+        self.out_keys = [self.out_key, self.graph_key] + ([self.noise_key] if self.noise_key else [])
 
     @property
     def input_features(self) -> int:
@@ -122,6 +129,23 @@ class Magic(Model):
     def _forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         xs = [tensordict.get(k) for k in self.obs_keys]
         obs = xs[0] if len(xs) == 1 else torch.cat(xs, dim=-1)
+        if self.noise_key is None:
+            return self._run(tensordict, obs)
+        # PPO re-evaluates collected steps: with the collection's Gumbel noise the graphs, and so
+        # the new policy before any update, are the collection's (ratio 1)
+        stored = tensordict.get(self.noise_key, None)
+        if stored is not None and torch.is_grad_enabled():
+            flat = stored.reshape(-1, *stored.shape[-4:])  # [B', N, R, N, 2]
+            with NoiseTape.playback(list(flat.unbind(2))):
+                return self._run(tensordict, obs)
+        with NoiseTape() as tape:
+            tensordict = self._run(tensordict, obs)
+        if tape.draws:  # none under a deterministic exploration type
+            draws = torch.stack(tape.draws, dim=2)  # [B', N, R, N, 2]
+            tensordict.set(self.noise_key, draws.reshape(*obs.shape[:-1], *draws.shape[2:]))
+        return tensordict
+
+    def _run(self, tensordict: TensorDictBase, obs: Tensor) -> TensorDictBase:
         det = True if graphs_deterministic() else None
         h0 = tensordict.get(self.hidden_keys[0], None) if self.recurrent else None
         if self.recurrent and h0 is None:  # the loss / a critic: whole [B, T] sequences

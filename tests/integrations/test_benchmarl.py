@@ -129,3 +129,37 @@ def test_unsupported_inputs_are_one_line_errors():
         build(spec((N, 8, 8, 3)))  # images
     model = build(spec((N, 6)))
     assert isinstance(model, Magic) and model.graph_key == ("agents", "comm_graph")
+
+
+@pytest.mark.parametrize("recurrent", [False, True])
+def test_the_loss_pass_replays_the_collection_noise(recurrent):
+    """PPO's new policy equals the collection's before any update: same graphs, same output."""
+    from tensordict import TensorDict
+
+    torch.manual_seed(0)
+    config = MagicConfig(hidden_size=8, recurrent=recurrent)
+    model = config.get_model(
+        input_spec=spec((N, 6)),
+        output_spec=Composite({"agents": Composite({"logits": Unbounded(shape=(N, 3))}, shape=(N,))}),
+        agent_group="agents", input_has_agent_dim=True, n_agents=N, centralised=False,
+        share_params=True, device="cpu", action_spec=Composite())
+    B, T = 16, 3
+    steps = []
+    h = c = torch.zeros(B, N, 8)
+    with torch.no_grad():  # collection: one step at a time, the state carried
+        for t in range(T):
+            td = TensorDict({"agents": TensorDict({"observation": torch.randn(B, N, 6)}, [B, N]),
+                             "is_init": torch.full((B, 1), t == 0)}, [B])
+            if recurrent:
+                td["agents", "_magic_h_0"], td["agents", "_magic_c_0"] = h, c
+            td = model(td)
+            if recurrent:
+                h, c = td["next", "agents", "_magic_h_0"], td["next", "agents", "_magic_c_0"]
+            steps.append(td.exclude(("agents", "_magic_h_0"), ("agents", "_magic_c_0"), "next"))
+    batch = torch.stack(steps, dim=1)  # [B, T], as BenchMARL's buffer stores it (no "_" keys)
+    assert batch["agents", "magic_noise"].shape == (B, T, N, 2, N, 2)
+    replayed = model(batch.exclude(("agents", "logits"), ("agents", "comm_graph")))
+    assert torch.equal(replayed["agents", "comm_graph"], batch["agents", "comm_graph"])
+    assert torch.allclose(replayed["agents", "logits"], batch["agents", "logits"], atol=1e-6)
+    fresh = model(batch.exclude(("agents", "logits"), ("agents", "comm_graph"), ("agents", "magic_noise")))
+    assert not torch.equal(fresh["agents", "comm_graph"], batch["agents", "comm_graph"])
