@@ -2,8 +2,9 @@
 
 Steps B environments with uniformly random actions (drawn beforehand, so only the simulator is
 timed, autoresets included) and prints environment steps per second, the median of several
-repeats. For scale: the real Google Research Football engine runs this scenario at about 265
-steps/s on one core (docs/envs/soccer.md).
+repeats, with the default (v0) settings, all observation options, and ``GRF_CALIBRATED``. For
+scale: the real Google Research Football engine runs this scenario at about 195-265 steps/s on
+one idle core (docs/envs/soccer.md).
 
 Usage::
 
@@ -17,6 +18,7 @@ import time
 import numpy as np
 
 from magicgnn.envs import make
+from magicgnn.envs.soccer import GRF_CALIBRATED
 
 GRF_STEPS_PER_SECOND = 265.0
 
@@ -54,7 +56,8 @@ def main() -> None:
     print(f"soccer_3v2, random actions, {args.steps} steps x {args.repeats} repeats (median)")
     print(f"{'B':>5} {'observation':>14} {'env steps/s':>12} {'us / step()':>12} {'x GRF (265/s)':>14}")
     for B in args.batch:
-        for label, overrides in (("25 (default)", {}), ("50 (all opts)", dict(include_velocities=True, include_sticky_actions=True))):
+        for label, overrides in (("25 (default)", {}), ("50 (all opts)", dict(include_velocities=True, include_sticky_actions=True)),
+                                 ("25 calibrated", GRF_CALIBRATED)):
             rate, us = steps_per_second(B, args.steps, args.repeats, **overrides)
             print(f"{B:>5} {label:>14} {rate:>12,.0f} {us:>12,.1f} {rate / GRF_STEPS_PER_SECOND:>14,.0f}")
 
