@@ -429,6 +429,14 @@ def cmd_fields(args) -> int:
 
 
 # ---------------------------------------------------------------------- parser
+def _import_options(parser, when: str = "") -> None:
+    """``--import`` and ``--trust-imports`` (train and eval)."""
+    parser.add_argument("--import", dest="imports", nargs="*", metavar="FILE_OR_MODULE",
+                        help="user code to import first (e.g. the module registering a policy)")
+    parser.add_argument("--trust-imports", action="store_true",
+                        help=f"{when}import the user code the run folder's run.json lists (it runs)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="magicgnn", description="Train and evaluate communication policies.")
     ap.add_argument("--debug", action="store_true",
@@ -460,10 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="any TrainConfig field (list them: magicgnn fields [--algo A] [--preset P])")
     t.add_argument("--env-opt", nargs="*", metavar="KEY=VALUE", help="environment overrides")
     t.add_argument("--policy-opt", nargs="*", metavar="KEY=VALUE", help="policy options")
-    t.add_argument("--import", dest="imports", nargs="*", metavar="FILE_OR_MODULE",
-                   help="user code to import first (e.g. registering a policy)")
-    t.add_argument("--trust-imports", action="store_true",
-                   help="--resume: import the user code the run folder's run.json lists (it runs)")
+    _import_options(t, "--resume: ")
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("eval", help="evaluate a trained run",
@@ -480,10 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", help="output folder (default: RUN_DIR)")
     e.add_argument("--no-media", action="store_true", help="skip the heatmap PNG and the GIF")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
-    e.add_argument("--import", dest="imports", nargs="*", metavar="FILE_OR_MODULE",
-                   help="user code to import first (e.g. the module registering the run's policy)")
-    e.add_argument("--trust-imports", action="store_true",
-                   help="import the user code that the run folder's run.json lists (it runs)")
+    _import_options(e)
     e.set_defaults(func=cmd_eval)
 
     x = sub.add_parser("export", help="write a run's weights as a model folder (to ship, or commit)",

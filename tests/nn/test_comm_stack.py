@@ -5,15 +5,9 @@ from hypothesis import given, settings, strategies as st
 from magicgnn.nn import (CommStack, CompleteScheduler, DenseDiffGATConv, DiffGATConv,
                          FixedScheduler, Scheduler)
 
+from graph_inputs import inputs  # tests/nn/graph_inputs.py
+
 torch.set_num_threads(1)
-
-
-def inputs(b=3, n=5, c=16, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    x = torch.randn(b, n, c, generator=g)
-    mask = torch.rand(b, n, generator=g) < 0.75
-    mask[:, 0] = True
-    return x, mask
 
 
 def test_paper_setting():
