@@ -93,6 +93,9 @@ VARIANTS: Dict[str, List[str]] = {
     # MAPPO (TrainConfig.for_algo("mappo"), Yu et al. 2022): minibatches, 10 epochs, value
     # normalisation and clipping, 64 envs x 20 steps; the preset's paper values give way to it
     "mappo": ["--algo", "mappo"],
+    # the same plus the exploration floor: on TJ medium plain MAPPO's entropy fell to 0.06 within
+    # 55k env steps at 3% success ("always gas", docs/results.md)
+    "mappo_floor": ["--algo", "mappo", "--set", "min_action_prob=0.05"],
 }
 
 
