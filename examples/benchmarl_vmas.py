@@ -4,6 +4,7 @@ and BenchMARL's GNN; learning curves side by side and frames per second.
     pip install "torch==2.13.0" -e ".[benchmarl]"
     python examples/benchmarl_vmas.py [--minutes 10] [--frames N] [--models magic,mlp,gnn]
         [--task balance] [--run-dir runs/benchmarl_vmas] [--figure PNG] [--seed 0]
+        [--throughput R [--skip-training]]
 
 Each actor trains for ``--minutes`` of wall time (or ``--frames`` frames, whichever comes first),
 one after another, with the same MAPPO settings and the same critic (BenchMARL's MLP,
