@@ -352,6 +352,8 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         cfg = self.config
         B, N = self.num_envs, self.num_agents
         actions = check_actions(actions, B, N, self.num_actions)
+        if self._rngs is None:
+            raise RuntimeError("step: call reset() before the first step")
         if self._vector:
             return self._step_vectorized(actions)
         rewards = np.zeros((B, N), dtype=np.float32)
