@@ -5,7 +5,8 @@ layers (magicgnn.nn) -> torch / torch_geometric only; policies -> layers; the tr
 (and their own optional simulators), never torch or magicgnn's learning code.
 
 One stated exception: torch-native simulators (VMAS) are adapted in ``magicgnn.integrations``
-(torch + ``magicgnn.envs``, never the trainer, policies or layers), and ``envs/__init__.py``
+(torch + ``magicgnn.envs``, never the trainer, policies or layers; the model integrations
+``torchrl.py`` / ``benchmarl.py`` there import the layers instead, never envs, trainer or policies), and ``envs/__init__.py``
 may import ``magicgnn.integrations.vmas`` *inside a function* (the lazy entry points
 ``from_vmas`` / ``make("vmas:...")``), never at module level, so ``import magicgnn.envs`` still
 loads no torch (``test_importing_envs_loads_no_torch`` checks that in a fresh interpreter).
@@ -91,9 +92,22 @@ def test_the_lazy_entry_points_are_used():
         assert mods <= lazy_imports(ROOT / rel, "magicgnn.envs"), rel
 
 
+# model integrations: the layers in another library's module interface (TorchRL, BenchMARL)
+MODEL_INTEGRATIONS = ("torchrl.py", "benchmarl.py")
+
+
 def test_integrations_depend_on_the_env_contract_only():
-    _check("magicgnn/integrations", "magicgnn.integrations",
-           ["magicgnn.rl", "magicgnn.policies", "magicgnn.nn", "magicgnn.cli"])
+    bad = []
+    for path in files("magicgnn/integrations"):
+        forbidden = ["magicgnn.rl", "magicgnn.policies", "magicgnn.cli"]
+        if path.name in MODEL_INTEGRATIONS:
+            forbidden.append("magicgnn.envs")  # layers yes, envs no
+        else:
+            forbidden.append("magicgnn.nn")  # env adapters: the env contract only
+        for mod in imported_modules(path, "magicgnn.integrations"):
+            if any(mod == f or mod.startswith(f + ".") for f in forbidden):
+                bad.append(f"{path.relative_to(ROOT)} imports {mod}")
+    assert not bad, "\n".join(bad)
 
 
 def test_importing_envs_loads_no_torch():
