@@ -8,6 +8,9 @@ backward -- done two ways:
 * **loop**: the same module in float64, called B times with a batch of one environment, then one
   backward on the summed loss -- the way the original code runs (float64, one env per process).
 
+Times are the CPU time of the benchmark's thread (``time.thread_time``; 1 torch thread), which
+hardly moves when other jobs share the cores, unlike the wall clock.
+
 The loop column runs *our* vectorised layers one env at a time; the original code is slower
 still where it also loops over agents, agent pairs or heads (GA-Comm, its GAT layer). The
 ``x commnet`` column is the batched time over CommNet's batched time at the same N, measured in
@@ -51,9 +54,9 @@ def time_it(fn, repeats):
     fn()  # warm-up
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()  # CPU time of this thread: robust when other jobs share the cores
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.thread_time() - t0)
     return statistics.median(times)
 
 
@@ -91,7 +94,7 @@ def main():
     torch.set_num_threads(1)
 
     print(f"forward+backward of one step on B={args.batch} envs, obs_dim={args.obs_dim}, "
-          f"default options (hidden 128), 1 thread; median of {args.repeats} (loop: "
+          f"default options (hidden 128), 1 thread, CPU time of the thread; median of {args.repeats} (loop: "
           f"{max(1, args.repeats // 2)})")
     print(f"{'policy':<14}{'N':>4}{'batched f32 ms':>16}{'us/env-step':>13}"
           f"{'loop f64 ms':>13}{'us/env-step':>13}{'speed-up':>10}{'x commnet':>11}")

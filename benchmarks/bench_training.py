@@ -1,8 +1,10 @@
-"""Training throughput of MAGIC on ``predator_prey_5``: env steps per second of whole updates
-(collection + update), with 1 and 2 processes, and where the time goes.
+"""Training throughput of MAGIC on ``predator_prey_5`` (or another preset's env and policy,
+``--preset``): env steps per second of whole updates (collection + update), with 1 and 2
+processes, and where the time goes.
 
     python benchmarks/bench_training.py                       # the default table
     python benchmarks/bench_training.py --num-envs 128 --setups 1x1 2x1 --updates 5
+    python benchmarks/bench_training.py --preset pp10 --num-envs 128 --setups 1x1 2x1
 
 Each configuration runs in a fresh process (``torchrun --standalone`` for 2 processes, gloo),
 ``PROCESSESxTHREADS`` (torch threads per process), the paper's algorithm and the pp5 preset's
@@ -36,7 +38,7 @@ def worker(args):
     from magicgnn.rl.trainer import Trainer
 
     ctx = distributed.init()
-    preset = presets.get("pp5")
+    preset = presets.get(args.preset)
     B = args.num_envs * ctx.world_size
     cfg = preset.config(num_envs=B, rollout_steps=args.rollout_steps, progress=False,
                         total_steps=B * args.rollout_steps * (args.updates + 1))
@@ -65,10 +67,10 @@ def worker(args):
     ctx.close()
 
 
-def run_config(procs, threads, num_envs, rollout_steps, updates):
+def run_config(procs, threads, num_envs, rollout_steps, updates, preset="pp5"):
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "r.json")
-        script = [os.path.abspath(__file__), "--worker", "--num-envs", str(num_envs),
+        script = [os.path.abspath(__file__), "--worker", "--preset", preset, "--num-envs", str(num_envs),
                   "--rollout-steps", str(rollout_steps), "--updates", str(updates), "--out", out,
                   "--threads", str(threads)]
         if procs == 1:
@@ -85,6 +87,7 @@ def run_config(procs, threads, num_envs, rollout_steps, updates):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--worker", action="store_true")
+    ap.add_argument("--preset", default="pp5", help="env, policy and algorithm of this preset")
     ap.add_argument("--out")
     ap.add_argument("--num-envs", type=int, nargs="+", default=[64, 128, 256],
                     help="environments per process")
@@ -97,7 +100,10 @@ def main():
     if args.worker:
         args.num_envs = args.num_envs[0]
         return worker(args)
-    print("MAGIC (pp5 preset) on predator_prey_5, paper algorithm; "
+    from magicgnn.rl import presets
+
+    pre = presets.get(args.preset)
+    print(f"{pre.policy} ({args.preset} preset) on {pre.env}, {pre.config().algo} algorithm; "
           f"T = {args.rollout_steps} steps per update, medians of {args.updates} updates")
     head = (f"{'procs':>5} {'thr':>3} {'B/proc':>6} {'steps/upd':>9} {'env steps/s':>11} {'env s':>7} "
             f"{'fwd s':>7} {'bwd s':>7} {'opt s':>7} {'cpu s':>7} {'steps/cpu-s':>11} "
@@ -107,7 +113,7 @@ def main():
     for setup in args.setups:
         procs, threads = (int(v) for v in setup.split("x"))
         for B in args.num_envs:
-            r = run_config(procs, threads, B, args.rollout_steps, args.updates)
+            r = run_config(procs, threads, B, args.rollout_steps, args.updates, args.preset)
             print(f"{procs:>5} {threads:>3} {B:>6} {procs * B * args.rollout_steps:>9} "
                   f"{r['perf/env_steps_per_s']:>11.0f} {r['perf/time_env']:>7.3f} "
                   f"{r['perf/time_forward']:>7.3f} {r['perf/time_backward']:>7.3f} "
