@@ -12,7 +12,7 @@ from magicgnn.envs import PRESETS, make
 from magicgnn.envs.conformance import check_batched_env, check_parallel_api, check_seeding
 
 # steps of check_batched_env, steps of check_seeding, cycles of the PettingZoo test
-BUDGET = {"highway_junction": (8, 4, 8)}
+BUDGET = {"highway_junction": (8, 4, 8), "grf_3v2": (30, 20, 30)}  # slow engines: fewer steps
 DEFAULT_BUDGET = (150, 40, 100)
 
 
