@@ -179,8 +179,9 @@ class RecurrentEncoder(nn.Module):
         self.obs_encoder = nn.Linear(obs_dim, hidden_size)
         self.lstm_cell = nn.LSTMCell(hidden_size, hidden_size)
         # Grid observations are mostly zeros: encode them from their nonzeros (sparse_linear).
-        # Once an observation batch turns out dense, stop scanning for nonzeros (not saved).
-        self._sparse_obs = True
+        # The choice is made per call from the batch itself, never remembered: the same
+        # observation must give the same result whatever came before it (PPO's replay of a batch,
+        # a resumed run), and the sparse and dense products round differently.
         self._fold = _FoldCache()
 
     def initial_state(self, batch_size: int, num_agents: int) -> Tuple[Tensor, Tensor]:
@@ -191,12 +192,8 @@ class RecurrentEncoder(nn.Module):
         return (z, z.clone())
 
     def encode(self, obs: Tensor) -> Tensor:
-        if self._sparse_obs:
-            out = sparse_linear(self.obs_encoder, obs)
-            if out is not None:
-                return out
-            self._sparse_obs = False
-        return self.obs_encoder(obs)
+        out = sparse_linear(self.obs_encoder, obs)
+        return out if out is not None else self.obs_encoder(obs)
 
     def step(self, x: Tensor, h: Tensor, c: Tensor) -> Tuple[Tensor, Tensor]:
         B, N, H = x.shape
@@ -207,7 +204,7 @@ class RecurrentEncoder(nn.Module):
         """``step(encode(obs), h, c)``, with the encoder folded into the cell's input product for
         a mostly-zero ``obs`` (see the class docstring)."""
         cell = self.lstm_cell
-        if self._sparse_obs and cell.bias and _sparse_eligible(obs, cell.weight_ih):
+        if cell.bias and _sparse_eligible(obs, cell.weight_ih):
             parts = _sparse_parts(obs)
             if parts is not None:
                 rows, cols, vals, n = parts
@@ -220,7 +217,7 @@ class RecurrentEncoder(nn.Module):
                 c = torch.sigmoid(f) * c.reshape(n, H) + torch.sigmoid(i) * torch.tanh(g)
                 h = torch.sigmoid(o) * torch.tanh(c)
                 return h.view(B, N, H), c.view(B, N, H)
-            self._sparse_obs = False
+            return self.step(self.obs_encoder(obs), h, c)  # dense: no second scan
         return self.step(self.encode(obs), h, c)
 
     def _folded_input(self) -> Tuple[Tensor, Tensor]:

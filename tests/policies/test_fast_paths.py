@@ -52,11 +52,16 @@ def test_encode_step_matches_encode_then_step_values_and_grads():
     torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
     for a, b in zip(_grads(out, wrt), _grads(ref, wrt)):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
-    # a dense batch takes the plain path, and the encoder remembers it
-    dense = torch.randn(B, N, 200)
-    h, c = enc.encode_step(dense, h0, c0)
-    h_ref, c_ref = enc.step(enc.encode(dense), h0, c0)
-    assert torch.equal(h, h_ref) and torch.equal(c, c_ref) and not enc._sparse_obs
+    # a dense batch takes the plain path, and nothing is remembered: the same sparse batch
+    # gives the same bits before and after it (PPO's replay and a resumed run rely on that)
+    with torch.no_grad():
+        first = enc.encode_step(obs_seq[0], h0, c0)
+        dense = torch.randn(B, N, 200)
+        h, c = enc.encode_step(dense, h0, c0)
+        h_ref, c_ref = enc.step(enc.encode(dense), h0, c0)
+        assert torch.equal(h, h_ref) and torch.equal(c, c_ref)
+        again = enc.encode_step(obs_seq[0], h0, c0)
+    assert all(torch.equal(a, b) for a, b in zip(first, again))
 
 
 def test_fold_is_reused_within_a_rollout_and_redone_when_needed():
