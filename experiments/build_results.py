@@ -188,7 +188,10 @@ def plot(exp: str, rows: list, name: str = None) -> str:
                 w = max(4, len(ys) // 40)
                 k = np.ones(w)
                 ys = np.convolve(ys * ws, k, mode="valid") / np.convolve(ws, k, mode="valid")
-                curves.append((xs[w - 1:], ys))
+                if len(ys):  # a run that has just started has no curve yet
+                    curves.append((xs[w - 1:], ys))
+            if not curves:
+                continue
             hi = min(c[0][-1] for c in curves)
             grid = np.linspace(max(c[0][0] for c in curves), hi, 200)
             ys = np.stack([np.interp(grid, cx, cy) for cx, cy in curves])
