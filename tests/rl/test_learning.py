@@ -1,4 +1,4 @@
-"""MAGIC learns a small Predator-Prey clearly better than its untrained self (about 30 s)."""
+"""MAGIC learns a small Predator-Prey clearly better than its untrained self (about 60 s on a free core; 130 s at load 8)."""
 import pytest
 import torch
 
