@@ -1,4 +1,5 @@
-"""MAGIC learns a small Predator-Prey clearly better than its untrained self (about 60 s on a free core; 130 s at load 8)."""
+"""MAGIC learns a small Predator-Prey clearly better than its untrained self (about 60 s on a
+free core of the 2-core machine, 130 s at load 8)."""
 import pytest
 import torch
 
