@@ -183,19 +183,19 @@ def report(tasks, algos, seeds, extra=()) -> None:
                         infos.append(json.load(f))
             groups.append((task, algo, infos))
     for task, algo, infos in [*groups, *extra]:
-            _, metric, mode, target = TASKS[task]
-            if not infos:
-                continue
-            hit = [i for i in infos if i["reached"]]
-            steps = statistics.median(i["env_steps"] for i in hit) if hit else math.nan
-            wall = statistics.median(i["wall_s"] for i in hit) if hit else math.nan
-            cpu = statistics.median(i["cpu_s_session"] * i["wall_s"] / max(i["wall_s_session"], 1e-9)
-                                    for i in hit) if hit else math.nan
-            per = ", ".join(f"{i['env_steps'] / 1e6:.2f}" if i["reached"]
-                            else f">{i['final_steps'] / 1e6:.2f}" for i in infos)
-            sign = ">=" if mode == "max" else "<="
-            print(f"{task:<9} {algo:<12} {metric.split('/')[-1] + ' ' + sign + ' ' + str(target):<22} "
-                  f"{len(hit):>3}/{len(infos):<3} {steps:>19,.0f} {wall:>8.0f} {cpu:>8.0f}  {per}")
+        _, metric, mode, target = TASKS[task]
+        if not infos:
+            continue
+        hit = [i for i in infos if i["reached"]]
+        steps = statistics.median(i["env_steps"] for i in hit) if hit else math.nan
+        wall = statistics.median(i["wall_s"] for i in hit) if hit else math.nan
+        cpu = statistics.median(i["cpu_s_session"] * i["wall_s"] / max(i["wall_s_session"], 1e-9)
+                                for i in hit) if hit else math.nan
+        per = ", ".join(f"{i['env_steps'] / 1e6:.2f}" if i["reached"]
+                        else f">{i['final_steps'] / 1e6:.2f}" for i in infos)
+        sign = ">=" if mode == "max" else "<="
+        print(f"{task:<9} {algo:<12} {metric.split('/')[-1] + ' ' + sign + ' ' + str(target):<22} "
+              f"{len(hit):>3}/{len(infos):<3} {steps:>19,.0f} {wall:>8.0f} {cpu:>8.0f}  {per}")
 
 
 def main(argv=None):

@@ -209,13 +209,6 @@ def cmd_train(args) -> int:
             return _report(result, args.run_dir, ctx)
         imports = list(args.imports or [])
         import_user_code(imports)
-        if args.preset:
-            from .rl import presets
-
-            try:
-                presets.get(args.preset)
-            except (KeyError, ValueError) as err:
-                raise CLIError(f"--preset: {err.args[0] if err.args else err}")
         if not (args.env or args.preset):
             raise CLIError("train: expected an environment name or --preset")
         overrides = _coerce_train(_pairs(args.set, "--set"))

@@ -24,7 +24,7 @@ from typing import List, Optional
 import numpy as np
 import torch
 
-from .rollout import EnvLoop, finished_episodes
+from .rollout import EnvLoop, finished_episodes, graph_edges
 
 
 @dataclass
@@ -92,12 +92,9 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
                 break
             counting = done_count < quota  # [B]: rows whose quota of episodes is not full
             tr = loop.step(greedy=deterministic)
-            alive = tr.alive
-            pair = (alive.unsqueeze(-1) & alive.unsqueeze(-2)
-                    & torch.as_tensor(counting, device=device).view(B, 1, 1)).float()
-            e = (tr.result.graphs * pair).sum(dim=(1, 2, 3))
+            e, p = graph_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device))
             edges = e if edges is None else edges + e
-            pairs += float(pair.sum())
+            pairs += float(p)
             s_, l_, r_ = finished_episodes(tr.info, rows=counting)
             succ += s_
             lens += l_

@@ -212,6 +212,20 @@ def finished_episodes(info: dict, rows: Optional[np.ndarray] = None):
     return pick("episode_success"), pick("episode_length"), pick("episode_return")
 
 
+def graph_edges(graphs: Tensor, alive: Tensor, rows: Optional[Tensor] = None):
+    """``(edges [R], pairs [])`` of one step: per round, the summed edge weights of the graphs
+    ``[R, B, N, N]`` over alive (receiver, sender) pairs, and the number of such pairs (``rows``,
+    a bool [B]: only those environments). Their ratio over many steps is the graph density."""
+    with torch.no_grad():
+        g = graphs.detach()
+        pair = alive.unsqueeze(-1) & alive.unsqueeze(-2)  # [B, N, N]
+        if rows is not None:
+            pair = pair & rows.view(-1, 1, 1)
+        pair = pair.to(g.dtype)
+        edges = (g * pair).sum(dim=(1, 2, 3)) if g.shape[0] else g.new_zeros(0)
+        return edges, pair.sum()
+
+
 @dataclass
 class Batch:
     """One update's data, time-major. Tensors of ``grad=True`` batches carry the autograd graph."""
@@ -315,12 +329,9 @@ class Collector:
             t_fwd += t1 - t0
             t_env += time.perf_counter() - t1
             alive = tr.alive
-            with torch.no_grad():
-                g = res.graphs.detach()
-                pair = (alive.unsqueeze(-1) & alive.unsqueeze(-2)).to(g.dtype)  # [B, N, N]
-                e = (g * pair).sum(dim=(1, 2, 3)) if g.shape[0] else g.new_zeros(0)
-                edges = e if edges is None else edges + e
-                pairs = pairs + pair.sum()
+            e, p = graph_edges(res.graphs, alive)
+            edges = e if edges is None else edges + e
+            pairs = pairs + p
             for k, v in (("alive", alive), ("actions", res.actions),
                          ("dones", loop.to_torch(tr.done, torch.bool)),
                          ("arrived", loop.to_torch(tr.arrived, torch.bool)),
