@@ -253,10 +253,17 @@ def _report(result: dict, run_dir: str, ctx) -> int:
 
 # ---------------------------------------------------------------------- eval
 def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[str] = None,
-                 imports: Sequence[str] = (), trust_imports: bool = False):
+                 imports: Sequence[str] = (), trust_imports: bool = False,
+                 env: Optional[str] = None, env_options: Optional[dict] = None):
     """Rebuild a run's environment (``num_envs`` copies) and policy, load its weights: the
     ``checkpoint`` given, else the run folder's ``checkpoint.pt``, else a model folder's
     ``model.pt`` (``magicgnn export``).
+
+    ``env`` evaluates the policy on another environment (transfer, e.g. a ``soccer_3v2``
+    policy on ``grf_3v2``) built with ``env_options`` only; without it ``env_options`` are
+    merged over the run's. The policy is built for the run's own environment, so the two must
+    agree on the observation size and the number of actions (``CLIError`` otherwise). The
+    returned ``spec`` names the environment evaluated.
 
     The imports ``run.json`` lists are imported only with ``trust_imports`` (or when named in
     ``imports``); see the module docstring."""
@@ -264,13 +271,25 @@ def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[st
     from .rl.run_spec import RunSpec
 
     run = RunSpec.load(run_dir)
-    spec = run.to_dict()
-    import_user_code(run_imports(spec, run_dir, imports, trust_imports))
+    import_user_code(run_imports(run.to_dict(), run_dir, imports, trust_imports))
     ck = load_model_payload(weights_path(run_dir, checkpoint))
-    env = run.make_env(num_envs=num_envs, seed=seed)
-    policy = run.make_policy(env)
+    own = run.make_env(num_envs=1, seed=seed) if env or env_options else None
+    if env:
+        run = dataclasses.replace(run, env=env, env_options=dict(env_options or {}))
+    elif env_options:
+        run = dataclasses.replace(run, env_options={**run.env_options, **env_options})
+    target = run.make_env(num_envs=num_envs, seed=seed)
+    if own is not None:
+        mine = (own.obs_dim, own.num_actions)
+        own.close()
+        if (target.obs_dim, target.num_actions) != mine:
+            got = (target.obs_dim, target.num_actions)
+            target.close()
+            raise CLIError(f"eval: --env {run.env}: observation size and actions {got} differ from "
+                           f"the run's {mine}; the policy cannot act in it")
+    policy = run.make_policy(target)
     policy.load_state_dict(ck["model"])
-    return spec, env, policy, ck
+    return run.to_dict(), target, policy, ck
 
 
 def cmd_eval(args) -> int:
@@ -288,12 +307,19 @@ def cmd_eval(args) -> int:
     out_dir = args.out or args.run_dir
     if not os.path.isdir(args.run_dir):
         raise CLIError(f"eval: no run folder {args.run_dir!r}")
+    env_options = _pairs(args.env_opt, "--env-opt")
+    if (args.env or env_options) and not args.out:  # keep the run's own eval.json
+        raise CLIError("eval: --env / --env-opt evaluate elsewhere than the run's environment; "
+                       "give --out for the results")
     check_writable(out_dir, "--out" if args.out else "run folder")  # before minutes of evaluation
     torch.manual_seed(args.seed)
     spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed, args.checkpoint,
-                                         args.imports, args.trust_imports)
+                                         args.imports, args.trust_imports, env=args.env,
+                                         env_options=env_options)
     report = {"run_dir": args.run_dir, "env": spec["env"], "policy": spec["policy"],
               "update": ck["update"], "global_step": ck["global_step"]}
+    if args.env or env_options:  # a transfer evaluation says what it ran on
+        report["env_options"] = spec["env_options"]
     # a bar per evaluation (minutes on a big run); off with --no-progress or when not a terminal
     progress = EpisodeProgress(env, args.episodes, enabled=False if args.no_progress else None)
     rows = []
@@ -471,6 +497,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=12345, help="seed of the envs and the sampling (default 12345)")
     e.add_argument("--checkpoint", help="checkpoint file (default: RUN_DIR/checkpoint.pt)")
     e.add_argument("--out", help="output folder (default: RUN_DIR)")
+    e.add_argument("--env", help="evaluate on this environment instead of the run's (same observation "
+                                 "size and actions; e.g. grf_3v2 for a soccer_3v2 run); needs --out")
+    e.add_argument("--env-opt", nargs="*", metavar="KEY=VALUE",
+                   help="environment options: merged over the run's, or with --env the only ones; needs --out")
     e.add_argument("--no-media", action="store_true", help="skip the heatmap PNG and the GIF")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     _import_options(e)

@@ -39,6 +39,29 @@ def test_train_eval_plot_end_to_end(tmp_path, capsys):
     assert os.path.getsize(png) > 1000
 
 
+def test_eval_on_another_environment(tmp_path, capsys):
+    """--env / --env-opt: the policy acts in an environment other than its run's (transfer),
+    the report says which; a mismatched observation size and a missing --out fail in one line."""
+    run = str(tmp_path / "run")
+    assert cli.main(["train", *SMALL, "--total-steps", "40", "--run-dir", run,
+                     "--set", "tensorboard=false"]) == 0
+    out = str(tmp_path / "transfer")
+    assert cli.main(["eval", run, "--env-opt", "max_steps=3", "--episodes", "4", "--num-envs", "2",
+                     "--no-media", "--out", out]) == 0
+    report = json.load(open(os.path.join(out, "eval.json")))
+    assert report["env_options"] == {"dim": 5, "n_predators": 2, "max_steps": 3}
+    assert report["stochastic"]["episodes"] == 4 and report["stochastic"]["steps_taken"] <= 3
+    assert not os.path.exists(os.path.join(run, "eval.json"))  # the run's own results untouched
+    capsys.readouterr()
+    for argv, message in (
+            (["eval", run, "--env-opt", "max_steps=3"], "give --out"),
+            (["eval", run, "--env", "predator_prey", "--env-opt", "dim=7", "--out", out],
+             "differ from the run's")):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_resume_extends_a_finished_run(tmp_path, capsys):
     run = str(tmp_path / "r")
     cli.main(["train", *SMALL, "--total-steps", "40", "--run-dir", run, "--set", "tensorboard=false"])
