@@ -151,3 +151,30 @@ def test_results_page_tables_are_the_generated_ones_and_the_page_is_short():
     assert n >= 7  # PP-5, TJ easy (2), TJ medium, PP-10, soccer, Table 4
     assert new == text, "docs/results.md is out of date: run python experiments/build_results.py --page-only"
     assert len(text.splitlines()) <= 400
+
+
+def test_soccer_transfer_evaluates_one_policy_on_other_settings_and_tables_it(tmp_path, capsys):
+    """The transfer script builds the run's policy, evaluates it on the simulator's v0 and
+    calibrated settings (grf_3v2 needs gfootball and is left out here), records end reasons
+    that sum to one, and tables and plots the file it wrote."""
+    from magicgnn import cli
+    from experiments import soccer_transfer
+
+    run = str(tmp_path / "soccer_run")
+    assert cli.main(["train", "soccer_3v2", "--policy", "commnet", "--policy-opt", "hidden_size=16",
+                     "--num-envs", "4", "--rollout-steps", "10", "--total-steps", "80",
+                     "--no-progress", "--run-dir", run, "--set", "tensorboard=false"]) == 0
+    out = str(tmp_path / "transfer.json")
+    assert soccer_transfer.main(["eval", run, "--envs", "v0", "calibrated", "--episodes", "4",
+                                 "--num-envs", "2", "--out", out]) == 0
+    rows = json.load(open(out))["rows"]
+    assert [r["env"] for r in rows] == ["soccer_3v2", "soccer_3v2"] and rows[0]["trained_on"] == "soccer_3v2"
+    assert rows[0]["env_options"] == {} and rows[1]["env_options"]["ball_deceleration"] == 0.0005
+    for r in rows:
+        assert r["stochastic"]["n"] == 4 and 0 <= r["stochastic"]["success"] <= 1
+        assert math.isclose(sum(r["stochastic"]["end_share"].values()), 1.0)
+    text = soccer_transfer.table([out])
+    assert "soccer_3v2 (v0)" in text and "soccer_3v2 (calibrated)" in text
+    png = str(tmp_path / "fig.png")
+    assert soccer_transfer.main(["plot", "--sim", run, "--grf", run, "--evals", out, "--out", png]) == 0
+    assert os.path.getsize(png) > 1000
