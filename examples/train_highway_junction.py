@@ -3,13 +3,13 @@ traffic, p_arrive 0.03) and compare the success rate (no crash and no car timed 
 episode, 64 evaluation episodes, sampled actions) with the untrained policy. Needs highway-env
 (``pip install magicgnn[highway]``).
 
-    python examples/train_highway_junction.py [--total-steps 150000] [--seed 0] [--run-dir runs/example_hj]
+    python examples/train_highway_junction.py [--total-steps 160000] [--seed 0] [--run-dir runs/example_hj]
 
-The recipe is the preset's: PPO (Adam, GAE 0.95, 4 epochs of 4 minibatches, clip 0.2), 64 envs x
-20 steps per update, lr 5e-4 and the entropy bonus 0.01 both decayed linearly to 0 over the run,
-so the policy settles at the end of the budget. It takes about 13 minutes of CPU, and it is not
-yet reliable: of 3 seeds one reached 0.94, two ended near always-gas (docs/results.md, "Highway
-junction"). It prints the before/after line, the cars that crashed, timed
+The recipe is the preset's: MAPPO (Adam, GAE 0.95, value normalisation, ratio and value
+clipping 0.2) with 5 epochs of 2 minibatches, 64 envs x 20 steps per update, lr 7e-4 and the
+entropy bonus 0.01 both decayed linearly to 0 over the run, so the policy settles at the end of
+the budget. Its figures (3 seeds, CPU time) are in docs/results.md, "Highway junction". It
+prints the before/after line, the cars that crashed, timed
 out and went through per episode, the greedy success, the training success over the last 20% of
 the updates, and this process's CPU time. For scale (``experiments/highway_baselines.py``):
 always-gas succeeds 0.81 here (crashes), always-brake 0.27 (timeouts), a scripted yield rule
@@ -34,7 +34,7 @@ from magicgnn.rl import comparison_line, example_parser, from_preset, train_and_
 from magicgnn.rl.evaluate import evaluate
 from magicgnn.rl.logger import read_metrics
 
-ap = example_parser(__doc__.split("\n")[0], total_steps=1.5e5, run_dir="runs/example_hj",
+ap = example_parser(__doc__.split("\n")[0], total_steps=1.6e5, run_dir="runs/example_hj",
                     num_envs=64, eval_episodes=64)
 ap.add_argument("--gif", help="write a GIF of one trained episode with its graph here")
 ap.add_argument("--gif-from", help="only draw the GIF (--gif) from this run or model folder")
@@ -95,7 +95,7 @@ total = int(args.total_steps)
 run = from_preset("highway_junction", num_envs=args.num_envs, seed=args.seed,
                   eval_envs=min(64, args.eval_episodes), eval_seed=1234, total_steps=total,
                   lr_decay_steps=total, entropy_coef_decay_steps=total,  # settle at the end
-                  num_minibatches=min(4, args.num_envs))  # minibatches split the envs
+                  num_minibatches=min(2, args.num_envs))  # minibatches split the envs
 # evaluate, train (logs, checkpoint and run.json in --run-dir), evaluate on the same episodes
 result = train_and_compare(run.env, run.policy, run.config, run.test_env,
                            episodes=args.eval_episodes, seed=1234, run_dir=args.run_dir,

@@ -18,9 +18,10 @@ tj_easy/medium/hard traffic_junction_*         complete graphs both rounds (Sche
 soccer              soccer_3v2                 1 head per GAT round, GAT hidden 128, round 2
                                                reuses round 1's graph, message encoder and
                                                decoder; 500 epochs (40M)
-highway_junction    highway_junction,          not a paper run: PPO (see ``ALGORITHMS``), 4
-                    p_arrive 0.03              minibatches, lr 5e-4 and entropy decayed to 0,
-                                               64 envs x 20 steps, learned graphs, 150k steps
+highway_junction    highway_junction,          not a paper run: MAPPO (see ``ALGORITHMS``)
+                    p_arrive 0.03              with 5 epochs of 2 minibatches, lr 7e-4 and
+                                               entropy decayed to 0, 64 envs x 20 steps,
+                                               learned graphs, 160k steps
 table4              predator_prey 5x5, 3 pred. the paper's Table 4 protocol (§6.4): vision 0,
                     vision 0, 20 steps         20 steps, MAGIC with one learned round
 ==================  =========================  ===============================================
@@ -102,12 +103,13 @@ PRESETS: Dict[str, Preset] = {p.name: p for p in [
            train={**_PAPER, "total_steps": 500 * STEPS_PER_EPOCH},
            description="3 attackers vs defender + keeper (paper Table 3, our simulator)"),
     # light traffic (p_arrive 0.03: always-gas succeeds 81 %, a scripted yield rule 98 %) and
-    # a 13-minute PPO recipe: 4 minibatches, lr 5e-4 and entropy decayed to 0 over the run
+    # a 10-minute MAPPO recipe with 5 epochs (10 cost too much CPU), lr and entropy decayed to
+    # 0 over the run; PPO's 4 epochs plateaued at 0.82-0.87 (docs/results/notes.md)
     Preset("highway_junction", "highway_junction", env_options=dict(p_arrive=0.03),
            policy_options=_PP_MAGIC,
-           train=dict(algo="ppo", num_envs=64, rollout_steps=20, num_minibatches=4, lr=5e-4,
-                      total_steps=150_000, lr_decay_steps=150_000,
-                      entropy_coef_decay_steps=150_000),
+           train=dict(algo="mappo", num_envs=64, rollout_steps=20, num_minibatches=2,
+                      ppo_epochs=5, total_steps=160_000, lr_decay_steps=160_000,
+                      entropy_coef_decay_steps=160_000),
            description="the junction task on highway-env, light traffic (not a paper run)"),
     Preset("table4", "predator_prey", env_options=dict(dim=5, n_predators=3, vision=0, max_steps=20),
            policy_options=dict(rounds=1, heads=[1], graphs=["learned"], scheduler_encoder=True,

@@ -15,7 +15,7 @@ def test_preset_runs_one_tiny_update(name, tmp_path):
         pytest.importorskip("highway_env")
     torch.set_num_threads(1)
     p = presets.get(name)
-    # 4 envs: the most minibatches a preset splits its envs into (highway_junction)
+    # 4 envs: at least the minibatches any preset splits its envs into (highway_junction: 2)
     cfg = p.config(num_envs=4, rollout_steps=3, total_steps=12, progress=False, tensorboard=False)
     out = train_run(p.env, p.policy, env_options=p.env_options, policy_options=p.policy_options,
                     config=cfg, run_dir=str(tmp_path))
