@@ -358,6 +358,8 @@ def blocked(rows: list) -> str:
 
 
 PAGE = os.path.join(DOCS, "results.md")
+NOTES = os.path.join(DOCS, "results", "notes.md")  # holds the tables moved off the page
+PAGES = (PAGE, NOTES)
 PAGE_KINDS = ("headline", "blocked", "table4", "table4_deterministic", "runs")
 # <!-- build_results KIND FILE.csv --> ... <!-- /build_results -->; the table in between is generated
 BLOCK = re.compile(r"(?P<head><!-- build_results (?P<kind>\S+) (?P<csv>\S+) -->\n)(?P<body>.*?)"
@@ -425,12 +427,14 @@ def main(argv=None) -> int:
                     "(default <exp>_curves; only with one experiment)")
     ap.add_argument("--no-page", action="store_true", help="do not rewrite the tables of docs/results.md")
     ap.add_argument("--page-only", action="store_true",
-                    help="only rewrite the tables of docs/results.md from docs/results/*.csv")
+                    help="only rewrite the tables of docs/results.md and docs/results/notes.md "
+                         "from docs/results/*.csv")
     args = ap.parse_args(argv)
     if args.page_only:
         if args.experiments or args.figure or args.no_page:
             ap.error("--page-only takes no experiments, --figure or --no-page")
-        print(f"{write_page()} tables rewritten in {PAGE}", file=sys.stderr)
+        for page in PAGES:
+            print(f"{write_page(page)} tables rewritten in {page}", file=sys.stderr)
         return 0
     if not args.experiments and not os.path.isdir(RUNS):
         ap.error(f"no experiments named and no run folder root {RUNS} ($MAGICGNN_RUNS)")
@@ -459,7 +463,8 @@ def main(argv=None) -> int:
         if fresh:
             print(f"wrote {plot(exp, rows, args.figure)}", file=sys.stderr)
     if not args.no_page:
-        print(f"{write_page()} tables rewritten in {PAGE}", file=sys.stderr)
+        for page in PAGES:
+            print(f"{write_page(page)} tables rewritten in {page}", file=sys.stderr)
     return 0
 
 

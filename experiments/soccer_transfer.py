@@ -2,20 +2,31 @@
 evaluated on the real Google Research Football (``grf_3v2``), beside MAGIC trained on the game
 itself for about the same time (the anchor).
 
+The two trainings on the results page ("Transfer: trained on the simulator, played on the
+game"; SIM and GAME are run folders)::
+
+    magicgnn train --preset soccer --seed 0 --time-limit 6600 --run-dir SIM \\
+        --set entropy_coef=0.01 entropy_coef_decay_steps=6000000 \\
+        --env-opt ball_deceleration=0.0005 pass_arrival_speed=0.01 own_keeper_line=-0.83 \\
+        own_keeper_speed=0.012 carried_ball_leaves=true tackle_recovery_steps=40 \\
+        'intercept_prob=[0.6,0.4]' control_radius=0.035          # = GRF_CALIBRATED
+    magicgnn train grf_3v2 --preset soccer --algo mappo --num-envs 16 --seed 0 \\
+        --time-limit 3600 --run-dir GAME                          # needs gfootball
+
 ``eval``: one trained run or model folder on each environment of ``--envs`` (``sim`` = the
 run's own simulator settings, ``v0`` = the simulator's defaults, ``calibrated`` = ``soccer_3v2``
 with ``GRF_CALIBRATED``, ``grf`` = the game), sampled and greedy actions, the same seed on all;
 success, episode length and the end reasons, written atomically to ``--out`` (JSON)::
 
-    python experiments/soccer_transfer.py eval models/soccer_magic --episodes 200 \\
+    python experiments/soccer_transfer.py eval SIM --envs sim v0 grf --episodes 200 \\
         --out docs/results/soccer_transfer.json
-    python experiments/soccer_transfer.py eval runs/grf/magic_mappo_grf_seed0 --envs grf \\
-        --episodes 200 --out docs/results/soccer_anchor.json
+    python experiments/soccer_transfer.py eval GAME --envs sim --episodes 200 \\
+        --out docs/results/soccer_anchor.json
 
 ``plot``: training success against trainer minutes of the simulator run and of the game run,
 with the transfer figures of ``eval`` files as points at the end of the simulator run::
 
-    python experiments/soccer_transfer.py plot --sim RUN --grf RUN \\
+    python experiments/soccer_transfer.py plot --sim SIM --grf GAME \\
         --evals docs/results/soccer_transfer.json docs/results/soccer_anchor.json \\
         --out docs/figures/soccer_transfer.png
 
@@ -141,8 +152,9 @@ def plot(sim: str, grf: str, evals, out: str) -> str:
         for row in json.load(open(path))["rows"]:
             where = _label(row)
             marker, colour = markers[where]
-            x = end if row.get("trained_on") != "grf_3v2" else np.asarray(
-                read_metrics(grf)["wall_time"], float)[-1] / 60
+            x = end
+            if row.get("trained_on") == "grf_3v2":  # the anchor: at the end of its own run
+                x, colour = np.asarray(read_metrics(grf)["wall_time"], float)[-1] / 60, "tab:red"
             ax.scatter([x], [100 * row["stochastic"]["success"]], marker=marker, color=colour,
                        s=90, zorder=3, label=f"{row.get('trained_on')} policy on {where} (eval)")
     ax.set_xlabel("trainer minutes (one process, one thread, 2-core machine)")

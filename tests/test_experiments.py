@@ -148,9 +148,12 @@ def test_results_page_tables_are_the_generated_ones_and_the_page_is_short():
     root = pathlib.Path(build_results.DOCS)
     text = (root / "results.md").read_text(encoding="utf-8")
     new, n = build_results.render_page(text, str(root / "results"))
-    assert n >= 7  # PP-5, TJ easy (2), TJ medium, PP-10, soccer, Table 4
+    assert n >= 6  # PP-5, TJ easy, TJ medium, PP-10, soccer, Table 4
     assert new == text, "docs/results.md is out of date: run python experiments/build_results.py --page-only"
     assert len(text.splitlines()) <= 400
+    notes = (root / "results" / "notes.md").read_text(encoding="utf-8")
+    new, n = build_results.render_page(notes, str(root / "results"))
+    assert n >= 1 and new == notes, "docs/results/notes.md is out of date: run build_results.py --page-only"
 
 
 def test_soccer_transfer_evaluates_one_policy_on_other_settings_and_tables_it(tmp_path, capsys):
