@@ -416,6 +416,12 @@ def write_page(page: str = PAGE, results_dir: str = os.path.join(DOCS, "results"
     return count
 
 
+def write_pages() -> None:
+    """Rewrite the generated tables of the results page and of the notes (``PAGES``)."""
+    for page in PAGES:
+        print(f"{write_page(page)} tables rewritten in {page}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     import argparse
 
@@ -433,8 +439,7 @@ def main(argv=None) -> int:
     if args.page_only:
         if args.experiments or args.figure or args.no_page:
             ap.error("--page-only takes no experiments, --figure or --no-page")
-        for page in PAGES:
-            print(f"{write_page(page)} tables rewritten in {page}", file=sys.stderr)
+        write_pages()
         return 0
     if not args.experiments and not os.path.isdir(RUNS):
         ap.error(f"no experiments named and no run folder root {RUNS} ($MAGICGNN_RUNS)")
@@ -463,8 +468,7 @@ def main(argv=None) -> int:
         if fresh:
             print(f"wrote {plot(exp, rows, args.figure)}", file=sys.stderr)
     if not args.no_page:
-        for page in PAGES:
-            print(f"{write_page(page)} tables rewritten in {page}", file=sys.stderr)
+        write_pages()
     return 0
 
 

@@ -63,8 +63,6 @@ def _target(name: str):
 def evaluate_on(run_dir: str, env_name: str, episodes: int, num_envs: int, seed: int) -> dict:
     """Sampled and greedy evaluations of ``run_dir``'s policy on ``env_name`` (see ``ENVS``)
     with the end reasons of the finished episodes."""
-    import torch
-
     from magicgnn.cli import load_trained
     from magicgnn.rl.evaluate import evaluate
 
@@ -84,8 +82,7 @@ def evaluate_on(run_dir: str, env_name: str, episodes: int, num_envs: int, seed:
     row = {"run_dir": run_dir, "env": spec["env"], "env_options": spec["env_options"],
            "global_step": ck["global_step"], "episodes": episodes, "seed": seed}
     for mode, det in (("stochastic", False), ("deterministic", True)):
-        reasons.clear()
-        torch.manual_seed(seed)
+        reasons.clear()  # evaluate seeds the env, the sampling and the policy's draws itself
         r = evaluate(policy, target, episodes=episodes, deterministic=det, seed=seed)
         # evaluate keeps each env's first episodes / num_envs; the reasons cover every finished
         # episode, so they are shares, not the exact counts behind `success`
@@ -137,24 +134,23 @@ def plot(sim: str, grf: str, evals, out: str) -> str:
     from magicgnn.rl.logger import read_metrics
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    for run, label, colour in ((sim, "trained on soccer_3v2, its training success", "tab:blue"),
-                               (grf, "trained on grf_3v2, its training success", "tab:red")):
+    end = {}  # trainer minutes at the end of each run: where its evaluations are drawn
+    for env, run, colour in (("soccer_3v2", sim, "tab:blue"), ("grf_3v2", grf, "tab:red")):
         m = read_metrics(run)
         t, y = np.asarray(m["wall_time"], float) / 60, np.asarray(m["charts/success"], float)
         ok = ~np.isnan(y)
         k = max(1, ok.sum() // 40)  # smooth over ~1/40 of the run
         ys = np.convolve(y[ok], np.ones(k) / k, mode="valid")
-        ax.plot(t[ok][k - 1:], 100 * ys, color=colour, label=label)
-    end = np.asarray(read_metrics(sim)["wall_time"], float)[-1] / 60
+        ax.plot(t[ok][k - 1:], 100 * ys, color=colour, label=f"trained on {env}, its training success")
+        end[env] = t[-1]
     markers = {"grf_3v2 (the game)": ("*", "black"), "soccer_3v2 (calibrated)": ("o", "tab:blue"),
                "soccer_3v2 (v0)": ("s", "tab:cyan")}
     for path in evals:
         for row in json.load(open(path))["rows"]:
             where = _label(row)
             marker, colour = markers[where]
-            x = end
-            if row.get("trained_on") == "grf_3v2":  # the anchor: at the end of its own run
-                x, colour = np.asarray(read_metrics(grf)["wall_time"], float)[-1] / 60, "tab:red"
+            anchor = row.get("trained_on") == "grf_3v2"  # drawn at the end of its own run
+            x, colour = (end["grf_3v2"], "tab:red") if anchor else (end["soccer_3v2"], colour)
             ax.scatter([x], [100 * row["stochastic"]["success"]], marker=marker, color=colour,
                        s=90, zorder=3, label=f"{row.get('trained_on')} policy on {where} (eval)")
     ax.set_xlabel("trainer minutes (one process, one thread, 2-core machine)")

@@ -273,22 +273,21 @@ def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[st
     run = RunSpec.load(run_dir)
     import_user_code(run_imports(run.to_dict(), run_dir, imports, trust_imports))
     ck = load_model_payload(weights_path(run_dir, checkpoint))
-    own = run.make_env(num_envs=1, seed=seed) if env or env_options else None
     if env:
         run = dataclasses.replace(run, env=env, env_options=dict(env_options or {}))
     elif env_options:
         run = dataclasses.replace(run, env_options={**run.env_options, **env_options})
     target = run.make_env(num_envs=num_envs, seed=seed)
-    if own is not None:
-        mine = (own.obs_dim, own.num_actions)
-        own.close()
-        if (target.obs_dim, target.num_actions) != mine:
-            got = (target.obs_dim, target.num_actions)
-            target.close()
-            raise CLIError(f"eval: --env {run.env}: observation size and actions {got} differ from "
-                           f"the run's {mine}; the policy cannot act in it")
     policy = run.make_policy(target)
-    policy.load_state_dict(ck["model"])
+    try:
+        policy.load_state_dict(ck["model"])
+    except RuntimeError as e:  # sized for other observations or actions than the run's
+        if not (env or env_options) or "size mismatch" not in str(e):
+            raise
+        target.close()
+        raise CLIError(f"eval: {run.env} {dict(run.env_options)}: its observation size "
+                       f"{target.obs_dim} or {target.num_actions} actions differ from the run's "
+                       f"(the weights do not fit); the policy cannot act in it") from None
     return run.to_dict(), target, policy, ck
 
 
