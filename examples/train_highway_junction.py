@@ -3,9 +3,9 @@ traffic, p_arrive 0.03) and compare the success rate (no crash and no car timed 
 episode, 64 evaluation episodes, sampled actions) with the untrained policy. Needs highway-env
 (``pip install magicgnn[highway]``).
 
-    python examples/train_highway_junction.py [--total-steps 160000] [--seed 0] [--run-dir runs/example_hj]
+    python examples/train_highway_junction.py [--total-steps 200000] [--seed 0] [--run-dir runs/example_hj]
 
-The recipe is the preset's: MAPPO (Adam, GAE 0.95, value normalisation, ratio and value
+The recipe is the preset's (MAGIC as for PP-5, but 2 heads in the scheduler's encoder): MAPPO (Adam, GAE 0.95, value normalisation, ratio and value
 clipping 0.2) with 5 epochs of 2 minibatches, 64 envs x 20 steps per update, lr 7e-4 and the
 entropy bonus 0.01 both decayed linearly to 0 over the run, so the policy settles at the end of
 the budget. Its figures (3 seeds, CPU time) are in docs/results.md, "Highway junction". It
@@ -34,7 +34,7 @@ from magicgnn.rl import comparison_line, example_parser, from_preset, train_and_
 from magicgnn.rl.evaluate import evaluate
 from magicgnn.rl.logger import read_metrics
 
-ap = example_parser(__doc__.split("\n")[0], total_steps=1.6e5, run_dir="runs/example_hj",
+ap = example_parser(__doc__.split("\n")[0], total_steps=2e5, run_dir="runs/example_hj",
                     num_envs=64, eval_episodes=64)
 ap.add_argument("--gif", help="write a GIF of one trained episode with its graph here")
 ap.add_argument("--gif-from", help="only draw the GIF (--gif) from this run or model folder")

@@ -161,6 +161,12 @@ def mean_se(xs) -> str:
     return f"{xs.mean():.2f} ± {xs.std(ddof=1) / math.sqrt(xs.size):.2f} (n={xs.size})"
 
 
+def _mean(xs) -> float:
+    """The mean of the finite values among ``xs``; -inf if there are none (ranked last)."""
+    xs = [x for x in xs if x is not None and np.isfinite(x)]
+    return float(np.mean(xs)) if xs else -math.inf
+
+
 def _f(x, nd=2):
     return "-" if x is None or not np.isfinite(x) else f"{x:.{nd}f}"
 
@@ -282,22 +288,27 @@ PAPER_BY_ENV = {"predator_prey_5": (PAPER_PP5, "steps"), "traffic_junction_easy"
 
 
 def table4(rows: list, mode: str = "stochastic") -> str:
-    """Ours (mean ± SE over seeds, per method and variant) beside the paper's Table 4."""
-    lines = [f"| method (variant) | seeds | env steps | density | steps w/ comm | steps blocked | improvement | "
-             f"efficiency | paper: density / steps / improvement / efficiency |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    """Ours (mean ± SE over seeds, per method and variant) beside the paper's Table 4, with each
+    method's rank by mean efficiency among the methods of its variant (1 = most efficient; the
+    paper's order is MAGIC, GA-Comm, IC3Net, CommNet, TarMAC-IC3Net)."""
+    lines = [f"| method (variant) | seeds | env steps | trainer time | density | steps w/ comm | steps blocked | "
+             f"improvement | efficiency | rank | paper: density / steps / improvement / efficiency |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     groups = defaultdict(list)
     for r in rows:
         groups[(r["method"], r["variant"])].append(r)
-    rank = {m: i for i, m in enumerate(PAPER_TABLE4)}
-    for (m, v) in sorted(groups, key=lambda k: (k[1], rank.get(k[0], len(rank)), k[0])):
+    efficiency = {k: _mean(r.get(mode + "_efficiency") for r in rs) for k, rs in groups.items()}
+    place = {k: 1 + sum(efficiency[o] > efficiency[k] for o in groups if o[1] == k[1]) for k in groups}
+    order = {m: i for i, m in enumerate(PAPER_TABLE4)}
+    for (m, v) in sorted(groups, key=lambda k: (k[1], order.get(k[0], len(order)), k[0])):
         rs = groups[(m, v)]
         p = PAPER_TABLE4.get(m)
         lines.append(f"| {m} ({v}) | {len(rs)} | {mean_se(r['env_steps'] / 1e6 for r in rs)}M | "
+                     f"{mean_se(r['train_wall_s'] / 60 for r in rs)} min | "
                      f"{mean_se(r.get(mode + '_density') for r in rs)} | {mean_se(r.get(mode + '_steps') for r in rs)} | "
                      f"{mean_se(r.get(mode + '_blocked_steps') for r in rs)} | "
                      f"{mean_se(r.get(mode + '_improvement') for r in rs)} | {mean_se(r.get(mode + '_efficiency') for r in rs)} | "
-                     + (f"{p[0]} / {p[1]} / {p[2]} / {p[3]} |" if p else "- |"))
+                     f"{place[(m, v)]} | " + (f"{p[0]} / {p[1]} / {p[2]} / {p[3]} |" if p else "- |"))
     return "\n".join(lines) + "\n"
 
 

@@ -124,6 +124,25 @@ def test_blocked_table_shows_success_with_and_without_messages(tmp_path):
     assert rows[1].startswith("| commnet (paper_floor) | 1 | 1.00M | 90.00 % | 40.00 % |")
 
 
+def test_table4_ranks_methods_by_mean_efficiency_within_a_variant():
+    def row(m, v, seed, eff, wall=900.0):
+        return {"method": m, "variant": v, "seed": seed, "env_steps": 2e6, "train_wall_s": wall,
+                "stochastic_density": 0.5, "stochastic_steps": 10.0, "stochastic_blocked_steps": 10 + eff / 2,
+                "stochastic_improvement": eff / 2, "stochastic_efficiency": eff}
+    rows = [row("magic", "paper", 0, 1.0), row("magic", "paper", 1, 3.0),  # mean 2
+            row("commnet", "paper", 0, 10.0), row("commnet", "paper", 1, 8.0),  # mean 9
+            row("ic3net", "paper", 0, float("nan")),  # no finite efficiency: ranked last
+            row("magic", "a2c", 0, 0.5, wall=210.0)]  # another variant ranks on its own
+    lines = {l.split(" |")[0][2:]: [c.strip() for c in l.split("|")[1:-1]]
+             for l in build_results.table4(rows).splitlines()[2:]}
+    assert lines["magic (paper)"][1:4] == ["2", "2.00 ± 0.00 (n=2)M", "15.00 ± 0.00 (n=2) min"]
+    assert lines["magic (paper)"][8:10] == ["2.00 ± 1.00 (n=2)", "2"]
+    assert lines["commnet (paper)"][8:10] == ["9.00 ± 1.00 (n=2)", "1"]
+    assert lines["ic3net (paper)"][8:10] == ["-", "3"]
+    assert lines["magic (a2c)"][3] == "3.50 min" and lines["magic (a2c)"][9] == "1"
+    assert lines["magic (paper)"][10] == "0.644 / 8.504 / 7.562 / 11.743"
+
+
 def test_render_page_names_a_bad_block(tmp_path):
     _tj_rows(tmp_path / "tj_runs.csv")
     with pytest.raises(ValueError, match="'nonsense'"):

@@ -21,7 +21,8 @@ soccer              soccer_3v2                 1 head per GAT round, GAT hidden 
 highway_junction    highway_junction,          not a paper run: MAPPO (see ``ALGORITHMS``)
                     p_arrive 0.03              with 5 epochs of 2 minibatches, lr 7e-4 and
                                                entropy decayed to 0, 64 envs x 20 steps,
-                                               learned graphs, 160k steps
+                                               learned graphs (scheduler encoder 2 heads),
+                                               200k steps
 table4              predator_prey 5x5, 3 pred. the paper's Table 4 protocol (§6.4): vision 0,
                     vision 0, 20 steps         20 steps, MAGIC with one learned round
 ==================  =========================  ===============================================
@@ -104,12 +105,14 @@ PRESETS: Dict[str, Preset] = {p.name: p for p in [
            description="3 attackers vs defender + keeper (paper Table 3, our simulator)"),
     # light traffic (p_arrive 0.03: always-gas succeeds 81 %, a scripted yield rule 98 %) and
     # a 10-minute MAPPO recipe with 5 epochs (10 cost too much CPU), lr and entropy decayed to
-    # 0 over the run; PPO's 4 epochs plateaued at 0.82-0.87 (docs/results/notes.md)
+    # 0 over the run; PPO's 4 epochs plateaued at 0.82-0.87. The scheduler's encoder has 2
+    # heads, not 8: 16 % less CPU per step buys 200k steps instead of 160k in the same
+    # minutes, and the curves still rose at 160k (docs/results/notes.md)
     Preset("highway_junction", "highway_junction", env_options=dict(p_arrive=0.03),
-           policy_options=_PP_MAGIC,
+           policy_options={**_PP_MAGIC, "scheduler_encoder_heads": 2},
            train=dict(algo="mappo", num_envs=64, rollout_steps=20, num_minibatches=2,
-                      ppo_epochs=5, total_steps=160_000, lr_decay_steps=160_000,
-                      entropy_coef_decay_steps=160_000),
+                      ppo_epochs=5, total_steps=200_000, lr_decay_steps=200_000,
+                      entropy_coef_decay_steps=200_000),
            description="the junction task on highway-env, light traffic (not a paper run)"),
     Preset("table4", "predator_prey", env_options=dict(dim=5, n_predators=3, vision=0, max_steps=20),
            policy_options=dict(rounds=1, heads=[1], graphs=["learned"], scheduler_encoder=True,
