@@ -5,8 +5,9 @@ episode, 64 evaluation episodes, sampled actions) with the untrained policy. Nee
 
     python examples/train_highway_junction.py [--total-steps 200000] [--seed 0] [--run-dir runs/example_hj]
 
-The recipe is the preset's (MAGIC as for PP-5, but 2 heads in the scheduler's encoder): MAPPO (Adam, GAE 0.95, value normalisation, ratio and value
-clipping 0.2) with 5 epochs of 2 minibatches, 64 envs x 20 steps per update, lr 7e-4 and the
+The recipe is the preset's (MAGIC as for PP-5, but 2 heads in the scheduler's encoder): MAPPO
+(Adam, GAE 0.95, value normalisation, ratio and value clipping 0.2) with 5 epochs of 2
+minibatches, 64 envs x 20 steps per update, lr 7e-4 and the
 entropy bonus 0.01 both decayed linearly to 0 over the run, so the policy settles at the end of
 the budget. Its figures (3 seeds, CPU time) are in docs/results.md, "Highway junction". It
 prints the before/after line, the cars that crashed, timed

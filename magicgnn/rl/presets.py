@@ -107,7 +107,7 @@ PRESETS: Dict[str, Preset] = {p.name: p for p in [
     # a 10-minute MAPPO recipe with 5 epochs (10 cost too much CPU), lr and entropy decayed to
     # 0 over the run; PPO's 4 epochs plateaued at 0.82-0.87. The scheduler's encoder has 2
     # heads, not 8: 16 % less CPU per step buys 200k steps instead of 160k in the same
-    # minutes, and the curves still rose at 160k (docs/results/notes.md)
+    # minutes (0.895 on 500 episodes, 3 seeds, against 0.87 at 160k; docs/results/notes.md)
     Preset("highway_junction", "highway_junction", env_options=dict(p_arrive=0.03),
            policy_options={**_PP_MAGIC, "scheduler_encoder_heads": 2},
            train=dict(algo="mappo", num_envs=64, rollout_steps=20, num_minibatches=2,
