@@ -1,4 +1,4 @@
-"""Train MAGIC with PPO on the highway-env junction (the ``highway_junction`` preset: light
+"""Train MAGIC with MAPPO on the highway-env junction (the ``highway_junction`` preset: light
 traffic, p_arrive 0.03) and compare the success rate (no crash and no car timed out in the
 episode, 64 evaluation episodes, sampled actions) with the untrained policy. Needs highway-env
 (``pip install magicgnn[highway]``).
@@ -7,12 +7,11 @@ episode, 64 evaluation episodes, sampled actions) with the untrained policy. Nee
 
 The recipe is the preset's (MAGIC as for PP-5, but 2 heads in the scheduler's encoder): MAPPO
 (Adam, GAE 0.95, value normalisation, ratio and value clipping 0.2) with 5 epochs of 2
-minibatches, 64 envs x 20 steps per update, lr 7e-4 and the
-entropy bonus 0.01 both decayed linearly to 0 over the run, so the policy settles at the end of
-the budget. Its figures (3 seeds, CPU time) are in docs/results.md, "Highway junction". It
-prints the before/after line, the cars that crashed, timed
-out and went through per episode, the greedy success, the training success over the last 20% of
-the updates, and this process's CPU time. For scale (``experiments/highway_baselines.py``):
+minibatches, 64 envs x 20 steps per update, lr 7e-4 and the entropy bonus 0.01 both decayed
+linearly to 0 over the run, so the policy settles at the end of the budget. Its figures (3
+seeds, CPU time) are in docs/results.md, "Highway junction". It prints the before/after line,
+the cars that crashed, timed out and went through per episode, the greedy success, the training
+success over the last 20% of the updates, and this process's CPU time. For scale (``experiments/highway_baselines.py``):
 always-gas succeeds 0.81 here (crashes), always-brake 0.27 (timeouts), a scripted yield rule
 with every car's position 0.98.
 

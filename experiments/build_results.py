@@ -152,8 +152,13 @@ def kept_rows(csv_path: str, present: list) -> list:
     return [r for r in rows if r["run"] not in have]
 
 
+def _finite(xs) -> np.ndarray:
+    """The values among ``xs`` that are numbers (not None, nan or inf)."""
+    return np.array([x for x in xs if x is not None and np.isfinite(x)], dtype=float)
+
+
 def mean_se(xs) -> str:
-    xs = np.array([x for x in xs if x is not None and np.isfinite(x)], dtype=float)
+    xs = _finite(xs)
     if not xs.size:
         return "-"
     if xs.size == 1:
@@ -163,8 +168,8 @@ def mean_se(xs) -> str:
 
 def _mean(xs) -> float:
     """The mean of the finite values among ``xs``; -inf if there are none (ranked last)."""
-    xs = [x for x in xs if x is not None and np.isfinite(x)]
-    return float(np.mean(xs)) if xs else -math.inf
+    xs = _finite(xs)
+    return float(xs.mean()) if xs.size else -math.inf
 
 
 def _f(x, nd=2):
