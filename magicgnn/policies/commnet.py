@@ -40,6 +40,11 @@ class CommNet(CommPolicy):
         num_actions (int): number of discrete actions :math:`A`.
         hidden_size (int, optional): size of :math:`h` and :math:`c`. (default: :obj:`128`)
         comm_passes (int, optional): communication passes per step. (default: :obj:`1`)
+        value_input (str, optional): ``"agent"``, the value head on the agent's own features (the
+            paper's), or ``"mean"``, a centralised critic that also reads the mean over the agents
+            present (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper).
+            (default: :obj:`"agent"`)
+        value_hidden (int, optional): the ``"mean"`` critic's hidden size. (default: :obj:`128`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
@@ -48,13 +53,14 @@ class CommNet(CommPolicy):
     """
 
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,
-                 comm_passes: int = 1):
+                 comm_passes: int = 1, value_input: str = "agent", value_hidden: int = 128):
         super().__init__(obs_dim, num_actions)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         self.comm_passes = positive_int(comm_passes, "comm_passes")
         self.core = RecurrentEncoder(obs_dim, hidden_size)
         self.comm_proj = nn.ModuleList(nn.Linear(hidden_size, hidden_size) for _ in range(comm_passes))
-        self.heads = ActorCriticHeads(hidden_size, num_actions)
+        self.heads = ActorCriticHeads(hidden_size, num_actions, value_input=value_input,
+                                      value_hidden=value_hidden)
 
     # --- hooks the gated subclasses override -------------------------------------------------
     def _state_tails(self):
@@ -98,14 +104,15 @@ class CommNet(CommPolicy):
                 comm, g = self._combine(h, senders, a)
             graphs.append(g)
             h, c = self.core.step(x + proj(comm), h, c)
-        logits, value = self.heads(h)
+        logits, value = self.heads(h, alive)
         extra, log_prob, entropy, actions = self._extra_outputs(h, state, aux_actions)
         return PolicyOutput(logits=logits, value=value, state=(h, c, *extra),
                             graphs=torch.stack(graphs), aux_log_prob=log_prob,
                             aux_entropy=entropy, aux_actions=actions)
 
     def _repr_options(self) -> str:
-        return f"hidden_size={self.hidden_size}, comm_passes={self.comm_passes}"
+        return (f"hidden_size={self.hidden_size}, comm_passes={self.comm_passes}"
+                + self.heads.repr_options())
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.obs_dim}, {self.num_actions}, {self._repr_options()})"

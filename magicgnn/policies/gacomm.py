@@ -56,10 +56,16 @@ class GAComm(CommPolicy):
         hard_hidden_size (int, optional): hidden size of each BiLSTM direction; :obj:`None`
             means :math:`2H`, as in the original. (default: :obj:`None`)
         tau (float, optional): Gumbel-softmax temperature. (default: :obj:`1.0`)
+        value_input (str, optional): ``"agent"``, the value head on the agent's own features (the
+            paper's), or ``"mean"``, a centralised critic that also reads the mean over the agents
+            present (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper).
+            (default: :obj:`"agent"`)
+        value_hidden (int, optional): the ``"mean"`` critic's hidden size. (default: :obj:`128`)
     """
 
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,
-                 key_channels: int = 16, hard_hidden_size: Optional[int] = None, tau: float = 1.0):
+                 key_channels: int = 16, hard_hidden_size: Optional[int] = None, tau: float = 1.0,
+                 value_input: str = "agent", value_hidden: int = 128):
         super().__init__(obs_dim, num_actions)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         self.key_channels = positive_int(key_channels, "key_channels")
@@ -73,7 +79,8 @@ class GAComm(CommPolicy):
         self.hard_head = nn.Linear(2 * self.hard_hidden_size, 2)
         self.query = nn.Linear(hidden_size, key_channels)
         self.key = nn.Linear(hidden_size, key_channels)
-        self.heads = ActorCriticHeads(2 * hidden_size, num_actions)
+        self.heads = ActorCriticHeads(2 * hidden_size, num_actions, value_input=value_input,
+                                      value_hidden=value_hidden)
 
     def initial_state(self, batch_size: int, num_agents: int) -> State:
         return self.core.initial_state(batch_size, num_agents)
@@ -154,12 +161,13 @@ class GAComm(CommPolicy):
             scores = torch.bmm(self.query(h), self.key(h).transpose(1, 2)) / math.sqrt(self.key_channels)
             attn = masked_softmax(scores, g) * g  # "* g": straight-through gradient to the edges
             m = torch.bmm(attn, h * a.unsqueeze(-1))  # [B, N, H]
-        logits, value = self.heads(torch.cat([h, m], dim=-1))
+        logits, value = self.heads(torch.cat([h, m], dim=-1), alive)
         return PolicyOutput(logits=logits, value=value, state=(h, c), graphs=g.unsqueeze(0))
 
     def __repr__(self) -> str:
         return (f"GAComm({self.obs_dim}, {self.num_actions}, hidden_size={self.hidden_size}, "
-                f"key_channels={self.key_channels}, hard_hidden_size={self.hard_hidden_size}, tau={self.tau})")
+                f"key_channels={self.key_channels}, hard_hidden_size={self.hard_hidden_size}, tau={self.tau}"
+                + self.heads.repr_options() + ")")
 
 
 class _BiLSTMRecurrence(torch.autograd.Function):

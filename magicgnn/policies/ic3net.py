@@ -43,6 +43,7 @@ class IC3Net(CommNet):
         force_gate (bool, optional): every alive agent always sends, from the first step on,
             and there is no gate head or aux output (the paper's Traffic Junction runs; the
             original still closes all gates on each episode's first step). (default: :obj:`False`)
+        value_input, value_hidden: as in :class:`CommNet`.
 
     Shapes:
         - **state:** ``(h, c, gate)`` with h, c :math:`(B, N, H)` and gate :math:`(B, N)`
@@ -50,8 +51,10 @@ class IC3Net(CommNet):
     """
 
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,
-                 comm_passes: int = 1, force_gate: bool = False):
-        super().__init__(obs_dim, num_actions, hidden_size=hidden_size, comm_passes=comm_passes)
+                 comm_passes: int = 1, force_gate: bool = False, value_input: str = "agent",
+                 value_hidden: int = 128):
+        super().__init__(obs_dim, num_actions, hidden_size=hidden_size, comm_passes=comm_passes,
+                         value_input=value_input, value_hidden=value_hidden)
         self.force_gate = check_bool(force_gate, "force_gate")
         self.gate = None if force_gate else BinaryGate(hidden_size)
 

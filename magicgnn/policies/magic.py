@@ -92,6 +92,12 @@ class MAGIC(CommPolicy):
             :math:`z_i = \tanh(W_z [h_i^t \| m_i] + b_z)` of this size, so the action can depend
             on products of the agent's own state and its message (not in the paper: its heads
             are linear); :obj:`None` keeps the paper's linear heads. (default: :obj:`None`)
+        value_input (str, optional): what the value head reads: ``"agent"`` its own
+            :math:`[h_i \| m_i]` (the paper's) or ``"mean"``, a centralised critic that also reads
+            the mean over the agents present, through a hidden layer of ``value_hidden`` units
+            (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper). The actions
+            are the same function of the agent's own inputs either way. (default: :obj:`"agent"`)
+        value_hidden (int, optional): the centralised critic's hidden size. (default: :obj:`128`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
@@ -106,7 +112,8 @@ class MAGIC(CommPolicy):
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
                  message_encoder: bool = False, message_decoder: bool = False,
                  scheduler_input: str = "message", attention: str = "gat",
-                 head_hidden: Optional[int] = None):
+                 head_hidden: Optional[int] = None, value_input: str = "agent",
+                 value_hidden: int = 128):
         super().__init__(obs_dim, num_actions)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         positive_int(rounds, "rounds")
@@ -133,7 +140,8 @@ class MAGIC(CommPolicy):
             self.head_trunk = nn.Sequential(
                 nn.Linear(2 * hidden_size, positive_int(head_hidden, "head_hidden")), nn.Tanh())
         self.heads = ActorCriticHeads(2 * hidden_size if head_hidden is None else head_hidden,
-                                      num_actions)
+                                      num_actions, value_input=value_input,
+                                      value_hidden=value_hidden)
 
     @property
     def rounds(self) -> int:
@@ -173,7 +181,7 @@ class MAGIC(CommPolicy):
         z = torch.cat([h, m], dim=-1)  # [B, N, 2H]
         if self.head_trunk is not None:
             z = self.head_trunk(z)  # [B, N, head_hidden]
-        logits, value = self.heads(z)
+        logits, value = self.heads(z, alive)
         return PolicyOutput(logits=logits, value=value, state=(h, c), graphs=graphs)
 
     def __repr__(self) -> str:
@@ -185,4 +193,5 @@ class MAGIC(CommPolicy):
                 f"scheduler_encoder={enc}, message_encoder={self.message_encoder is not None}, "
                 f"message_decoder={self.message_decoder is not None}"
                 + (", attention='gatv2'" if self.comm.attention == "gatv2" else "")
-                + (f", head_hidden={self.head_trunk[0].out_features})" if self.head_trunk else ")"))
+                + (f", head_hidden={self.head_trunk[0].out_features}" if self.head_trunk else "")
+                + self.heads.repr_options() + ")")

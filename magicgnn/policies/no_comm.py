@@ -25,29 +25,37 @@ class NoComm(CommPolicy):
         obs_dim (int): observation size :math:`D`.
         num_actions (int): number of discrete actions :math:`A`.
         hidden_size (int, optional): size of :math:`h` and :math:`c`. (default: :obj:`128`)
+        value_input (str, optional): ``"agent"``, the value head on the agent's own features (the
+            paper's), or ``"mean"``, a centralised critic that also reads the mean over the agents
+            present (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper).
+            (default: :obj:`"agent"`)
+        value_hidden (int, optional): the ``"mean"`` critic's hidden size. (default: :obj:`128`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`, alive :math:`(B, N)`
         - **output:** logits :math:`(B, N, A)`, value :math:`(B, N)`, graphs :math:`(0, B, N, N)`
     """
 
-    def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128):
+    def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,
+                 value_input: str = "agent", value_hidden: int = 128):
         super().__init__(obs_dim, num_actions)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         self.core = RecurrentEncoder(obs_dim, hidden_size)
-        self.heads = ActorCriticHeads(hidden_size, num_actions)
+        self.heads = ActorCriticHeads(hidden_size, num_actions, value_input=value_input,
+                                      value_hidden=value_hidden)
 
     def initial_state(self, batch_size: int, num_agents: int) -> State:
         return self.core.initial_state(batch_size, num_agents)
 
     def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
                 aux_actions: Optional[Tensor] = None) -> PolicyOutput:
-        self.check_inputs(obs, alive)
+        alive = self.check_inputs(obs, alive)
         B, N, _ = obs.shape
         check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
         h, c = self.core.step(self.core.encode(obs), state[0], state[1])
-        logits, value = self.heads(h)
+        logits, value = self.heads(h, alive)
         return PolicyOutput(logits=logits, value=value, state=(h, c), graphs=h.new_zeros(0, B, N, N))
 
     def __repr__(self) -> str:
-        return f"NoComm({self.obs_dim}, {self.num_actions}, hidden_size={self.hidden_size})"
+        return (f"NoComm({self.obs_dim}, {self.num_actions}, hidden_size={self.hidden_size}"
+                + self.heads.repr_options() + ")")

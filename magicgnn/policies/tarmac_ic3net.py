@@ -43,12 +43,14 @@ class TarMACIC3Net(IC3Net):
         force_gate (bool, optional): every alive agent always sends (plain TarMAC, no gate
             head). (default: :obj:`False`)
         key_channels (int, optional): size :math:`d_k` of keys and queries. (default: :obj:`16`)
+        value_input, value_hidden: as in :class:`~magicgnn.policies.commnet.CommNet`.
     """
 
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,
-                 comm_passes: int = 1, force_gate: bool = False, key_channels: int = 16):
+                 comm_passes: int = 1, force_gate: bool = False, key_channels: int = 16,
+                 value_input: str = "agent", value_hidden: int = 128):
         super().__init__(obs_dim, num_actions, hidden_size=hidden_size, comm_passes=comm_passes,
-                         force_gate=force_gate)
+                         force_gate=force_gate, value_input=value_input, value_hidden=value_hidden)
         self.key_channels = positive_int(key_channels, "key_channels")
         self.query = nn.Linear(hidden_size, key_channels)
         self.key = nn.Linear(hidden_size, key_channels)

@@ -23,6 +23,7 @@ VARIANTS = {
     "remove_self_loops": dict(self_loops="remove"),
     "gatv2": dict(attention="gatv2"),
     "head_hidden": dict(head_hidden=16),
+    "central_value": dict(value_input="mean", value_hidden=8),
     "tj_gatv2": dict(graphs=("complete", "complete"), self_loops="add", message_decoder=True,
                      attention="gatv2"),
 }
@@ -84,6 +85,8 @@ def test_options_are_wired():
     (dict(message_encoder="yes"), "message_encoder"),
     (dict(attention="dot"), "attention"),
     (dict(head_hidden=0), "head_hidden"),
+    (dict(value_input="global"), "value_input"),
+    (dict(value_input="mean", value_hidden=0), "value_hidden"),
 ])
 def test_bad_options(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -167,3 +170,33 @@ def test_blocked_equals_no_message():
     m = p.message_decoder(torch.zeros_like(h))
     torch.testing.assert_close(out.logits, p.heads.policy_head(torch.cat([h, m], -1)))
     assert isinstance(p, MAGIC) and torch.all(out.graphs == 0)
+
+
+def test_central_value_reads_the_agents_present_and_leaves_the_actions_alone():
+    """``value_input="mean"``: an agent's value changes with another present agent's input, not
+    with an absent one's; its logits are those of the agent's own ``[h || m]``; the value
+    loss trains the critic's layer and, through the mean, every agent's features."""
+    p = build("magic", graphs=("complete", "complete"), value_input="mean", value_hidden=8)
+    p.eval()  # complete graphs and no noise: the outputs are a function of the inputs
+    B, N = 2, 4
+    alive = torch.tensor([[1, 1, 0, 0], [1, 1, 1, 1]], dtype=torch.bool)
+    obs, st = torch.randn(B, N, OBS), p.initial_state(B, N)
+    out = p(obs, st, alive)
+    absent = obs.clone()
+    absent[0, 2] += 3.0
+    torch.testing.assert_close(p(absent, st, alive).value[0, :2], out.value[0, :2])
+    present = obs.clone()
+    present[0, 1] += 3.0
+    assert not torch.allclose(p(present, st, alive).value[0, 0], out.value[0, 0])
+    # the critic pools z_j = [h_j || m_j] over the agents present, by hand
+    h, _ = p.core.step(p.core.encode(obs), *st)
+    z = torch.cat([h, p.comm(h * alive.unsqueeze(-1), mask=alive, deterministic=True)[0]], -1)
+    a = alive.float().unsqueeze(-1)
+    z_bar = (z * a).sum(1, keepdim=True) / a.sum(1, keepdim=True)
+    u = p.heads.critic_trunk(torch.cat([z, z_bar.expand_as(z)], -1))
+    torch.testing.assert_close(out.value, p.heads.value_head(u).squeeze(-1))
+    torch.testing.assert_close(out.logits, p.heads.policy_head(z))
+    out.value[alive].sum().backward()
+    assert p.heads.critic_trunk[0].weight.grad.abs().sum() > 0
+    assert p.core.lstm_cell.weight_ih.grad.abs().sum() > 0
+    assert "value_input='mean'" in repr(p) and "value_input" not in repr(build("magic"))

@@ -102,10 +102,12 @@ def test_float64_runs(name):
 
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("mode", ["eval", "train"])
-def test_absent_agents_neither_send_nor_receive(name, mode):
+@pytest.mark.parametrize("value_input", ["agent", "mean"])
+def test_absent_agents_neither_send_nor_receive(name, mode, value_input):
     """Changing an absent agent's observation and state leaves every alive agent's output
-    unchanged; absent agents have empty rows and columns in the graphs."""
-    p = build(name)
+    unchanged (the centralised critic's mean included); absent agents have empty rows and
+    columns in the graphs."""
+    p = build(name, value_input=value_input, value_hidden=6)
     getattr(p, mode)()
     B, N = 4, 5
     g = torch.Generator().manual_seed(1)
@@ -248,6 +250,7 @@ def policy_gradient_loss(out, actions, advantage):
 
 
 @pytest.mark.parametrize("name,extra", [(n, {}) for n in NAMES]
+                         + [(n, {"value_input": "mean", "value_hidden": 6}) for n in NAMES]
                          + [("ic3net", {"force_gate": True}),
                             ("tarmac_ic3net", {"force_gate": True})])
 def test_every_parameter_gets_a_gradient(name, extra):
@@ -269,9 +272,10 @@ def test_every_parameter_gets_a_gradient(name, extra):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_single_agent_and_empty_envs_stay_finite(name):
+@pytest.mark.parametrize("value_input", ["agent", "mean"])
+def test_single_agent_and_empty_envs_stay_finite(name, value_input):
     """N = 1, and an environment where no agent is alive: finite outputs and gradients."""
-    p = build(name)
+    p = build(name, value_input=value_input, value_hidden=6)
     p.train()
     for B, N, alive in [(2, 1, None), (2, 3, torch.tensor([[0, 0, 0], [1, 0, 0]], dtype=torch.bool))]:
         p.zero_grad()
@@ -285,3 +289,44 @@ def test_single_agent_and_empty_envs_stay_finite(name):
         assert all(torch.isfinite(q.grad).all() for q in p.parameters() if q.grad is not None)
         if alive is not None:
             assert torch.all(out.graphs[:, 0] == 0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_central_value_changes_the_value_only(name):
+    """``value_input="mean"`` (a centralised critic): with the other parameters shared, the
+    logits, states and graphs are those of the paper's value head; the values are not, and
+    the option is rejected when misspelt."""
+    central = build(name, value_input="mean", value_hidden=6)
+    own = build(name)
+    critic = ("heads.critic_trunk.", "heads.value_head.")
+    shared = {k: v for k, v in central.state_dict().items() if not k.startswith(critic)}
+    missing, unexpected = own.load_state_dict(shared, strict=False)
+    assert sorted(missing) == ["heads.value_head.bias", "heads.value_head.weight"] and not unexpected
+    for p in (central, own):
+        p.eval()
+    B, N = 3, 4
+    g = torch.Generator().manual_seed(2)
+    obs, state = torch.randn(B, N, OBS, generator=g), random_state(own, B, N, g)
+    alive = torch.rand(B, N, generator=g) > 0.3
+    a, b = run(central, obs, state, alive), run(own, obs, state, alive)
+    torch.testing.assert_close(a.logits, b.logits)
+    torch.testing.assert_close(a.graphs, b.graphs)
+    for s1, s2 in zip(a.state, b.state):
+        torch.testing.assert_close(s1, s2)
+    assert not torch.allclose(a.value, b.value)
+    assert "value_input='mean'" in repr(central) and "value_input" not in repr(own)
+    with pytest.raises(ValueError, match="value_input"):
+        build(name, value_input="global")
+
+
+def test_central_value_sees_the_other_agents():
+    """Without communication an agent's value still depends on another present agent's
+    observation when the critic is centralised, and not with the paper's value head."""
+    for value_input, depends in (("mean", True), ("agent", False)):
+        p = build("no_comm", value_input=value_input).eval()
+        obs = torch.randn(2, 3, OBS)
+        other = obs.clone()
+        other[:, 2] += 2.0
+        st = p.initial_state(2, 3)
+        v1, v2 = run(p, obs, st).value[:, 0], run(p, other, st).value[:, 0]
+        assert (not torch.allclose(v1, v2)) == depends
