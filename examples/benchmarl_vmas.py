@@ -41,6 +41,7 @@ from benchmarl.experiment import Callback, Experiment, ExperimentConfig
 from benchmarl.models import GnnConfig, MlpConfig, SequenceModelConfig
 
 from magicgnn.integrations.benchmarl import MagicConfig, MagicGraphLogger
+from magicgnn.rl.plotting import save_figure
 
 ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
 ap.add_argument("--minutes", type=float, default=10.0, help="wall time per model")
@@ -235,9 +236,5 @@ else:
     fig.suptitle(f"MAPPO on VMAS {args.task} (BenchMARL), actor: MAGIC vs MLP vs GNN, seed {args.seed}")
     fig.tight_layout()
     out = args.figure or os.path.join(args.run_dir, "curves.png")
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(out)), suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, out)
+    save_figure(fig, out, dpi=110)  # atomic
     print(f"curves: {out} and {table}")

@@ -196,6 +196,8 @@ def plot(exp: str, rows: list, name: str = None) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from magicgnn.rl.plotting import save_figure
+
     rows = [r for r in rows if "_metrics" in r]  # rows kept from an earlier CSV have no curve
     metric = rows[0]["metric"]
     groups = defaultdict(list)
@@ -235,9 +237,7 @@ def plot(exp: str, rows: list, name: str = None) -> str:
     fig.tight_layout()
     os.makedirs(os.path.join(DOCS, "figures"), exist_ok=True)
     path = os.path.join(DOCS, "figures", f"{name or exp + '_curves'}.png")
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=80)
 
 
 def tables(exp: str, rows: list) -> str:

@@ -1,87 +1,217 @@
-"""The paper's Fig. 4 for a trained Predator-Prey run: how often each agent sends to each other.
+"""The paper's Fig. 4 for a trained Predator-Prey run: who sends to whom before and after the
+first predator reaches the prey, and whether the graphs become sparser after it.
 
-    python experiments/heatmap.py runs/pp5/magic_a2c_seed0 docs/figures/pp5_magic_heatmap.png
+    python experiments/heatmap.py runs/pp10/magic_paper_seed0 docs/figures/pp10_magic_fig4.png
+    python experiments/heatmap.py models/pp5_magic docs/figures/pp5_magic_heatmap.png --episodes 500
 
-Plays ``--episodes`` episodes with the training-time behaviour (actions and graphs sampled), and
-averages the scheduler's 0/1 graphs per round over the steps **before** the first predator of
-the episode has reached the prey and over the steps **after** (row = receiver, column =
-sender). The paper shows the same split for one 10-agent episode; the average over many
-episodes is less noisy. Prints the mean density of each panel.
+Plays ``--episodes`` episodes with the training-time behaviour (actions and graphs sampled, as
+the paper's figure shows; ``--deterministic`` for argmax actions and graphs) and draws, per
+communication round:
+
+* **one episode** (the paper's panels (a) and (b)): the first finished episode with at least
+  ``--min-steps`` steps on each side of its first capture; each cell is the fraction of that
+  episode's steps before (a) / from (b) the first capture in which the edge sender -> receiver
+  was on (row = receiver, column = sender);
+* the same two panels averaged over **every episode** with a capture;
+* the **density per step aligned on the first capture**: step ``k`` counted from the first step
+  taken after a predator reached the prey (``k = 0``; the capturing step is ``k = -1``, as its
+  graphs were drawn before the capture), the fraction of (receiver, sender) pairs on, mean and
+  standard error over the episodes that have a step ``k``.
+
+The density of a step is the library's (``magicgnn.rl.rollout.graph_edges``: edges over alive
+pairs, self-pairs included). Prints the before / after densities and their difference with a
+standard error over episodes, and ``--csv`` writes the aligned curve. Episodes without a
+capture count in neither panel (they are reported).
 """
 from __future__ import annotations
 
 import argparse
-import os
+import csv
+import io
+import math
 import sys
 
 import numpy as np
 import torch
 
 
+class _Episodes:
+    """Per-environment graph history of the running episodes and the summaries of finished ones."""
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("run_dir")
-    ap.add_argument("out")
-    ap.add_argument("--episodes", type=int, default=200)
-    ap.add_argument("--num-envs", type=int, default=50)
-    ap.add_argument("--seed", type=int, default=12345)
-    args = ap.parse_args(argv)
-    torch.set_num_threads(1)
-    torch.manual_seed(args.seed)
-    from magicgnn.cli import load_trained
-    from magicgnn.rl.rollout import EnvLoop
+    def __init__(self, B: int, R: int, N: int, min_steps: int):
+        self.R, self.N, self.min_steps = R, N, min_steps
+        self.graphs = [[] for _ in range(B)]  # per env: a [R, N, N] array per step of the episode
+        # index of the running episode's first step taken after a predator reached the prey
+        # (the graphs of the capturing step itself were drawn before anyone was on the prey)
+        self.first = np.full(B, -1)
+        self.sums = {k: np.zeros((R, N, N)) for k in ("before", "after")}
+        self.steps = {"before": 0, "after": 0}
+        self.aligned = {}  # k -> list of per-episode densities (mean over rounds)
+        self.split = []  # (density before, density after) per episode with steps on both sides
+        self.example = None  # (episode graphs [T, R, N, N], first capture step)
+        self.captured = self.missed = 0
 
-    spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed)
-    if not spec["env"].startswith("predator_prey"):
-        raise SystemExit("heatmap: expected a Predator-Prey run (the split uses the prey)")
-    B, N = env.num_envs, env.num_agents
-    loop = EnvLoop(env, policy, action_seed=args.seed)
-    loop.reset(seed=args.seed)
-    sums = {"before": None, "after": None}
-    counts = {"before": 0, "after": 0}
-    any_reached = np.zeros(B, dtype=bool)
-    episodes = 0
-    policy.train()  # sampled graphs and actions, as in training
-    with torch.no_grad():
-        while episodes < args.episodes:
-            tr = loop.step()
-            g = tr.result.graphs.numpy()  # [R, B, N, N]
-            for key, sel in (("before", ~any_reached), ("after", any_reached)):
-                if sel.any():
-                    s = g[:, sel].sum(1)
-                    sums[key] = s if sums[key] is None else sums[key] + s
-                    counts[key] += int(sel.sum())
-            reached = env.get_state()["reached"].any(-1)  # after the step (already reset if done)
-            any_reached = np.where(tr.done, False, any_reached | reached)
-            episodes += int(np.asarray(tr.info["episode_done"]).sum())
+    def step(self, graphs: np.ndarray, reached: np.ndarray, done: np.ndarray) -> None:
+        """``graphs`` [R, B, N, N] of this step; ``reached`` [B]: some predator is on the prey
+        after it; ``done`` [B]: the episode ended with it."""
+        for b in range(graphs.shape[1]):
+            self.graphs[b].append(graphs[:, b])
+            if self.first[b] < 0 and reached[b]:
+                self.first[b] = len(self.graphs[b])
+            if done[b]:
+                self._finish(np.stack(self.graphs[b]), int(self.first[b]))
+                self.graphs[b], self.first[b] = [], -1
+
+    def _finish(self, g: np.ndarray, first: int) -> None:
+        if first < 0:
+            self.missed += 1
+            return
+        self.captured += 1
+        before, after = g[:first], g[first:]
+        self.sums["before"] += before.sum(0)
+        self.sums["after"] += after.sum(0)
+        self.steps["before"] += len(before)
+        self.steps["after"] += len(after)
+        density = g.mean(axis=(1, 2, 3))  # [T]
+        for t, d in enumerate(density):
+            self.aligned.setdefault(t - first, []).append(float(d))
+        if len(before) and len(after):
+            self.split.append((float(density[:first].mean()), float(density[first:].mean())))
+            if self.example is None and min(first, len(after)) >= self.min_steps:
+                self.example = (g, first)
+
+
+def _mean_se(x) -> tuple[float, float]:
+    x = np.asarray(x, dtype=np.float64)
+    if x.size == 0:
+        return math.nan, math.nan
+    return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan
+
+
+def _plot(ep: _Episodes, out: str, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    R = next(v for v in sums.values() if v is not None).shape[0]
-    fig, axes = plt.subplots(R, 2, figsize=(5.2, 2.5 * R + 0.3), squeeze=False)
-    for r in range(R):
-        for k, key in enumerate(("before", "after")):
-            ax = axes[r, k]
-            if sums[key] is None:
-                ax.set_axis_off()
-                continue
-            img = sums[key][r] / counts[key]
-            im = ax.imshow(img, vmin=0, vmax=1, cmap="Blues")
+    from magicgnn.rl.plotting import save_figure
+
+    R, N = ep.R, ep.N
+    panels = []
+    if ep.example is not None:
+        g, first = ep.example
+        panels += [(f"one episode, steps 0-{first - 1}\n(before the first capture)", g[:first].mean(0)),
+                   (f"same episode, steps {first}-{len(g) - 1}\n(from the first capture)", g[first:].mean(0))]
+    for key in ("before", "after"):
+        if ep.steps[key]:
+            panels.append((f"{ep.captured} episodes, {key}\n({ep.steps[key]} steps)",
+                           ep.sums[key] / ep.steps[key]))
+    cols = max(len(panels), 1)
+    fig = plt.figure(figsize=(2.3 * cols + 0.6, 2.3 * R + 2.8))
+    grid = fig.add_gridspec(R + 1, cols, height_ratios=[1] * R + [1.15])
+    im = None
+    for c, (label, img) in enumerate(panels):
+        for r in range(R):
+            ax = fig.add_subplot(grid[r, c])
+            im = ax.imshow(img[r], vmin=0, vmax=1, cmap="Blues")
             ax.set_xticks(range(N))
             ax.set_yticks(range(N))
-            ax.tick_params(labelsize=6)
-            ax.set_title(f"round {r + 1}, {key} first capture\n(density {img.mean():.2f}, "
-                         f"{counts[key]} steps)", fontsize=7)
-            if k == 0:
-                ax.set_ylabel("receiver", fontsize=7)
-            ax.set_xlabel("sender", fontsize=7)
-            print(f"round {r + 1} {key}: density {img.mean():.3f} over {counts[key]} env steps")
-    fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)
-    fig.savefig(args.out, dpi=80)
-    print(f"wrote {args.out} ({episodes} episodes, update {ck['update']}, {ck['global_step']} env steps)")
+            ax.tick_params(labelsize=5)
+            ax.set_title(f"round {r + 1}: {label}\ndensity {img[r].mean():.2f}", fontsize=6)
+            if c == 0:
+                ax.set_ylabel("receiver", fontsize=6)
+            if r == R - 1:
+                ax.set_xlabel("sender", fontsize=6)
+    if im is not None:
+        fig.colorbar(im, ax=fig.axes, shrink=0.6, label="fraction of steps the edge was on")
+    ax = fig.add_subplot(grid[R, :])
+    ks = sorted(k for k, v in ep.aligned.items() if len(v) >= 5)
+    if ks:
+        m = np.array([np.mean(ep.aligned[k]) for k in ks])
+        se = np.array([_mean_se(ep.aligned[k])[1] for k in ks])
+        ax.plot(ks, m, color="tab:blue", lw=1.4)
+        ax.fill_between(ks, m - se, m + se, color="tab:blue", alpha=0.25)
+    ax.axvline(0, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("step relative to the first capture (0: the first step after a predator "
+                  "reached the prey)", fontsize=7)
+    ax.set_ylabel("graph density\n(mean over rounds)", fontsize=7)
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.tick_params(labelsize=6)
+    ax.set_title("density per step, mean and standard error over episodes (steps with >= 5)", fontsize=7)
+    fig.suptitle(title, fontsize=8)
+    save_figure(fig, out, dpi=90)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("run_dir", help="a run folder or a model folder (models/...)")
+    ap.add_argument("out", help="the figure (.png)")
+    ap.add_argument("--episodes", type=int, default=500)
+    ap.add_argument("--num-envs", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=12345)
+    ap.add_argument("--min-steps", type=int, default=3,
+                    help="the one-episode panels need this many steps on each side of the capture")
+    ap.add_argument("--deterministic", action="store_true", help="argmax actions and graphs")
+    ap.add_argument("--csv", help="write the aligned density (step, episodes, mean, stderr) here")
+    args = ap.parse_args(argv)
+    for name in ("episodes", "num_envs", "min_steps"):
+        if getattr(args, name) < (0 if name == "min_steps" else 1):
+            raise SystemExit(f"heatmap: --{name.replace('_', '-')}: expected a positive int, "
+                             f"got {getattr(args, name)}")
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    from magicgnn.cli import load_trained
+    from magicgnn.rl.checkpoint import write_atomic
+    from magicgnn.rl.rollout import EnvLoop
+
+    spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed)
+    if not spec["env"].startswith("predator_prey"):
+        raise SystemExit(f"heatmap: expected a Predator-Prey run (the split uses the prey), "
+                         f"got env {spec['env']!r}")
+    loop = EnvLoop(env, policy, action_seed=args.seed)
+    loop.reset(seed=args.seed)
+    policy.eval() if args.deterministic else policy.train()
+    ep = None
+    finished = 0
+    with torch.no_grad():
+        while finished < args.episodes:
+            tr = loop.step(greedy=args.deterministic)
+            g = tr.result.graphs.numpy()  # [R, B, N, N]
+            if ep is None:
+                ep = _Episodes(env.num_envs, g.shape[0], g.shape[2], args.min_steps)
+            done = np.asarray(tr.done, dtype=bool)
+            # the env's state after the step; a finished episode's row is already reset, so its
+            # capture comes from the step's own reward signal: info["episode_success"]
+            reached = env.get_state()["reached"].any(-1)
+            reached = np.where(done, np.asarray(tr.info["episode_success"], dtype=bool), reached)
+            ep.step(g, reached, done)
+            finished += int(done.sum())
+    if ep.R == 0:
+        raise SystemExit("heatmap: the policy reports no graphs (no communication rounds)")
+    (b_m, b_se), (a_m, a_se) = (_mean_se([s[i] for s in ep.split]) for i in (0, 1))
+    d_m, d_se = _mean_se([s[1] - s[0] for s in ep.split])
+    for r in range(ep.R):
+        for key in ("before", "after"):
+            if ep.steps[key]:
+                print(f"round {r + 1} {key} the first capture: density "
+                      f"{(ep.sums[key][r] / ep.steps[key]).mean():.3f} over {ep.steps[key]} env steps")
+    print(f"episodes: {ep.captured} with a capture, {ep.missed} without; {len(ep.split)} with steps "
+          f"on both sides: density before {b_m:.3f} +- {b_se:.3f}, after {a_m:.3f} +- {a_se:.3f}, "
+          f"after - before {d_m:+.3f} +- {d_se:.3f} (mean +- standard error over episodes)")
+    if args.csv:
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(["step_from_first_capture", "episodes", "density_mean", "density_stderr"])
+        for k in sorted(ep.aligned):
+            m, se = _mean_se(ep.aligned[k])
+            w.writerow([k, len(ep.aligned[k]), f"{m:.4f}", "" if math.isnan(se) else f"{se:.4f}"])
+        write_atomic(args.csv, buf.getvalue().encode())
+        print(f"wrote {args.csv}")
+    mode = "argmax" if args.deterministic else "sampled"
+    _plot(ep, args.out, f"{spec['env']}: communication before and after the first capture "
+                        f"({mode}; update {ck['update']}, {ck['global_step']:,} env steps)")
+    print(f"wrote {args.out} ({finished} episodes)")
     return 0
 
 

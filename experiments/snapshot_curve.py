@@ -80,6 +80,8 @@ def plot(curves: dict, out: str, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from magicgnn.rl.plotting import save_figure
+
     fig, ax = plt.subplots(figsize=(6, 3.4))
     key = next(iter(curves.values()))[0][3]
     scale = 1.0 if key == "steps" else 100.0
@@ -93,9 +95,7 @@ def plot(curves: dict, out: str, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    fig.savefig(out, dpi=80)
-    plt.close(fig)
+    save_figure(fig, out, dpi=80)
 
 
 def main(argv=None) -> int:

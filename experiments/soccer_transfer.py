@@ -132,6 +132,7 @@ def plot(sim: str, grf: str, evals, out: str) -> str:
     import matplotlib.pyplot as plt
 
     from magicgnn.rl.logger import read_metrics
+    from magicgnn.rl.plotting import save_figure
 
     fig, ax = plt.subplots(figsize=(7, 4))
     end = {}  # trainer minutes at the end of each run: where its evaluations are drawn
@@ -158,11 +159,7 @@ def plot(sim: str, grf: str, evals, out: str) -> str:
     ax.set_title("MAGIC on 3-vs-1 with keeper: simulator, game, transfer")
     ax.legend(fontsize=7, loc="upper left")
     ax.grid(alpha=0.3)
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    tmp = f"{out}.tmp{os.getpid()}.png"
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, out)
-    return out
+    return save_figure(fig, out, dpi=110, bbox_inches="tight")
 
 
 def main(argv=None) -> int:

@@ -6,6 +6,7 @@ import math
 import os
 import pathlib
 
+import numpy as np
 import pytest
 
 from experiments import build_results, snapshot_curve  # a broken import fails, not a skip
@@ -200,3 +201,44 @@ def test_soccer_transfer_evaluates_one_policy_on_other_settings_and_tables_it(tm
     png = str(tmp_path / "fig.png")
     assert soccer_transfer.main(["plot", "--sim", run, "--grf", run, "--evals", out, "--out", png]) == 0
     assert os.path.getsize(png) > 1000
+
+
+def test_fig4_episodes_split_at_the_first_capture_and_align_on_it():
+    """experiments/heatmap.py's bookkeeping: the capturing step's graphs count as "before" (they
+    were drawn before anyone was on the prey), k = 0 is the next step, an episode without a
+    capture is only counted, and the one-episode panels take the first episode with enough
+    steps on both sides."""
+    from experiments.heatmap import _Episodes
+
+    ep = _Episodes(B=2, R=1, N=2, min_steps=2)
+    full, empty = np.ones((1, 2, 2, 2)), np.zeros((1, 2, 2, 2))  # [R, B, N, N] per step
+    # env 0: complete graphs for 3 steps, the prey reached in step index 2, then 2 empty steps
+    # env 1: no capture in its 5 steps
+    for t in range(5):
+        g = (full if t < 3 else empty).copy()
+        ep.step(g, reached=np.array([t >= 2, False]), done=np.array([t == 4, t == 4]))
+    assert (ep.captured, ep.missed) == (1, 1)
+    assert ep.steps == {"before": 3, "after": 2}
+    assert np.all(ep.sums["before"] == 3) and np.all(ep.sums["after"] == 0)
+    assert sorted(ep.aligned) == [-3, -2, -1, 0, 1]
+    assert ep.aligned[-1] == [1.0] and ep.aligned[0] == [0.0]
+    assert ep.split == [(1.0, 0.0)]
+    g, first = ep.example
+    assert first == 3 and g.shape == (5, 1, 2, 2)
+    assert ep.graphs == [[], []] and list(ep.first) == [-1, -1]  # ready for the next episodes
+
+
+def test_fig4_script_draws_and_tables_a_shipped_model(tmp_path, capsys):
+    from experiments import heatmap
+
+    png, table = str(tmp_path / "fig4.png"), str(tmp_path / "fig4.csv")
+    models = pathlib.Path(__file__).resolve().parents[1] / "models"
+    assert heatmap.main([str(models / "pp5_magic"), png, "--episodes", "6", "--num-envs", "3",
+                         "--csv", table]) == 0
+    assert os.path.getsize(png) > 1000
+    rows = list(csv.DictReader(open(table)))
+    assert rows and {"step_from_first_capture", "episodes", "density_mean"} <= set(rows[0])
+    assert all(0.0 <= float(r["density_mean"]) <= 1.0 for r in rows)
+    assert "after - before" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="Predator-Prey"):
+        heatmap.main([str(models / "tj_easy_magic"), png, "--episodes", "2", "--num-envs", "2"])

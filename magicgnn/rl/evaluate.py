@@ -27,6 +27,8 @@ from typing import List, Optional
 import numpy as np
 import torch
 
+from .checkpoint import write_atomic
+from .plotting import save_figure
 from .rollout import EnvLoop, finished_episodes, graph_edges
 
 EVENT_COUNTERS = ("collisions", "timeouts", "exits")  # per-step [B] counts some envs report
@@ -220,9 +222,7 @@ def plot_graph_heatmaps(graphs: np.ndarray, path: str, max_panels: int = 8, titl
     bar = fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.02, pad=0.01)
     bar.set_label("edge sender -> receiver: 1 on, 0 off\n(mean column: fraction of steps on)",
                   fontsize=7)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100, bbox_inches="tight")
 
 
 def save_gif(frames, path: str, fps: int = 4, legend=(), title: str = "") -> str:
@@ -240,7 +240,8 @@ def save_gif(frames, path: str, fps: int = 4, legend=(), title: str = "") -> str
     T = len(frames)
     images = [_caption(np.asarray(f, dtype=np.uint8), f"step {t} / {T - 1}", legend, title)
               for t, f in enumerate(frames)]
-    imageio.mimsave(path, images, duration=1000.0 / fps, loop=0)
+    data = imageio.mimwrite("<bytes>", images, format="GIF", duration=1000.0 / fps, loop=0)
+    write_atomic(path, data)  # in memory first: an interrupted run leaves no half GIF
     return path
 
 

@@ -15,6 +15,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from .checkpoint import write_atomic
 from .logger import read_metrics
 
 _SEED = re.compile(r"([_-]?(seed|s)\d+)$")
@@ -36,6 +37,22 @@ METRIC_LABELS = {
     "perf/env_steps_per_s": "env steps per second",
 }
 X_LABELS = {"global_step": "env steps", "wall_time": "wall time of training [s]", "update": "updates"}
+
+
+def save_figure(fig, path: str, **savefig_kwargs) -> str:
+    """Render a matplotlib figure into memory and write it to ``path`` atomically
+    (:func:`magicgnn.rl.checkpoint.write_atomic`), so an interrupted run never leaves half an
+    image; the format follows the extension (``.png`` when there is none). Closes ``fig``."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    ext = os.path.splitext(path)[1].lstrip(".").lower() or "png"
+    buf = io.BytesIO()
+    fig.savefig(buf, format=ext, **savefig_kwargs)
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
+    return path
 
 
 def metric_label(metric: str) -> str:
@@ -123,6 +140,4 @@ def plot_learning_curves(run_dirs: Sequence[str], path: str, metric: str = "char
     if title:
         ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
