@@ -17,9 +17,10 @@ tj_easy     preset tj_easy (paper model: complete graphs)        success >= 0.99
 ==========  ===================================================  ===========================
 
 ``paper`` is the task's preset unchanged (``pp_small``: the trainer's defaults), ``mappo`` the
-same environment and model with ``--algo mappo`` (``TrainConfig.for_algo("mappo")``), and
-``paper_floor`` adds the exploration floor that Traffic Junction needs with the paper's
-algorithm (``min_action_prob=0.05``).
+same environment and model with ``--algo mappo`` (``TrainConfig.for_algo("mappo")``),
+``mappo_decay`` the same with the learning rate and the entropy bonus decayed linearly to 0 over
+``--max-steps`` (the highway junction's schedule), and ``paper_floor`` adds the exploration
+floor that Traffic Junction needs with the paper's algorithm (``min_action_prob=0.05``).
 
 Every run is a ``magicgnn train`` process (1 torch thread) in
 ``$MAGICGNN_RUNS/sample_efficiency/<task>_<algo>_seed<S>`` (default ``runs/``), stopped (with a
@@ -57,7 +58,10 @@ TASKS = {
     "tj_easy": (["traffic_junction_easy", "--preset", "tj_easy"], "charts/success", "max", 0.99),
 }
 WINDOW = {"pp_small": 20_000, "pp5": 100_000, "tj_easy": 100_000}  # env steps of the smoothing
+# "{max_steps}" stands for the run's --max-steps
 ALGO_ARGS = {"paper": [], "mappo": ["--algo", "mappo"],
+             "mappo_decay": ["--algo", "mappo", "--set", "lr_decay_steps={max_steps}",
+                             "entropy_coef_decay_steps={max_steps}"],
              "paper_floor": ["--set", "min_action_prob=0.05"]}
 
 
@@ -109,7 +113,8 @@ def train(task: str, algo: str, seed: int, args) -> None:
     if os.path.isfile(os.path.join(path, "checkpoint.pt")):
         full = base + ["--run-dir", path, "--resume", "--no-progress"]
     else:
-        full = base + cmd + ALGO_ARGS[algo] + ["--seed", str(seed), "--run-dir", path,
+        algo_args = [a.format(max_steps=f"{args.max_steps:.0f}") for a in ALGO_ARGS[algo]]
+        full = base + cmd + algo_args + ["--seed", str(seed), "--run-dir", path,
                                                "--threads", "1", "--no-progress",
                                                "--total-steps", f"{args.max_steps:.0f}",
                                                "--checkpoint-every", "20"]
