@@ -48,6 +48,8 @@ import subprocess
 import sys
 import time
 
+from magicgnn.rl.checkpoint import write_atomic
+
 RUNS = os.environ.get("MAGICGNN_RUNS", "runs")
 
 # task -> (train arguments, metric, "max" or "min", target)
@@ -146,10 +148,7 @@ def train(task: str, algo: str, seed: int, args) -> None:
                 "cpu_s_session": cpu, "wall_s_session": float(last.get("wall_time", 0)),
                 "final_steps": float(last.get("global_step", 0)),
                 "final_metric": float(last.get(metric, "nan"))}
-        tmp = info_path + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(info, f, indent=2)
-        os.replace(tmp, info_path)
+        write_atomic(info_path, json.dumps(info, indent=2).encode())
 
 
 def curve_infos(spec: str, window: float) -> tuple:

@@ -33,6 +33,8 @@ giving 936 for 10x10 vision 1, 3636 for 20x20 vision 1 and 104 for 10x10 vision 
 
 **Termination.** ``terminated`` when every predator is on the prey (``episode_success``);
 ``truncated`` at ``max_steps`` otherwise. Same-step autoreset, see ``magicgnn.envs.base``.
+``info["reached"]`` [B, N] bool: the predators on the prey after the step, in the episode the
+step belonged to (taken before a finished row resets; ``get_state()`` shows the new episode).
 
 **Arrays returned.** When no environment of the batch finished in a step,
 ``info["final_obs"]`` is the ``obs`` array itself (they are equal there by the contract; this
@@ -325,6 +327,7 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         # against 0.46 ms with the table gather (predator_prey_5, B = 256).
         obs, final_obs, any_done = pooled_step_obs(self._pool, self._write_obs, done)
         info = {"alive": self._alive.copy(), "arrived": np.zeros_like(self._alive),  # fixed agents
+                "reached": self.reached.copy(),
                 **episode_info(final_obs, self._alive.copy(), done, terminated.copy(), self.t,
                                self.episode_return)}
         if any_done:

@@ -26,11 +26,11 @@ over iterations) are printed for each model.
 """
 import argparse
 import csv
+import io
 import math
 import os
 import statistics
 import sys
-import tempfile
 import time
 
 import torch
@@ -41,6 +41,7 @@ from benchmarl.experiment import Callback, Experiment, ExperimentConfig
 from benchmarl.models import GnnConfig, MlpConfig, SequenceModelConfig
 
 from magicgnn.integrations.benchmarl import MagicConfig, MagicGraphLogger
+from magicgnn.rl.checkpoint import write_atomic
 from magicgnn.rl.plotting import save_figure
 
 ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -150,10 +151,9 @@ def run(name: str, sub: str = ""):
     except TimeUp:
         pass
     policy = experiment.policy
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-    os.close(fd)
-    torch.save(policy.state_dict(), tmp)
-    os.replace(tmp, os.path.join(folder, "checkpoint.pt"))  # atomic
+    buf = io.BytesIO()
+    torch.save(policy.state_dict(), buf)
+    write_atomic(os.path.join(folder, "checkpoint.pt"), buf.getvalue())
     return budget.rows
 
 
@@ -202,16 +202,15 @@ if args.throughput:
 if not results:
     sys.exit(0)
 table = os.path.join(args.run_dir, "curves.csv")
-fd, tmp = tempfile.mkstemp(dir=args.run_dir, suffix=".tmp")
-with os.fdopen(fd, "w", newline="") as f:
-    fields = ["model", "iteration", "frames", "seconds", "mean_return", "iteration_fps",
-              "collection_fps", "graph_density"]
-    w = csv.DictWriter(f, fieldnames=fields)
-    w.writeheader()
-    for name, rows in results.items():
-        for r in rows:
-            w.writerow({"model": name, **r})
-os.replace(tmp, table)
+buf = io.StringIO()
+fields = ["model", "iteration", "frames", "seconds", "mean_return", "iteration_fps",
+          "collection_fps", "graph_density"]
+w = csv.DictWriter(buf, fieldnames=fields)
+w.writeheader()
+for name, rows in results.items():
+    for r in rows:
+        w.writerow({"model": name, **r})
+write_atomic(table, buf.getvalue().encode())
 
 try:
     import matplotlib

@@ -18,8 +18,10 @@ communication round:
   graphs were drawn before the capture), the fraction of (receiver, sender) pairs on, mean and
   standard error over the episodes that have a step ``k``.
 
-The density of a step is the library's (``magicgnn.rl.rollout.graph_edges``: edges over alive
-pairs, self-pairs included). Prints the before / after densities and their difference with a
+The density of a step is the fraction of all :math:`N^2` (receiver, sender) pairs on, self-pairs
+included (the library's ``graph_edges`` ratio, as every predator is alive for the whole episode).
+The one-episode panels show the first episode to finish with enough steps on both sides, which
+favours short episodes. Prints the before / after densities and their difference with a
 standard error over episodes, and ``--csv`` writes the aligned curve. Episodes without a
 capture count in neither panel (they are reported).
 """
@@ -53,7 +55,7 @@ class _Episodes:
 
     def step(self, graphs: np.ndarray, reached: np.ndarray, done: np.ndarray) -> None:
         """``graphs`` [R, B, N, N] of this step; ``reached`` [B]: some predator is on the prey
-        after it; ``done`` [B]: the episode ended with it."""
+        after it (in the episode the step belonged to); ``done`` [B]: the episode ended with it."""
         for b in range(graphs.shape[1]):
             self.graphs[b].append(graphs[:, b])
             if self.first[b] < 0 and reached[b]:
@@ -155,9 +157,9 @@ def main(argv=None) -> int:
     ap.add_argument("--deterministic", action="store_true", help="argmax actions and graphs")
     ap.add_argument("--csv", help="write the aligned density (step, episodes, mean, stderr) here")
     args = ap.parse_args(argv)
-    for name in ("episodes", "num_envs", "min_steps"):
-        if getattr(args, name) < (0 if name == "min_steps" else 1):
-            raise SystemExit(f"heatmap: --{name.replace('_', '-')}: expected a positive int, "
+    for name, least in (("episodes", 1), ("num_envs", 1), ("min_steps", 0)):
+        if getattr(args, name) < least:
+            raise SystemExit(f"heatmap: --{name.replace('_', '-')}: expected an int >= {least}, "
                              f"got {getattr(args, name)}")
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
@@ -179,16 +181,13 @@ def main(argv=None) -> int:
             tr = loop.step(greedy=args.deterministic)
             g = tr.result.graphs.numpy()  # [R, B, N, N]
             if ep is None:
+                if g.shape[0] == 0:
+                    raise SystemExit("heatmap: the policy reports no graphs (no communication rounds)")
                 ep = _Episodes(env.num_envs, g.shape[0], g.shape[2], args.min_steps)
             done = np.asarray(tr.done, dtype=bool)
-            # the env's state after the step; a finished episode's row is already reset, so its
-            # capture comes from the step's own reward signal: info["episode_success"]
-            reached = env.get_state()["reached"].any(-1)
-            reached = np.where(done, np.asarray(tr.info["episode_success"], dtype=bool), reached)
-            ep.step(g, reached, done)
+            # the predators on the prey after the step, taken before a finished row resets
+            ep.step(g, np.asarray(tr.info["reached"]).any(-1), done)
             finished += int(done.sum())
-    if ep.R == 0:
-        raise SystemExit("heatmap: the policy reports no graphs (no communication rounds)")
     (b_m, b_se), (a_m, a_se) = (_mean_se([s[i] for s in ep.split]) for i in (0, 1))
     d_m, d_se = _mean_se([s[1] - s[0] for s in ep.split])
     for r in range(ep.R):

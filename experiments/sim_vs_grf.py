@@ -27,8 +27,8 @@ and how the episodes end after a shot::
 from __future__ import annotations
 
 import argparse
+import io
 import json
-import os
 import sys
 import time
 
@@ -46,19 +46,18 @@ def _policy(name: str):
 
 
 def _write_trace(path: str, trace: list) -> None:
+    from magicgnn.rl.checkpoint import write_atomic
+
     arrays = {k: np.stack([row[k] for row in trace]) for k in trace[0]}
-    tmp = f"{path}.tmp{os.getpid()}.npz"
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    write_atomic(path, buf.getvalue())
 
 
 def _write_json(path: str, payload) -> None:
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as fh:
-        json.dump(payload, fh, indent=1)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    from magicgnn.rl.checkpoint import write_atomic
+
+    write_atomic(path, json.dumps(payload, indent=1).encode())
 
 
 def _make(env_name: str, seed: int, calibrated: bool):

@@ -236,7 +236,8 @@ def test_fig4_script_draws_and_tables_a_shipped_model(tmp_path, capsys):
     assert heatmap.main([str(models / "pp5_magic"), png, "--episodes", "6", "--num-envs", "3",
                          "--csv", table]) == 0
     assert os.path.getsize(png) > 1000
-    rows = list(csv.DictReader(open(table)))
+    with open(table, newline="") as f:
+        rows = list(csv.DictReader(f))
     assert rows and {"step_from_first_capture", "episodes", "density_mean"} <= set(rows[0])
     assert all(0.0 <= float(r["density_mean"]) <= 1.0 for r in rows)
     assert "after - before" in capsys.readouterr().out

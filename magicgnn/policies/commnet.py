@@ -111,8 +111,8 @@ class CommNet(CommPolicy):
                             aux_entropy=entropy, aux_actions=actions)
 
     def _repr_options(self) -> str:
-        return (f"hidden_size={self.hidden_size}, comm_passes={self.comm_passes}"
-                + self.heads.repr_options())
+        return f"hidden_size={self.hidden_size}, comm_passes={self.comm_passes}"
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}({self.obs_dim}, {self.num_actions}, {self._repr_options()})"
+        return (f"{type(self).__name__}({self.obs_dim}, {self.num_actions}, {self._repr_options()}"
+                f"{self.heads.repr_options()})")

@@ -245,6 +245,9 @@ class RecurrentEncoder(nn.Module):
         return wt, b
 
 
+VALUE_INPUTS = ("agent", "mean")  # what ActorCriticHeads' value head reads
+
+
 class ActorCriticHeads(nn.Module):
     r"""Policy and value heads on a per-agent feature :math:`z_i`:
     :math:`\text{logits}_i = W_\pi z_i + b_\pi` and, with ``value_input="agent"`` (the paper's),
@@ -258,8 +261,8 @@ class ActorCriticHeads(nn.Module):
 
     with a hidden layer of ``value_hidden`` units, so the value can depend on how agent
     :math:`i`'s state relates to the others' (a linear term in :math:`\bar z` could only add
-    the same offset to every agent). The actions never see :math:`\bar z`: the policy stays
-    decentralised.
+    the same offset to every agent). The actions never read :math:`\bar z`, so the policy runs
+    decentralised; in training the value loss does reach every agent's features through it.
 
     Shapes:
         z :math:`(B, N, F)`, alive :math:`(B, N)` bool or :obj:`None` (all present)
@@ -272,17 +275,19 @@ class ActorCriticHeads(nn.Module):
         if value_input not in VALUE_INPUTS:
             raise ValueError(f"value_input: expected one of {VALUE_INPUTS}, got {value_input!r}")
         self.value_input = value_input
+        self.value_hidden = positive_int(value_hidden, "value_hidden")
         self.policy_head = nn.Linear(in_features, num_actions)
         self.critic_trunk = None
         if value_input == "mean":
-            self.critic_trunk = nn.Sequential(
-                nn.Linear(2 * in_features, positive_int(value_hidden, "value_hidden")), nn.Tanh())
+            self.critic_trunk = nn.Sequential(nn.Linear(2 * in_features, value_hidden), nn.Tanh())
             in_features = value_hidden
         self.value_head = nn.Linear(in_features, 1)
 
     def repr_options(self) -> str:
-        """``", value_input='mean'"`` for the centralised critic, else empty (for reprs)."""
-        return ", value_input='mean'" if self.critic_trunk is not None else ""
+        """``", value_input='mean', value_hidden=K"`` for the centralised critic, else empty."""
+        if self.critic_trunk is None:
+            return ""
+        return f", value_input='mean', value_hidden={self.value_hidden}"
 
     def forward(self, z: Tensor, alive: Optional[Tensor] = None) -> Tuple[Tensor, Tensor]:
         logits = self.policy_head(z)
@@ -295,9 +300,6 @@ class ActorCriticHeads(nn.Module):
             z_bar = (z * a).sum(dim=1, keepdim=True) / a.sum(dim=1, keepdim=True).clamp_min(1.0)
         u = self.critic_trunk(torch.cat([z, z_bar.expand_as(z)], dim=-1))
         return logits, self.value_head(u).squeeze(-1)
-
-
-VALUE_INPUTS = ("agent", "mean")
 
 
 def check_bool(value, name: str) -> bool:

@@ -92,9 +92,10 @@ class MAGIC(CommPolicy):
             :math:`z_i = \tanh(W_z [h_i^t \| m_i] + b_z)` of this size, so the action can depend
             on products of the agent's own state and its message (not in the paper: its heads
             are linear); :obj:`None` keeps the paper's linear heads. (default: :obj:`None`)
-        value_input (str, optional): what the value head reads: ``"agent"`` its own
-            :math:`[h_i \| m_i]` (the paper's) or ``"mean"``, a centralised critic that also reads
-            the mean over the agents present, through a hidden layer of ``value_hidden`` units
+        value_input (str, optional): what the value head reads: ``"agent"`` the agent's own
+            head input (:math:`[h_i \| m_i]`, or :math:`z_i` with ``head_hidden``; the paper's) or
+            ``"mean"``, a centralised critic that also reads its mean over the agents present,
+            through a hidden layer of ``value_hidden`` units
             (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper). The actions
             are the same function of the agent's own inputs either way. (default: :obj:`"agent"`)
         value_hidden (int, optional): the centralised critic's hidden size. (default: :obj:`128`)

@@ -49,8 +49,10 @@ def save_figure(fig, path: str, **savefig_kwargs) -> str:
 
     ext = os.path.splitext(path)[1].lstrip(".").lower() or "png"
     buf = io.BytesIO()
-    fig.savefig(buf, format=ext, **savefig_kwargs)
-    plt.close(fig)
+    try:
+        fig.savefig(buf, format=ext, **savefig_kwargs)
+    finally:
+        plt.close(fig)
     write_atomic(path, buf.getvalue())
     return path
 

@@ -101,6 +101,19 @@ def test_truncation_at_max_steps():
     np.testing.assert_allclose(info["episode_return"][0], 3 * 2 * -0.05, rtol=1e-6)
 
 
+def test_info_reached_is_taken_before_the_row_resets():
+    """A capture in the last step of a truncated episode shows in ``info["reached"]`` although
+    the row has already been reset (what Fig. 4's first-capture split reads)."""
+    env = make_predator_prey(dim=5, n_predators=2, max_steps=3)
+    env.reset(seed=0)
+    env.set_state(predator_pos=[[[2, 1], [4, 4]]], prey_pos=[[2, 2]], t=[2])
+    _, _, term, trunc, info = env.step(np.array([[1, 4]]))  # predator 0 steps onto the prey
+    assert trunc[0] and not term[0] and not info["episode_success"][0]
+    assert info["reached"][0].tolist() == [True, False] and not env.reached.any()
+    _, _, _, _, info = env.step(np.array([[4, 4]]))
+    assert info["reached"].tolist() == env.reached.tolist()  # mid-episode: the env's own state
+
+
 @pytest.mark.parametrize("mode,expected", [("cooperative", [0.1, 0.1, -0.05]), ("competitive", [0.025, 0.025, -0.05])])
 def test_cooperative_and_competitive_rewards(mode, expected):
     env = make_predator_prey(dim=5, n_predators=3, mode=mode)

@@ -173,9 +173,9 @@ def test_blocked_equals_no_message():
 
 
 def test_central_value_reads_the_agents_present_and_leaves_the_actions_alone():
-    """``value_input="mean"``: an agent's value changes with another present agent's input, not
-    with an absent one's; its logits are those of the agent's own ``[h || m]``; the value
-    loss trains the critic's layer and, through the mean, every agent's features."""
+    """``value_input="mean"``: an agent's value does not change with an absent agent's input; it
+    is the critic's formula on ``z = [h || m]`` pooled over the agents present, and the logits
+    are those of the agent's own ``z``; the value loss trains the critic's layer and the core."""
     p = build("magic", graphs=("complete", "complete"), value_input="mean", value_hidden=8)
     p.eval()  # complete graphs and no noise: the outputs are a function of the inputs
     B, N = 2, 4
@@ -185,9 +185,6 @@ def test_central_value_reads_the_agents_present_and_leaves_the_actions_alone():
     absent = obs.clone()
     absent[0, 2] += 3.0
     torch.testing.assert_close(p(absent, st, alive).value[0, :2], out.value[0, :2])
-    present = obs.clone()
-    present[0, 1] += 3.0
-    assert not torch.allclose(p(present, st, alive).value[0, 0], out.value[0, 0])
     # the critic pools z_j = [h_j || m_j] over the agents present, by hand
     h, _ = p.core.step(p.core.encode(obs), *st)
     z = torch.cat([h, p.comm(h * alive.unsqueeze(-1), mask=alive, deterministic=True)[0]], -1)

@@ -94,8 +94,9 @@ def test_shapes_and_dtypes(name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_float64_runs(name):
-    p = build(name).double()
+@pytest.mark.parametrize("value_input", ["agent", "mean"])
+def test_float64_runs(name, value_input):
+    p = build(name, value_input=value_input, value_hidden=6).double()
     out = run(p, torch.randn(2, 3, OBS, dtype=torch.float64), p.initial_state(2, 3))
     assert out.logits.dtype == torch.float64 and out.value.dtype == torch.float64
 
@@ -294,8 +295,8 @@ def test_single_agent_and_empty_envs_stay_finite(name, value_input):
 @pytest.mark.parametrize("name", NAMES)
 def test_central_value_changes_the_value_only(name):
     """``value_input="mean"`` (a centralised critic): with the other parameters shared, the
-    logits, states and graphs are those of the paper's value head; the values are not, and
-    the option is rejected when misspelt."""
+    logits, states and graphs are those of the paper's value head; the value is the critic's
+    formula on the heads' input z, pooled over the agents present; a misspelt option raises."""
     central = build(name, value_input="mean", value_hidden=6)
     own = build(name)
     critic = ("heads.critic_trunk.", "heads.value_head.")
@@ -308,13 +309,19 @@ def test_central_value_changes_the_value_only(name):
     g = torch.Generator().manual_seed(2)
     obs, state = torch.randn(B, N, OBS, generator=g), random_state(own, B, N, g)
     alive = torch.rand(B, N, generator=g) > 0.3
+    seen = []
+    hook = central.heads.policy_head.register_forward_hook(lambda m, inp, out: seen.append(inp[0]))
     a, b = run(central, obs, state, alive), run(own, obs, state, alive)
+    hook.remove()
     torch.testing.assert_close(a.logits, b.logits)
     torch.testing.assert_close(a.graphs, b.graphs)
     for s1, s2 in zip(a.state, b.state):
         torch.testing.assert_close(s1, s2)
-    assert not torch.allclose(a.value, b.value)
-    assert "value_input='mean'" in repr(central) and "value_input" not in repr(own)
+    z, w = seen[0], alive.float().unsqueeze(-1)
+    z_bar = (z * w).sum(1, keepdim=True) / w.sum(1, keepdim=True).clamp_min(1.0)
+    u = central.heads.critic_trunk(torch.cat([z, z_bar.expand_as(z)], -1))
+    torch.testing.assert_close(a.value, central.heads.value_head(u).squeeze(-1))
+    assert "value_input='mean', value_hidden=6" in repr(central) and "value_input" not in repr(own)
     with pytest.raises(ValueError, match="value_input"):
         build(name, value_input="global")
 

@@ -103,3 +103,27 @@ def test_events_are_summed_per_episode_over_the_counted_episodes():
     # agents 0 and 1 always alive, agent 2 on every other step: between 2 and 3 per step
     assert 2 * r.steps_taken <= r.events["collisions"] <= 3 * r.steps_taken
     assert evaluate(policy(), FakeEnv(4, seed=0), episodes=10, seed=1).events == {}
+
+
+def test_save_figure_writes_atomically_and_closes_the_figure(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from magicgnn.rl.plotting import save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [1, 0])
+    out = tmp_path / "sub" / "curve.png"
+    assert save_figure(fig, str(out), dpi=50) == str(out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in out.parent.iterdir()) == ["curve.png"]  # no temporary left
+    assert fig.number not in plt.get_fignums()
+    bare = tmp_path / "no_extension"
+    save_figure(plt.figure(), str(bare))
+    assert bare.read_bytes()[:4] == b"\x89PNG"
+    gif = tmp_path / "e.gif"
+    save_gif([np.zeros((8, 8, 3), np.uint8)] * 2, str(gif))
+    assert gif.read_bytes()[:6] == b"GIF89a" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "e.gif", "no_extension", "sub"]
