@@ -235,9 +235,8 @@ def plot(exp: str, rows: list, name: str = None) -> str:
     axes[0].legend(fontsize=7)
     fig.suptitle(f"{exp}: {rows[0]['env']}", fontsize=9)
     fig.tight_layout()
-    os.makedirs(os.path.join(DOCS, "figures"), exist_ok=True)
     path = os.path.join(DOCS, "figures", f"{name or exp + '_curves'}.png")
-    return save_figure(fig, path, dpi=80)
+    return save_figure(fig, path, dpi=80)  # makes the folder
 
 
 def tables(exp: str, rows: list) -> str:

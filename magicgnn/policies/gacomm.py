@@ -56,11 +56,7 @@ class GAComm(CommPolicy):
         hard_hidden_size (int, optional): hidden size of each BiLSTM direction; :obj:`None`
             means :math:`2H`, as in the original. (default: :obj:`None`)
         tau (float, optional): Gumbel-softmax temperature. (default: :obj:`1.0`)
-        value_input (str, optional): ``"agent"``, the value head on the agent's own features (the
-            paper's), or ``"mean"``, a centralised critic that also reads the mean over the agents
-            present (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper).
-            (default: :obj:`"agent"`)
-        value_hidden (int, optional): the ``"mean"`` critic's hidden size. (default: :obj:`128`)
+        value_input, value_hidden: as in :class:`~magicgnn.policies.commnet.CommNet`.
     """
 
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,

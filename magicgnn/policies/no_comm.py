@@ -25,11 +25,7 @@ class NoComm(CommPolicy):
         obs_dim (int): observation size :math:`D`.
         num_actions (int): number of discrete actions :math:`A`.
         hidden_size (int, optional): size of :math:`h` and :math:`c`. (default: :obj:`128`)
-        value_input (str, optional): ``"agent"``, the value head on the agent's own features (the
-            paper's), or ``"mean"``, a centralised critic that also reads the mean over the agents
-            present (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper).
-            (default: :obj:`"agent"`)
-        value_hidden (int, optional): the ``"mean"`` critic's hidden size. (default: :obj:`128`)
+        value_input, value_hidden: as in :class:`~magicgnn.policies.commnet.CommNet`.
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`, alive :math:`(B, N)`

@@ -8,6 +8,7 @@ run of the group), and the group is drawn as the mean with a band of one standar
 """
 from __future__ import annotations
 
+import io
 import math
 import os
 import re
@@ -43,8 +44,6 @@ def save_figure(fig, path: str, **savefig_kwargs) -> str:
     """Render a matplotlib figure into memory and write it to ``path`` atomically
     (:func:`magicgnn.rl.checkpoint.write_atomic`), so an interrupted run never leaves half an
     image; the format follows the extension (``.png`` when there is none). Closes ``fig``."""
-    import io
-
     import matplotlib.pyplot as plt
 
     ext = os.path.splitext(path)[1].lstrip(".").lower() or "png"
