@@ -36,7 +36,9 @@ with the ``K = vision_count`` nearest cars within ``R = vision_radius`` m, neare
 offsets rotated into car ``i``'s heading frame (``p`` = 1 for a present neighbour, rows of
 zeros pad; :math:`\\tau_i` steps on the road, :math:`T` = ``max_trip_steps``, or ``max_steps``
 if 0). :math:`D = 9 + A + 7K` (53 by default). The last action is zero before a car's first
-step.
+step. With ``turn_signals=True`` (v2) each neighbour row also ends with
+:math:`\\text{onehot}(\\text{route}_j)` (3), the route that car :math:`j` will take, as a
+driver reads a turn signal: :math:`D = 9 + A + 10K` (71 by default).
 
 **Rewards** (per car present during the step, as in the grid Traffic Junction):
 
@@ -77,7 +79,8 @@ highway-env's ``intersection-v0`` (15 Hz physics, 1 Hz decisions): 10 Hz physics
 decisions; with ``physics="highway_env"``, two bookkeeping speed-ups (``fast_collision_check``,
 ``fast_lane_lookup``) leave trajectories bit-identical.
 
-Version history: v1 (this file): cars time out (``max_trip_steps``, ``timeout_penalty``) and
+Version history: v2 (``turn_signals=True``; off by default, so v1 is unchanged): neighbours'
+routes in the observation. v1: cars time out (``max_trip_steps``, ``timeout_penalty``) and
 success needs no timeout; ``info["timeouts"]``, ``info["exits"]``. v0: success = no collision,
 which a policy that never moves meets (docs/results.md, "Highway junction").
 """
@@ -121,6 +124,7 @@ class HighwayJunctionConfig:
     timeout_penalty: float = 10.0  # reward lost once by a car when it times out
     vision_count: int = 6  # K: nearest cars in the observation
     vision_radius: float = 40.0  # [m] R: farther cars are not observed
+    turn_signals: bool = False  # v2: each neighbour row also shows onehot(its route) (3)
     fast_collision_check: bool = True  # numpy pre-filter of collision pairs (same results)
     fast_lane_lookup: bool = True  # lane lookup on the car's own route only (same results)
     render_size: int = 600  # [px] side of RGB frames
@@ -160,6 +164,7 @@ class HighwayJunctionConfig:
         need(self.timeout_penalty >= 0.0, "timeout_penalty", "a value >= 0")
         need(is_int(self.vision_count) and self.vision_count >= 0, "vision_count", "an int >= 0")
         need(self.vision_radius > 0.0, "vision_radius", "a distance > 0 m")
+        need(isinstance(self.turn_signals, (bool, np.bool_)), "turn_signals", "a bool")
         need(is_int(self.render_size) and self.render_size >= 64, "render_size", "an int >= 64 px")
         need(self.physics in PHYSICS, "physics", f"one of {PHYSICS}")
         if self.physics == "vectorized":
@@ -203,7 +208,9 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         self.num_envs = B = int(num_envs)
         self.num_agents = N = cfg.n_max
         self.num_actions = A = len(cfg.action_speeds)
-        self.obs_dim = EGO_FEATURES + len(ROUTE_NAMES) + A + NEIGHBOUR_FEATURES * cfg.vision_count
+        # a neighbour's row: 7 kinematic features, then its route onehot with turn signals (v2)
+        self._neighbour_features = NEIGHBOUR_FEATURES + len(ROUTE_NAMES) * bool(cfg.turn_signals)
+        self.obs_dim = EGO_FEATURES + len(ROUTE_NAMES) + A + self._neighbour_features * cfg.vision_count
         if A == 2 and cfg.action_speeds[1] == 0.0:
             self.action_names = ("gas", "brake")
         else:
@@ -472,14 +479,19 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         near = np.argsort(dist, axis=1, kind="stable")[:, :k]  # [n, k] nearest first
         rows = np.arange(idx.size)[:, None]
         present = np.isfinite(dist[rows, near])  # [n, k]
-        feat = np.concatenate([
+        parts = [
             present[..., None].astype(np.float64),
             rel[rows, near] / R,
             rel_v[rows, near] / self._speed_scale,
             np.cos(dh[rows, near])[..., None],
             np.sin(dh[rows, near])[..., None],
-        ], axis=-1) * present[..., None]  # [n, k, 7]
-        out[idx, col:col + NEIGHBOUR_FEATURES * k] = feat.reshape(idx.size, -1)
+        ]
+        if cfg.turn_signals:
+            route_of = np.full(len(road_cars), -1)  # road car -> its slot's route
+            route_of[ego] = self.route[b, idx]
+            parts.append(np.eye(len(ROUTE_NAMES) + 1)[route_of[near], :-1])  # -1: zeros
+        feat = np.concatenate(parts, axis=-1) * present[..., None]  # [n, k, F]
+        out[idx, col:col + self._neighbour_features * k] = feat.reshape(idx.size, -1)
         return out
 
     # --- vectorised path (physics="vectorized"): every env and car at once -------------------
@@ -649,10 +661,13 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         near = np.argsort(dist, axis=2, kind="stable")[..., :k]  # [E, N, k]
         g = lambda x: np.take_along_axis(x, near if x.ndim == 3 else near[..., None], axis=2)  # noqa: E731
         present = np.isfinite(g(dist))
-        feat = np.concatenate([present[..., None].astype(np.float64), g(rel) / R,
-                               g(rel_v) / self._speed_scale, np.cos(g(dh))[..., None],
-                               np.sin(g(dh))[..., None]], axis=-1) * present[..., None]
-        out[..., col:col + NEIGHBOUR_FEATURES * k] = (feat * alive[..., None, None]).reshape(E, N, -1)
+        parts = [present[..., None].astype(np.float64), g(rel) / R,
+                 g(rel_v) / self._speed_scale, np.cos(g(dh))[..., None], np.sin(g(dh))[..., None]]
+        if cfg.turn_signals:
+            p_route = np.broadcast_to(take(self.route[rows])[:, None, :], (E, N, N))
+            parts.append(np.eye(len(ROUTE_NAMES))[np.take_along_axis(p_route, near, axis=2)])
+        feat = np.concatenate(parts, axis=-1) * present[..., None]
+        out[..., col:col + self._neighbour_features * k] = (feat * alive[..., None, None]).reshape(E, N, -1)
         return out
 
     def car_state(self) -> dict:

@@ -302,3 +302,34 @@ def test_exits_count_the_cars_that_leave_through_their_exit(physics):
         if info["exits"][0]:
             assert env.alive[0].sum() == was - info["exits"][0]
     assert exits == 2 and info["episode_success"][0]
+
+
+@PHYSICS
+def test_turn_signals_show_each_neighbours_route(physics):
+    """v2 option: each neighbour row ends with onehot(that car's route); off, the rows are the
+    v1 rows unchanged."""
+    on = make_highway_junction(seed=0, n_max=3, p_arrive=0.0, vision_count=2, turn_signals=True,
+                               physics=physics)
+    off = make_highway_junction(seed=0, n_max=3, p_arrive=0.0, vision_count=2, physics=physics)
+    assert on.obs_dim == off.obs_dim + 3 * 2
+    routes = {0: 0, 1: 2, 2: 1}  # arm -> route: left, right, straight
+    for env in (on, off):
+        env.reset()
+        for arm, route in routes.items():
+            env.place_car(0, arm=arm, route=route, distance=5.0)
+    o_on, alive = on.observe()
+    o_off, _ = off.observe()
+    assert alive[0].all()
+    head = 6 + 3 + 2  # ego, own route, last action
+    rows_on = o_on[0, :, head:].reshape(3, 2, 10)
+    rows_off = o_off[0, :, head:].reshape(3, 2, 7)
+    np.testing.assert_array_equal(rows_on[..., :7], rows_off)  # kinematics unchanged
+    pos = on.car_state()["position"][0]
+    for i in range(3):
+        others = [j for j in range(3) if j != i]
+        near = sorted(others, key=lambda j: np.linalg.norm(pos[j] - pos[i]))  # all within 40 m
+        for k, j in enumerate(near):
+            assert rows_on[i, k, 0] == 1.0
+            np.testing.assert_array_equal(rows_on[i, k, 7:], np.eye(3)[routes[j]])
+    with pytest.raises(ValueError, match="turn_signals"):
+        HighwayJunctionConfig(turn_signals="yes")

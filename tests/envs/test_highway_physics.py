@@ -13,10 +13,13 @@ def _pair(**kw):
     return [make("highway_junction", physics=p, **kw) for p in ("highway_env", "vectorized")]
 
 
-def test_vectorized_physics_matches_highway_env_over_1000_steps():
+@pytest.mark.parametrize("turn_signals", [False, True])
+def test_vectorized_physics_matches_highway_env_over_1000_steps(turn_signals):
     """1,000 steps of random actions, busy junction (crashes, impacts, arrivals, resets): every
-    car within 1e-6 m and 1e-6 rad of highway-env's, and identical crash, mask and arrival flags."""
-    ref, vec = _pair(num_envs=1, seed=3, n_max=10, p_arrive=0.3, max_steps=50)
+    car within 1e-6 m and 1e-6 rad of highway-env's, and identical crash, mask and arrival flags
+    (and observations, with the v2 turn signals too)."""
+    ref, vec = _pair(num_envs=1, seed=3, n_max=10, p_arrive=0.3, max_steps=50,
+                     turn_signals=turn_signals)
     o_ref, i_ref = ref.reset()
     o_vec, i_vec = vec.reset()
     assert np.array_equal(i_ref["alive"], i_vec["alive"])
