@@ -23,7 +23,8 @@ same environment and model with ``--algo mappo`` (``TrainConfig.for_algo("mappo"
 floor that Traffic Junction needs with the paper's algorithm (``min_action_prob=0.05``).
 
 Every run is a ``magicgnn train`` process (1 torch thread) in
-``$MAGICGNN_RUNS/sample_efficiency/<task>_<algo>_seed<S>`` (default ``runs/``), stopped (with a
+``$MAGICGNN_RUNS/sample_efficiency/<task>_<algo>_seed<S>`` (default ``runs/``; ``mappo_decay``
+adds the cap, ``pp5_mappo_decay2M_seed0``), stopped (with a
 checkpoint, SIGINT) as soon as its curve reaches the target, or at ``--max-steps`` /
 ``--max-minutes``; an unfinished run is resumed by the next invocation. The curve is the
 training metric of the episodes that ended in the last ``--window`` env steps (default 20k for
@@ -67,8 +68,11 @@ ALGO_ARGS = {"paper": [], "mappo": ["--algo", "mappo"],
              "paper_floor": ["--set", "min_action_prob=0.05"]}
 
 
-def run_dir(task: str, algo: str, seed: int) -> str:
-    return os.path.join(RUNS, "sample_efficiency", f"{task}_{algo}_seed{seed}")
+def run_dir(task: str, algo: str, seed: int, max_steps: float) -> str:
+    """The run's folder; an algorithm whose schedule spans ``--max-steps`` (``mappo_decay``) is a
+    different run at each cap, so its folder names the cap (``pp5_mappo_decay2M_seed0``)."""
+    horizon = f"{max_steps / 1e6:g}M" if any("{max_steps}" in a for a in ALGO_ARGS[algo]) else ""
+    return os.path.join(RUNS, "sample_efficiency", f"{task}_{algo}{horizon}_seed{seed}")
 
 
 def read_curve(path: str) -> list[dict]:
@@ -106,7 +110,7 @@ def first_reach(rows: list[dict], metric: str, mode: str, target: float, window:
 
 
 def train(task: str, algo: str, seed: int, args) -> None:
-    path = run_dir(task, algo, seed)
+    path = run_dir(task, algo, seed, args.max_steps)
     cmd, metric, mode, target = TASKS[task]
     info_path = os.path.join(path, "sample_efficiency.json")
     if os.path.isfile(info_path):
@@ -172,7 +176,7 @@ def curve_infos(spec: str, window: float) -> tuple:
     return task, algo, infos
 
 
-def report(tasks, algos, seeds, extra=()) -> None:
+def report(tasks, algos, seeds, max_steps, extra=()) -> None:
     print(f"\nsamples to target (runs in {os.path.join(RUNS, 'sample_efficiency')})")
     print(f"{'task':<9} {'algo':<12} {'target':<22} {'reached':>7} {'env steps (median)':>19} "
           f"{'wall s':>8} {'cpu s':>8}  per seed (M env steps)")
@@ -181,7 +185,7 @@ def report(tasks, algos, seeds, extra=()) -> None:
         for algo in algos:
             infos = []
             for s in seeds:
-                p = os.path.join(run_dir(task, algo, s), "sample_efficiency.json")
+                p = os.path.join(run_dir(task, algo, s, max_steps), "sample_efficiency.json")
                 if os.path.isfile(p):
                     with open(p) as f:
                         infos.append(json.load(f))
@@ -220,7 +224,8 @@ def main(argv=None):
             for algo in args.algos:
                 for seed in args.seeds:
                     train(task, algo, seed, args)
-    report(args.tasks, args.algos, args.seeds, [curve_infos(c, args.window) for c in args.curves])
+    report(args.tasks, args.algos, args.seeds, args.max_steps,
+           [curve_infos(c, args.window) for c in args.curves])
 
 
 if __name__ == "__main__":
