@@ -665,7 +665,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
                  g(rel_v) / self._speed_scale, np.cos(g(dh))[..., None], np.sin(g(dh))[..., None]]
         if cfg.turn_signals:
             p_route = np.broadcast_to(take(self.route[rows])[:, None, :], (E, N, N))
-            parts.append(np.eye(len(ROUTE_NAMES))[np.take_along_axis(p_route, near, axis=2)])
+            parts.append(np.eye(len(ROUTE_NAMES))[g(p_route)])
         feat = np.concatenate(parts, axis=-1) * present[..., None]
         out[..., col:col + self._neighbour_features * k] = (feat * alive[..., None, None]).reshape(E, N, -1)
         return out
