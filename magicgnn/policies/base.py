@@ -24,7 +24,7 @@ environments (B) and agent slots (N), float32::
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional, Tuple
 
 import torch
@@ -45,7 +45,22 @@ class PolicyOutput:
 
 
 class CommPolicy(nn.Module):
-    """Base class: subclasses implement ``initial_state`` and ``forward``."""
+    """Base class: subclasses implement ``initial_state`` and ``forward``.
+
+    A policy whose messages do not feed back into its recurrent state (MAGIC, GA-Comm, NoComm:
+    the LSTM reads the observation only, the messages go to the heads) may also split a step
+    into ``recur`` and ``readout`` and set ``splits_readout = True``::
+
+        h, state = policy.recur(obs, state, alive)   # the recurrent core alone
+        out = policy.readout(h, alive)               # communication and heads (out.state None)
+
+    so that ``forward`` is ``readout`` after ``recur`` (``recur_and_readout``). PPO's replay of a stored batch
+    (:func:`magicgnn.rl.rollout.replay`) then runs ``recur`` step by step and ``readout`` once
+    on all steps stacked as one batch of ``T B`` environments: the same function, in far fewer
+    and larger operations. Both take ``forward``'s inputs unchecked (``forward`` checks them).
+    """
+
+    splits_readout = False
 
     def __init__(self, obs_dim: int, num_actions: int):
         super().__init__()
@@ -63,6 +78,22 @@ class CommPolicy(nn.Module):
     def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
                 aux_actions: Optional[Tensor] = None) -> PolicyOutput:  # pragma: no cover
         raise NotImplementedError
+
+    def recur_and_readout(self, obs: Tensor, state: State, alive: Tensor) -> PolicyOutput:
+        """A whole step of a ``splits_readout`` policy, ``readout`` after ``recur`` (its
+        ``forward`` after the input checks)."""
+        h, state = self.recur(obs, state, alive)
+        return replace(self.readout(h, alive), state=state)
+
+    def recur(self, obs: Tensor, state: State, alive: Tensor) -> Tuple[Tensor, State]:
+        """The recurrent part of a step: ``(h, next_state)``, ``h`` [B, N, H] what ``readout``
+        reads (only for ``splits_readout`` policies)."""
+        raise NotImplementedError(f"{type(self).__name__} does not split its step (splits_readout)")
+
+    def readout(self, h: Tensor, alive: Tensor) -> PolicyOutput:
+        """The rest of a step from ``recur``'s ``h``: logits, value and graphs, ``state`` None
+        (only for ``splits_readout`` policies)."""
+        raise NotImplementedError(f"{type(self).__name__} does not split its step (splits_readout)")
 
     def reset_state(self, state: State, done: Tensor) -> State:
         """Restart the state from ``initial_state`` where ``done`` is true.

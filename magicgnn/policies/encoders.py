@@ -6,6 +6,7 @@ These helpers run that core on ``[B, N, ...]`` tensors by folding agents into th
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from typing import Optional, Tuple
 
 import torch
@@ -111,6 +112,84 @@ def sparse_linear(lin: nn.Linear, x: Tensor) -> Optional[Tensor]:
     return out.view(*x.shape[:-1], w.size(0))
 
 
+class _InputSequence:
+    """The input products of a whole observation sequence ``obs_seq`` [T, B, N, D], computed by
+    one :class:`_SparseInputLinear` over its ``T B N`` rows the first time a step asks for one
+    (``kind``: ``"encode"``, :math:`W_e o + b_e`, or ``"folded"``, the folded LSTM input of
+    :meth:`RecurrentEncoder.encode_step`), then handed out step by step.
+
+    Why: PPO re-evaluates a stored batch step by step. Per step, the sparse product's backward
+    writes a dense ``[D, out]`` weight gradient (about 2 MB for Predator-Prey's 936 inputs) and
+    autograd adds it to the others; one product over the sequence writes it once (a quarter of
+    MAPPO's update time on PP-5). Each row's forward value is the per-step one exactly (the
+    embedding bag sums a row's nonzeros alone); the weight gradient is the same sum in another
+    order. A step is served only when its ``obs`` is the view ``obs_seq[t]`` of the next step
+    ``t``, and only when every step would take the sparse path on its own (the density rule
+    of :func:`sparse_linear`); otherwise the caller computes the step as usual."""
+
+    def __init__(self, obs_seq: Tensor):
+        self.obs_seq = obs_seq
+        self.next = 0
+        self.kind = None
+        self.steps = None  # the per-step products, [B N, out] each
+        self.off = False  # some step is too dense: serve nothing
+
+    def take(self, obs: Tensor, kind: str, encoder: "RecurrentEncoder") -> Optional[Tensor]:
+        """The product of kind ``kind`` for ``obs``, or ``None`` (compute it as usual)."""
+        if self.off or self.next >= self.obs_seq.shape[0]:
+            return None
+        expected = self.obs_seq[self.next]
+        if (obs.data_ptr() != expected.data_ptr() or obs.shape != expected.shape
+                or obs.stride() != expected.stride()):
+            return None
+        if self.steps is None:
+            self._compute(kind, encoder)
+            if self.off:
+                return None
+        elif kind != self.kind:
+            return None
+        out = self.steps[self.next]
+        self.next += 1
+        return out
+
+    def _compute(self, kind: str, encoder: "RecurrentEncoder") -> None:
+        x = self.obs_seq
+        T, d = x.shape[0], x.shape[-1]
+        flat = x.reshape(-1)
+        step_numel = flat.numel() // T
+        idx = _nonzeros(flat)
+        per_step = torch.bincount(idx // step_numel, minlength=T)
+        if idx.numel() == 0 or per_step.max().item() > _SPARSE_MAX_DENSITY * step_numel:
+            self.off = True  # a step would take the dense product on its own
+            return
+        rows, cols, vals = idx // d, idx % d, flat.index_select(0, idx)
+        if kind == "folded":
+            wt, b = encoder._folded_input()
+        else:
+            lin = encoder.obs_encoder
+            wt, b = lin.weight.t().contiguous(), lin.bias
+        out = _SparseInputLinear.apply(rows, cols, vals, flat.numel() // d, wt, b)
+        # split, not indexing: its backward assembles the T gradients in one node
+        self.steps = out.split(step_numel // d)
+        self.kind = kind
+
+
+@contextmanager
+def input_sequence(module: nn.Module, obs_seq: Tensor):
+    """While open, every :class:`RecurrentEncoder` in ``module`` computes the input products of
+    ``obs_seq[0], obs_seq[1], ...`` (passed to it in that order, as views of ``obs_seq``) in one
+    sparse product (:class:`_InputSequence`). Used by :func:`magicgnn.rl.rollout.replay`; any
+    other call is computed as usual."""
+    encoders = [m for m in module.modules() if isinstance(m, RecurrentEncoder)]
+    for e in encoders:
+        e._sequence = _InputSequence(obs_seq)
+    try:
+        yield
+    finally:
+        for e in encoders:
+            e._sequence = None
+
+
 class _FoldCache:
     """Holds the folded input weights of a :class:`RecurrentEncoder` between calls. Not part of
     the module's state: a copy or an unpickled module starts empty."""
@@ -183,6 +262,7 @@ class RecurrentEncoder(nn.Module):
         # observation must give the same result whatever came before it (PPO's replay of a batch,
         # a resumed run), and the sparse and dense products round differently.
         self._fold = _FoldCache()
+        self._sequence: Optional[_InputSequence] = None  # set by input_sequence()
 
     def initial_state(self, batch_size: int, num_agents: int) -> Tuple[Tensor, Tensor]:
         """Zero ``(h, c)``, each [B, N, H], with the parameters' dtype and device."""
@@ -192,6 +272,10 @@ class RecurrentEncoder(nn.Module):
         return (z, z.clone())
 
     def encode(self, obs: Tensor) -> Tensor:
+        if self._sequence is not None and _sparse_eligible(obs, self.obs_encoder.weight):
+            out = self._sequence.take(obs, "encode", self)
+            if out is not None:
+                return out.view(*obs.shape[:-1], out.shape[-1])
         out = sparse_linear(self.obs_encoder, obs)
         return out if out is not None else self.obs_encoder(obs)
 
@@ -205,13 +289,16 @@ class RecurrentEncoder(nn.Module):
         a mostly-zero ``obs`` (see the class docstring)."""
         cell = self.lstm_cell
         if cell.bias and _sparse_eligible(obs, cell.weight_ih):
-            parts = _sparse_parts(obs)
-            if parts is not None:
-                rows, cols, vals, n = parts
+            gates = None if self._sequence is None else self._sequence.take(obs, "folded", self)
+            if gates is None:
+                parts = _sparse_parts(obs)
+                if parts is not None:
+                    rows, cols, vals, n = parts
+                    wt, b = self._folded_input()  # [D, 4H], [4H]
+                    gates = _SparseInputLinear.apply(rows, cols, vals, n, wt, b)  # [B N, 4H]
+            if gates is not None:
                 B, N = obs.shape[:2]
-                H = cell.hidden_size
-                wt, b = self._folded_input()  # [D, 4H], [4H]
-                gates = _SparseInputLinear.apply(rows, cols, vals, n, wt, b)  # [B N, 4H]
+                n, H = B * N, cell.hidden_size
                 gates = torch.addmm(gates, h.reshape(n, H), cell.weight_hh.t())
                 i, f, g, o = gates.chunk(4, dim=1)  # LSTMCell's gate order
                 c = torch.sigmoid(f) * c.reshape(n, H) + torch.sigmoid(i) * torch.tanh(g)

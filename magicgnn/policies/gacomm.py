@@ -59,6 +59,8 @@ class GAComm(CommPolicy):
         value_input, value_hidden: as in :class:`~magicgnn.policies.commnet.CommNet`.
     """
 
+    splits_readout = True  # the LSTM reads the observation only: recur + readout (CommPolicy)
+
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,
                  key_channels: int = 16, hard_hidden_size: Optional[int] = None, tau: float = 1.0,
                  value_input: str = "agent", value_hidden: int = 128):
@@ -148,8 +150,15 @@ class GAComm(CommPolicy):
         alive = self.check_inputs(obs, alive)
         B, N, _ = obs.shape
         check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
-        a = alive.to(obs.dtype)  # [B, N]
+        return self.recur_and_readout(obs, state, alive)
+
+    def recur(self, obs: Tensor, state: State, alive: Tensor):
         h, c = self.core.step(self.core.encode(obs), state[0], state[1])  # [B, N, H]
+        return h, (h, c)
+
+    def readout(self, h: Tensor, alive: Tensor) -> PolicyOutput:
+        B, N, _ = h.shape
+        a = alive.to(h.dtype)  # [B, N]
         if self.comm_blocked:
             g, m = h.new_zeros(B, N, N), torch.zeros_like(h)
         else:
@@ -158,7 +167,7 @@ class GAComm(CommPolicy):
             attn = masked_softmax(scores, g) * g  # "* g": straight-through gradient to the edges
             m = torch.bmm(attn, h * a.unsqueeze(-1))  # [B, N, H]
         logits, value = self.heads(torch.cat([h, m], dim=-1), alive)
-        return PolicyOutput(logits=logits, value=value, state=(h, c), graphs=g.unsqueeze(0))
+        return PolicyOutput(logits=logits, value=value, state=None, graphs=g.unsqueeze(0))
 
     def __repr__(self) -> str:
         return (f"GAComm({self.obs_dim}, {self.num_actions}, hidden_size={self.hidden_size}, "

@@ -106,6 +106,8 @@ class MAGIC(CommPolicy):
         - **output:** logits :math:`(B, N, A)`, value :math:`(B, N)`, graphs :math:`(L, B, N, N)`
     """
 
+    splits_readout = True  # the LSTM reads the observation only: recur + readout (CommPolicy)
+
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128, rounds: int = 2,
                  gat_hidden_size: int = 32, heads: Union[int, Sequence[int], None] = None,
                  graphs: Optional[Sequence] = None, scheduler_encoder: bool = True,
@@ -156,8 +158,14 @@ class MAGIC(CommPolicy):
         alive = self.check_inputs(obs, alive)
         B, N, _ = obs.shape
         check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
-        a = alive.to(obs.dtype).unsqueeze(-1)  # [B, N, 1]
+        return self.recur_and_readout(obs, state, alive)
+
+    def recur(self, obs: Tensor, state: State, alive: Tensor):
         h, c = self.core.encode_step(obs, state[0], state[1])  # [B, N, H]
+        return h, (h, c)
+
+    def readout(self, h: Tensor, alive: Tensor) -> PolicyOutput:
+        B, N, _ = h.shape
         if self.comm_blocked:
             m = torch.zeros_like(h)
             graphs = h.new_zeros(self.rounds, B, N, N)
@@ -166,6 +174,7 @@ class MAGIC(CommPolicy):
             # everyone alive (always in Predator-Prey): no mask, so the stack skips its masking
             # multiplies (by ones: the same values and gradients); one host sync on CPU
             mask = None if bool(alive.all()) else alive
+            a = None if mask is None else alive.to(h.dtype).unsqueeze(-1)  # [B, N, 1]
             if mask is not None:
                 m0 = m0 * a  # absent agents send nothing
             sched_in = None
@@ -183,7 +192,7 @@ class MAGIC(CommPolicy):
         if self.head_trunk is not None:
             z = self.head_trunk(z)  # [B, N, head_hidden]
         logits, value = self.heads(z, alive)
-        return PolicyOutput(logits=logits, value=value, state=(h, c), graphs=graphs)
+        return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs)
 
     def __repr__(self) -> str:
         kinds = tuple(self.comm.graph_kinds)

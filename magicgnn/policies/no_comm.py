@@ -32,6 +32,8 @@ class NoComm(CommPolicy):
         - **output:** logits :math:`(B, N, A)`, value :math:`(B, N)`, graphs :math:`(0, B, N, N)`
     """
 
+    splits_readout = True  # the LSTM reads the observation only: recur + readout (CommPolicy)
+
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,
                  value_input: str = "agent", value_hidden: int = 128):
         super().__init__(obs_dim, num_actions)
@@ -48,9 +50,16 @@ class NoComm(CommPolicy):
         alive = self.check_inputs(obs, alive)
         B, N, _ = obs.shape
         check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
+        return self.recur_and_readout(obs, state, alive)
+
+    def recur(self, obs: Tensor, state: State, alive: Tensor):
         h, c = self.core.step(self.core.encode(obs), state[0], state[1])
+        return h, (h, c)
+
+    def readout(self, h: Tensor, alive: Tensor) -> PolicyOutput:
         logits, value = self.heads(h, alive)
-        return PolicyOutput(logits=logits, value=value, state=(h, c), graphs=h.new_zeros(0, B, N, N))
+        B, N = h.shape[:2]
+        return PolicyOutput(logits=logits, value=value, state=None, graphs=h.new_zeros(0, B, N, N))
 
     def __repr__(self) -> str:
         return (f"NoComm({self.obs_dim}, {self.num_actions}, hidden_size={self.hidden_size}"

@@ -36,7 +36,8 @@ from torch import Tensor
 
 from ..nn.masks import pair_mask
 from ..nn.noise_tape import NoiseTape
-from ..policies.base import CommPolicy, State
+from ..policies.base import CommPolicy, PolicyOutput, State
+from ..policies.encoders import input_sequence
 
 
 def env_arrivals(info: dict) -> np.ndarray:
@@ -91,7 +92,14 @@ def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
     holds the exploration-floor penalty ``sum_a relu(log min_prob - log pi(a))^2`` per agent
     (``TrainConfig.min_action_prob``).
     """
-    out = policy(obs, state, alive, aux_actions=aux_actions)
+    return action_terms(policy(obs, state, alive, aux_actions=aux_actions), generator, actions,
+                        greedy, min_prob)
+
+
+def action_terms(out: PolicyOutput, generator: Optional[torch.Generator] = None,
+                 actions: Optional[Tensor] = None, greedy: bool = False,
+                 min_prob: float = 0.0) -> StepResult:
+    """:func:`act`'s result from the policy's output ``out`` (any leading batch shape)."""
     logp_all = torch.log_softmax(out.logits, dim=-1)  # [B, N, A]
     p_all = logp_all.exp()  # one exp, shared by the sampling and the entropy
     if actions is None:
@@ -402,28 +410,67 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         saved_cuda = torch.cuda.get_rng_state(device)
         torch.cuda.set_rng_state(batch.cuda_rng_state, device)
     try:
-        lps, ents, vals, floors = [], [], [], []
         any_restart = restarts.reshape(restarts.shape[0], -1).any(1).tolist()  # one sync
-        for t in range(obs.shape[0]):
-            aux = aux_actions[t] if aux_actions is not None else None
-            if envs is None:
-                res = act(policy, obs[t], state, alive[t], actions=actions[t],
-                          aux_actions=aux, min_prob=batch.min_prob)
-            else:
-                with NoiseTape.playback([d.index_select(0, envs) for d in batch.noise[t]]):
+        # the encoders' input products of all T steps in one sparse product: its backward
+        # writes one weight gradient instead of T (same values per step)
+        with input_sequence(policy, obs):
+            if _readout_batches(policy, batch, aux_actions):
+                return _replay_split(policy, obs, state, alive, actions, restarts, any_restart,
+                                     tbptt, envs, batch)
+            lps, ents, vals, floors = [], [], [], []
+            for t in range(obs.shape[0]):
+                aux = aux_actions[t] if aux_actions is not None else None
+                if envs is None:
                     res = act(policy, obs[t], state, alive[t], actions=actions[t],
                               aux_actions=aux, min_prob=batch.min_prob)
-            if res.floor_penalty is not None:
-                floors.append(res.floor_penalty)
-            lps.append(res.log_prob)
-            ents.append(res.entropy)
-            vals.append(res.value)
-            # as in collect: skip the no-op reset when no env finished and no agent arrived at t
-            state = policy.reset_state(res.state, restarts[t]) if any_restart[t] else res.state
-            if (t + 1) % tbptt == 0:
-                state = policy.detach_state(state)
+                else:
+                    with NoiseTape.playback([d.index_select(0, envs) for d in batch.noise[t]]):
+                        res = act(policy, obs[t], state, alive[t], actions=actions[t],
+                                  aux_actions=aux, min_prob=batch.min_prob)
+                if res.floor_penalty is not None:
+                    floors.append(res.floor_penalty)
+                lps.append(res.log_prob)
+                ents.append(res.entropy)
+                vals.append(res.value)
+                state = _next_state(policy, res.state, restarts[t], any_restart[t], t, tbptt)
     finally:
         torch.set_rng_state(saved)
         if batch.cuda_rng_state is not None:
             torch.cuda.set_rng_state(saved_cuda, device)
     return torch.stack(lps), torch.stack(ents), torch.stack(vals), (torch.stack(floors) if floors else None)
+
+
+def _next_state(policy: CommPolicy, state: State, restart: Tensor, any_restart: bool, t: int,
+                tbptt: int) -> State:
+    """The state after step ``t`` of a replay, as in collect: restarted slots, and cut every
+    ``tbptt`` steps (the reset is skipped when no env finished and no agent arrived at t)."""
+    state = policy.reset_state(state, restart) if any_restart else state
+    return policy.detach_state(state) if (t + 1) % tbptt == 0 else state
+
+
+def _readout_batches(policy: CommPolicy, batch: Batch, aux_actions: Optional[Tensor]) -> bool:
+    """Whether replay may run the policy's readout on all steps at once: a ``splits_readout``
+    policy without internal decisions, and its Gumbel draws recorded, the same number per
+    step (the batched readout takes each round's draws of all steps as one)."""
+    return (getattr(policy, "splits_readout", False) and aux_actions is None
+            and batch.noise is not None and len({len(d) for d in batch.noise}) <= 1)
+
+
+def _replay_split(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor, actions: Tensor,
+                  restarts: Tensor, any_restart: list, tbptt: int, envs: Optional[Tensor],
+                  batch: Batch):
+    """replay for a ``splits_readout`` policy: ``recur`` step by step, then one ``readout``
+    on the ``T b`` stacked steps, with draw ``k`` of every step stacked in the same order."""
+    T, b, N = alive.shape
+    hs = []
+    for t in range(T):
+        h, state = policy.recur(obs[t], state, alive[t])
+        hs.append(h)
+        state = _next_state(policy, state, restarts[t], any_restart[t], t, tbptt)
+    pick = (lambda d: d) if envs is None else (lambda d: d.index_select(0, envs))
+    draws = [torch.cat([pick(step[k]) for step in batch.noise]) for k in range(len(batch.noise[0]))]
+    with NoiseTape.playback(draws):
+        out = policy.readout(torch.stack(hs).flatten(0, 1), alive.flatten(0, 1))  # [T b, N, ...]
+    res = action_terms(out, actions=actions.flatten(0, 1), min_prob=batch.min_prob)
+    per_step = lambda x: None if x is None else x.view(T, b, N)
+    return per_step(res.log_prob), per_step(res.entropy), per_step(res.value), per_step(res.floor_penalty)

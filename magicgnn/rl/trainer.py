@@ -277,7 +277,7 @@ class Trainer:
             for group in self.optimizer.param_groups:
                 group["lr"] = c.lr_at(self.global_step)
         batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not replayed,
-                                       record_noise=replayed and c.num_minibatches > 1)
+                                       record_noise=replayed)
         adv, returns = self._advantages(batch)
         if not replayed:
             norm = self._normalizer(batch.alive, batch.env_steps)

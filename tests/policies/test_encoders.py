@@ -55,3 +55,68 @@ def test_recurrent_encoder_encode_any_density(first):
     assert sorted(enc.state_dict()) == sorted(
         ["obs_encoder.weight", "obs_encoder.bias", "lstm_cell.weight_ih", "lstm_cell.weight_hh",
          "lstm_cell.bias_ih", "lstm_cell.bias_hh"])
+
+
+# ---------------------------------------------------------------- input_sequence (PPO's replay)
+def _steps(policy, xs, use_sequence):
+    """Run ``policy.core`` (a RecurrentEncoder) over ``xs`` [T, B, N, D] step by step as the
+    policies do: MAGIC's ``encode_step`` and the baselines' ``encode``; returns the outputs
+    and, with the sequence, how many steps it served."""
+    from contextlib import nullcontext
+
+    from magicgnn.policies.encoders import input_sequence
+
+    enc = policy.core
+    T, B, N, _ = xs.shape
+    h = c = torch.zeros(B, N, enc.lstm_cell.hidden_size)
+    outs, served = [], None
+    with (input_sequence(policy, xs) if use_sequence else nullcontext()):
+        for t in range(T):
+            h, c = enc.encode_step(xs[t], h, c)
+            outs += [h, enc.encode(xs[t])]
+        if use_sequence:
+            served = enc._sequence.next
+    return outs, served
+
+
+@pytest.mark.parametrize("density", [0.02, 0.5])
+def test_input_sequence_gives_the_per_step_values_and_gradients(density):
+    from magicgnn import policies
+
+    torch.manual_seed(0)
+    pol = policies.make("magic", 60, 5, hidden_size=8, heads=[2, 1], gat_hidden_size=4)
+    xs = _sparse_obs(5, 3, 4, 60, density=density, seed=2)
+    if density > 0.05:  # one sparse step among dense ones: the sequence must stand aside
+        xs[1] = _sparse_obs(3, 4, 60, seed=3)
+    params = list(pol.core.parameters())
+    # one after the other: the folded input weight is cached, and a backward frees its graph
+    got, served = _steps(pol, xs, True)
+    gs = torch.autograd.grad(sum(o.square().sum() for o in got), params)
+    want, _ = _steps(pol, xs, False)
+    gw = torch.autograd.grad(sum(o.square().sum() for o in want), params)
+    # sparse: every encode_step served (encode's calls, another kind, computed as usual)
+    assert served == (5 if density < 0.05 else 0)
+    for a, b in zip(got, want):
+        assert torch.equal(a, b)  # each row's product is the per-step one exactly
+    for a, b in zip(gs, gw):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)  # same sums, another order
+
+
+def test_input_sequence_serves_the_encode_kind_and_only_views_in_order():
+    from magicgnn import policies
+    from magicgnn.policies.encoders import input_sequence
+
+    torch.manual_seed(0)
+    pol = policies.make("commnet", 60, 5, hidden_size=8)
+    xs = _sparse_obs(4, 2, 3, 60, seed=4)
+    enc = pol.core
+    with input_sequence(pol, xs):
+        out0 = enc.encode(xs[0])
+        copy = enc.encode(xs[1].clone())  # not the view of step 1: computed as usual
+        assert enc._sequence.next == 1
+        rest = [enc.encode(xs[t]) for t in (1, 2, 3)]
+        assert enc._sequence.next == 4
+        extra = enc.encode(xs[0])  # past the end: as usual
+    assert enc._sequence is None  # closed
+    for got, x in zip([out0, copy, *rest, extra], [xs[0], xs[1], xs[1], xs[2], xs[3], xs[0]]):
+        assert torch.equal(got, enc.encode(x))

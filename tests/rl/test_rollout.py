@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from magicgnn.rl.rollout import Collector, replay
@@ -84,6 +85,59 @@ def test_replay_is_exact_for_every_registered_policy_on_traffic_junction():
         assert torch.equal(lp.detach(), batch.log_prob), name
         assert torch.equal(val.detach(), batch.value), name
 
+
+def _replay_both_ways(name, env_name, env_opts, policy_opts, envs_=None):
+    """Replay one recorded batch with the readout of all steps batched (``splits_readout``) and
+    step by step; returns the batch, both results, their gradients and the readout calls."""
+    from magicgnn import envs, policies
+
+    env = envs.make(env_name, num_envs=4, seed=1, **env_opts)
+    torch.manual_seed(0)
+    pol = policies.make(name, env.obs_dim, env.num_actions, hidden_size=16, **policy_opts)
+    col = Collector(env, pol, action_seed=0)
+    col.reset(seed=1)
+    col.collect(5, tbptt=3, grad=False)  # cars on the road, some arriving during the batch
+    batch = col.collect(9, tbptt=4, grad=False, record_noise=True)
+    calls, readout = [], pol.readout
+    pol.readout = lambda h, alive: (calls.append(h.shape[0]), readout(h, alive))[1]
+    results = {}
+    for split in (True, False):
+        pol.splits_readout = split
+        pol.zero_grad()
+        lp, ent, val, _ = replay(pol, batch, tbptt=4, envs=envs_)
+        (lp.sum() + ent.sum() + val.square().sum()).backward()
+        results[split] = (lp.detach(), ent.detach(), val.detach(),
+                          [p.grad.clone() for p in pol.parameters() if p.grad is not None])
+    return batch, results, calls
+
+
+SPLIT_CASES = [
+    ("magic", "traffic_junction_easy", {}, dict(graphs=["complete", "complete"])),
+    ("magic", "predator_prey", dict(dim=5, n_predators=3, vision=1, max_steps=6),
+     dict(graphs=["learned", "learned"], heads=[2, 1], gat_hidden_size=8)),
+    ("gacomm", "traffic_junction_easy", {}, {}),
+    ("no_comm", "traffic_junction_easy", {}, {}),
+]
+
+
+@pytest.mark.parametrize("name,env_name,env_opts,policy_opts", SPLIT_CASES)
+@pytest.mark.parametrize("minibatch", [False, True])
+def test_a_split_policy_replays_its_readout_of_all_steps_at_once(name, env_name, env_opts,
+                                                                 policy_opts, minibatch):
+    rows_ = torch.tensor([3, 0, 2]) if minibatch else None
+    batch, results, calls = _replay_both_ways(name, env_name, env_opts, policy_opts, rows_)
+    b = 3 if minibatch else 4
+    # one readout over the 9 x b stacked steps, then 9 readouts of b (one per step)
+    assert calls == [9 * b] + [b] * 9
+    pick = (lambda x: x) if rows_ is None else (lambda x: x[:, rows_])
+    (lp, ent, val, grads), (lp0, ent0, val0, grads0) = results[True], results[False]
+    torch.testing.assert_close(lp, pick(batch.log_prob), rtol=0, atol=1e-5)
+    torch.testing.assert_close(val, pick(batch.value), rtol=0, atol=1e-5)
+    for x, y in ((lp, lp0), (ent, ent0), (val, val0)):
+        torch.testing.assert_close(x, y, rtol=0, atol=1e-5)
+    assert len(grads) == len(grads0)
+    for g, g0 in zip(grads, grads0):
+        torch.testing.assert_close(g, g0, rtol=1e-4, atol=1e-5)
 
 
 def test_exploration_floor_penalises_only_actions_below_the_floor_and_pushes_them_up():
