@@ -54,10 +54,11 @@ class CommPolicy(nn.Module):
         h, state = policy.recur(obs, state, alive)   # the recurrent core alone
         out = policy.readout(h, alive)               # communication and heads (out.state None)
 
-    so that ``forward`` is ``readout`` after ``recur`` (``recur_and_readout``). PPO's replay of a stored batch
-    (:func:`magicgnn.rl.rollout.replay`) then runs ``recur`` step by step and ``readout`` once
-    on all steps stacked as one batch of ``T B`` environments: the same function, in far fewer
-    and larger operations. Both take ``forward``'s inputs unchecked (``forward`` checks them).
+    so that ``forward`` is ``readout`` after ``recur`` (``recur_and_readout``). PPO's replay of
+    a stored batch (:func:`magicgnn.rl.rollout.replay`) then runs ``recur`` step by step and
+    ``readout`` once on all steps stacked as one batch of ``T B`` environments: the same
+    function, in far fewer and larger operations. Both take ``forward``'s inputs unchecked
+    (``forward`` checks them).
     """
 
     splits_readout = False

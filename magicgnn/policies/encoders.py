@@ -120,8 +120,8 @@ class _InputSequence:
 
     Why: PPO re-evaluates a stored batch step by step. Per step, the sparse product's backward
     writes a dense ``[D, out]`` weight gradient (about 2 MB for Predator-Prey's 936 inputs) and
-    autograd adds it to the others; one product over the sequence writes it once (a quarter of
-    MAPPO's update time on PP-5). Each row's forward value is the per-step one exactly (the
+    autograd adds it to the others; one product over the sequence writes it once (MAPPO's
+    update on PP-5 1.1x faster). Each row's forward value is the per-step one exactly (the
     embedding bag sums a row's nonzeros alone); the weight gradient is the same sum in another
     order. A step is served only when its ``obs`` is the view ``obs_seq[t]`` of the next step
     ``t``, and only when every step would take the sparse path on its own (the density rule

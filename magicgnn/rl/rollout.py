@@ -18,7 +18,9 @@ what :func:`replay` needs to re-evaluate the same steps later with gradient: obs
 initial recurrent state, and the torch RNG state, so that stochastic parts of the policy
 (Gumbel noise of a learned scheduler) draw the same noise again. With ``record_noise=True`` it
 also records every Gumbel draw (:class:`magicgnn.nn.noise_tape.NoiseTape`), so that a minibatch
-of environments can be replayed alone (``replay(..., envs=rows)``) with its rows of that noise.
+of environments can be replayed alone (``replay(..., envs=rows)``) with its rows of that noise,
+and a ``splits_readout`` policy's communication and heads can be replayed for all steps at once
+(:class:`magicgnn.policies.base.CommPolicy`).
 
 Actions are sampled with the collector's own ``torch.Generator`` (seeded), so the global torch
 RNG is consumed by the policy's forward passes only.
@@ -392,6 +394,10 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
     ``collect(record_noise=True)``). Without ``envs`` the global torch RNG is set to the state
     it had at collection (and restored afterwards), which replays any random draw of the policy
     (the CUDA RNG too, for a policy on the GPU).
+
+    A ``splits_readout`` policy without internal decisions, on a batch with recorded noise,
+    runs ``recur`` step by step and ``readout`` once on the ``T x b`` stacked steps (the same
+    values; gradients up to float summation order); any other runs its whole step ``T`` times.
     """
     if batch.obs is None or batch.rng_state is None:
         raise ValueError("replay: batch was collected with grad=True (no stored observations)")

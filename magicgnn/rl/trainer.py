@@ -276,6 +276,7 @@ class Trainer:
         if c.lr_decay_steps is not None:  # from global_step, so a resumed run continues the schedule
             for group in self.optimizer.param_groups:
                 group["lr"] = c.lr_at(self.global_step)
+        # the Gumbel draws are recorded for a minibatch replay and a batched readout (rollout.py)
         batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not replayed,
                                        record_noise=replayed)
         adv, returns = self._advantages(batch)
