@@ -56,7 +56,7 @@ class _SparseInputLinear(torch.autograd.Function):
         offsets = torch.cumsum(counts, 0) - counts
         out = F.embedding_bag(cols, weight_t, offsets, mode="sum", per_sample_weights=vals)
         if bias is not None:
-            out = out + bias
+            out.add_(bias)  # in place: a second output-sized tensor costs its page faults
         ctx.save_for_backward(rows, cols, vals)
         ctx.shape = (n, d)
         return out

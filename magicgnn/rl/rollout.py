@@ -266,6 +266,8 @@ class Batch:
     floor_penalty: Optional[Tensor] = None  # [T, B, N], with min_prob > 0
     noise: Optional[list] = None  # per step, the Gumbel draws of the forward pass (record_noise)
     cuda_rng_state: Optional[Tensor] = None  # the policy's CUDA RNG at collection (cuda only)
+    # the minibatch replays' observation rows, one buffer per minibatch size (replay)
+    obs_buffers: dict = field(default_factory=dict)
 
     @property
     def env_steps(self) -> int:
@@ -404,7 +406,7 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
     if envs is not None and batch.noise is None:
         raise ValueError("replay: envs= needs a batch collected with record_noise=True")
     rows = (lambda x: x) if envs is None else (lambda x: x.index_select(1, envs))
-    obs, alive, actions = rows(batch.obs), rows(batch.alive), rows(batch.actions)
+    obs, alive, actions = _rows_of_obs(batch, envs), rows(batch.alive), rows(batch.actions)
     aux_actions = rows(batch.aux_actions) if batch.aux_actions is not None else None
     restarts = rows(batch.arrived | batch.dones.unsqueeze(-1))  # [T, b, N], as in collect
     state = batch.initial_state if envs is None else tuple(s.index_select(0, envs)
@@ -444,6 +446,22 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         if batch.cuda_rng_state is not None:
             torch.cuda.set_rng_state(saved_cuda, device)
     return torch.stack(lps), torch.stack(ents), torch.stack(vals), (torch.stack(floors) if floors else None)
+
+
+def _rows_of_obs(batch: Batch, envs: Optional[Tensor]) -> Tensor:
+    """``batch.obs`` [T, B, N, D], or its rows ``envs`` copied into a buffer that every minibatch
+    of that size reuses. A fresh tensor of this size (93 MB per PP-10 minibatch) comes from
+    ``mmap`` and page-faults on every write: 7x the time of the copy itself here. Reuse is safe
+    because each minibatch's backward runs before the next replay (an autograd graph that still
+    held the buffer would raise on its version counter rather than use the new rows)."""
+    if envs is None:
+        return batch.obs
+    T, _, N, D = batch.obs.shape
+    shape = (T, len(envs), N, D)
+    buf = batch.obs_buffers.get(shape)
+    if buf is None:
+        buf = batch.obs_buffers[shape] = batch.obs.new_empty(shape)
+    return torch.index_select(batch.obs, 1, envs, out=buf)
 
 
 def _next_state(policy: CommPolicy, state: State, restart: Tensor, any_restart: bool, t: int,
