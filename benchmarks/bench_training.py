@@ -5,10 +5,11 @@ processes, and where the time goes.
     python benchmarks/bench_training.py                       # the default table
     python benchmarks/bench_training.py --num-envs 128 --setups 1x1 2x1 --updates 5
     python benchmarks/bench_training.py --preset pp10 --num-envs 128 --setups 1x1 2x1
+    python benchmarks/bench_training.py --preset pp5_mappo --policy gacomm --num-envs 64 --setups 1x1
 
 Each configuration runs in a fresh process (``torchrun --standalone`` for 2 processes, gloo),
-``PROCESSESxTHREADS`` (torch threads per process), the paper's algorithm and the pp5 preset's
-model; ``B/proc`` environments per process, so an update has ``procs * B * T`` env steps. One warm-up
+``PROCESSESxTHREADS`` (torch threads per process), the preset's algorithm and model
+(``--policy``: another policy, with its default options); ``B/proc`` environments per process, so an update has ``procs * B * T`` env steps. One warm-up
 update, then ``--updates`` measured ones; the table shows medians over those. Columns: env,
 forward (policy during collection, incl. the bootstrap value), backward, optimizer (gradient
 all-reduce, norm and RMSprop step), all in seconds per update on process 0; cpu s is the CPU
@@ -44,7 +45,9 @@ def worker(args):
                         total_steps=B * args.rollout_steps * (args.updates + 1))
     env = envs.make(preset.env, num_envs=args.num_envs, seed=ctx.rank, **preset.env_options)
     torch.manual_seed(0)
-    policy = policies.make(preset.policy, env.obs_dim, env.num_actions, **preset.policy_options)
+    # --policy: another policy (its defaults) trained with the preset's env and algorithm
+    name, opts = (args.policy, {}) if args.policy else (preset.policy, preset.policy_options)
+    policy = policies.make(name, env.obs_dim, env.num_actions, **opts)
     trainer = Trainer(env, policy, cfg, dist_ctx=ctx)
     trainer._seed_everything()
     trainer.collector.reset(seed=trainer.seed)
@@ -67,12 +70,12 @@ def worker(args):
     ctx.close()
 
 
-def run_config(procs, threads, num_envs, rollout_steps, updates, preset="pp5"):
+def run_config(procs, threads, num_envs, rollout_steps, updates, preset="pp5", policy=None):
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "r.json")
         script = [os.path.abspath(__file__), "--worker", "--preset", preset, "--num-envs", str(num_envs),
                   "--rollout-steps", str(rollout_steps), "--updates", str(updates), "--out", out,
-                  "--threads", str(threads)]
+                  "--threads", str(threads)] + (["--policy", policy] if policy else [])
         if procs == 1:
             cmd = [sys.executable] + script
         else:
@@ -88,6 +91,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--worker", action="store_true")
     ap.add_argument("--preset", default="pp5", help="env, policy and algorithm of this preset")
+    ap.add_argument("--policy", help="another registered policy (with its default options) "
+                                     "instead of the preset's")
     ap.add_argument("--out")
     ap.add_argument("--num-envs", type=int, nargs="+", default=[64, 128, 256],
                     help="environments per process")
@@ -103,7 +108,12 @@ def main():
     from magicgnn.rl import presets
 
     pre = presets.get(args.preset)
-    print(f"{pre.policy} ({args.preset} preset) on {pre.env}, {pre.config().algo} algorithm; "
+    if args.policy:
+        from magicgnn import policies
+
+        if args.policy not in policies.available():
+            ap.error(f"--policy: expected one of {sorted(policies.available())}, got {args.policy!r}")
+    print(f"{args.policy or pre.policy} ({args.preset} preset) on {pre.env}, {pre.config().algo} algorithm; "
           f"T = {args.rollout_steps} steps per update, medians of {args.updates} updates")
     head = (f"{'procs':>5} {'thr':>3} {'B/proc':>6} {'steps/upd':>9} {'env steps/s':>11} {'env s':>7} "
             f"{'fwd s':>7} {'bwd s':>7} {'opt s':>7} {'cpu s':>7} {'steps/cpu-s':>11} "
@@ -113,7 +123,8 @@ def main():
     for setup in args.setups:
         procs, threads = (int(v) for v in setup.split("x"))
         for B in args.num_envs:
-            r = run_config(procs, threads, B, args.rollout_steps, args.updates, args.preset)
+            r = run_config(procs, threads, B, args.rollout_steps, args.updates, args.preset,
+                           args.policy)
             print(f"{procs:>5} {threads:>3} {B:>6} {procs * B * args.rollout_steps:>9} "
                   f"{r['perf/env_steps_per_s']:>11.0f} {r['perf/time_env']:>7.3f} "
                   f"{r['perf/time_forward']:>7.3f} {r['perf/time_backward']:>7.3f} "
