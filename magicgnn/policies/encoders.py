@@ -84,12 +84,15 @@ def _sparse_eligible(x: Tensor, w: Tensor) -> bool:
                 or torch.is_autocast_enabled("cpu"))
 
 
-def _sparse_parts(x: Tensor):
+def _sparse_parts(x: Tensor, steps: int = 1):
     """``(rows, cols, vals, n)`` of ``x`` viewed as ``[n, d]``, or ``None`` when more than
-    ``_SPARSE_MAX_DENSITY`` of its entries are nonzero."""
+    ``_SPARSE_MAX_DENSITY`` of its entries are nonzero; with ``steps > 1`` (``x`` a sequence
+    ``[steps, ...]``), when more than that share of some step's entries are."""
     flat = x.reshape(-1)
     idx = _nonzeros(flat)  # on CPU no device sync is involved
-    if idx.numel() > _SPARSE_MAX_DENSITY * flat.numel():
+    per_step = flat.numel() // steps
+    most = idx.numel() if steps == 1 else int(torch.bincount(idx // per_step, minlength=steps).max())
+    if most > _SPARSE_MAX_DENSITY * per_step:
         return None
     d = x.size(-1)
     return idx // d, idx % d, flat.index_select(0, idx), flat.numel() // d
@@ -153,24 +156,20 @@ class _InputSequence:
         return out
 
     def _compute(self, kind: str, encoder: "RecurrentEncoder") -> None:
-        x = self.obs_seq
-        T, d = x.shape[0], x.shape[-1]
-        flat = x.reshape(-1)
-        step_numel = flat.numel() // T
-        idx = _nonzeros(flat)
-        per_step = torch.bincount(idx // step_numel, minlength=T)
-        if idx.numel() == 0 or per_step.max().item() > _SPARSE_MAX_DENSITY * step_numel:
+        T = self.obs_seq.shape[0]
+        parts = _sparse_parts(self.obs_seq, steps=T)
+        if parts is None:
             self.off = True  # a step would take the dense product on its own
             return
-        rows, cols, vals = idx // d, idx % d, flat.index_select(0, idx)
+        rows, cols, vals, n = parts
         if kind == "folded":
             wt, b = encoder._folded_input()
         else:
             lin = encoder.obs_encoder
             wt, b = lin.weight.t().contiguous(), lin.bias
-        out = _SparseInputLinear.apply(rows, cols, vals, flat.numel() // d, wt, b)
+        out = _SparseInputLinear.apply(rows, cols, vals, n, wt, b)
         # split, not indexing: its backward assembles the T gradients in one node
-        self.steps = out.split(step_numel // d)
+        self.steps = out.split(n // T)
         self.kind = kind
 
 

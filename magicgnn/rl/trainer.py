@@ -276,9 +276,12 @@ class Trainer:
         if c.lr_decay_steps is not None:  # from global_step, so a resumed run continues the schedule
             for group in self.optimizer.param_groups:
                 group["lr"] = c.lr_at(self.global_step)
-        # the Gumbel draws are recorded for a minibatch replay and a batched readout (rollout.py)
+        # the Gumbel draws are recorded for a minibatch replay and a batched readout (rollout.py);
+        # a whole-batch replay of any other policy restores the RNG instead
+        splits = getattr(self.policy, "splits_readout", False)
+        record = replayed and (c.num_minibatches > 1 or splits)
         batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not replayed,
-                                       record_noise=replayed)
+                                       record_noise=record)
         adv, returns = self._advantages(batch)
         if not replayed:
             norm = self._normalizer(batch.alive, batch.env_steps)
