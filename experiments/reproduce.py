@@ -96,6 +96,11 @@ VARIANTS: Dict[str, List[str]] = {
     # the same plus the exploration floor: on TJ medium plain MAPPO's entropy fell to 0.06 within
     # 55k env steps at 3% success ("always gas", docs/results.md)
     "mappo_floor": ["--algo", "mappo", "--set", "min_action_prob=0.05"],
+    # the floor decayed linearly to 0 over the first 1.5M env steps: it carries MAPPO past the
+    # early "always gas" collapse, then lets the sampled policy sharpen (on TJ medium mappo_floor's
+    # deterministic success sat at 93-94 % from 0.8M env steps on, its messages unused)
+    "mappo_floordecay": ["--algo", "mappo", "--set", "min_action_prob=0.05",
+                         "min_action_prob_decay_steps=1500000"],
 }
 
 
@@ -135,6 +140,8 @@ _MAGIC_GATV2 = Method("magic", dict(attention="gatv2"))
 # MAGIC with a tanh layer of 128 before its heads (not in the paper): the action can depend on
 # products of the agent's own state and its message, as the baselines' LSTM gives them
 _MAGIC_HIDDEN_HEAD = Method("magic", dict(head_hidden=128))
+# the long runs (TJ medium, PP-10, soccer): MAGIC and the two baselines the paper ranks it against
+_WITH_BASELINES = {"magic": Method("magic"), "commnet": _BASELINES["commnet"], "ic3net": _BASELINES["ic3net"]}
 
 EXPERIMENTS: Dict[str, Experiment] = {
     "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2,
@@ -147,11 +154,11 @@ EXPERIMENTS: Dict[str, Experiment] = {
                                                           "magic_hidden_head": _MAGIC_HIDDEN_HEAD, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net")}}, preset="tj_easy",
         variant="paper_floor", eval_episodes=1000, note="Table 2, easy; target >= 99% success in 30 min"),
-    "tj_medium": Experiment("traffic_junction_medium", 7200, {"magic": Method("magic")},
-                            preset="tj_medium", seeds=(0,), note="Table 2, medium; 2-hour run"),
-    "pp10": Experiment("predator_prey_10", 7200, {"magic": Method("magic")}, preset="pp10",
+    "tj_medium": Experiment("traffic_junction_medium", 7200, _WITH_BASELINES, preset="tj_medium",
+                            seeds=(0,), note="Table 2, medium; 2-hour run"),
+    "pp10": Experiment("predator_prey_10", 7200, _WITH_BASELINES, preset="pp10",
                        seeds=(0,), note="Table 1, 20x20, 10 predators; 2-hour run"),
-    "soccer": Experiment("soccer_3v2", 7200, {"magic": Method("magic")}, preset="soccer",
+    "soccer": Experiment("soccer_3v2", 7200, _WITH_BASELINES, preset="soccer",
                          seeds=(0,), note="Table 3 on our simulator; 2-hour run"),
     "table4": Experiment("predator_prey", 210, {"magic": _MAGIC_1ROUND, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
