@@ -10,7 +10,8 @@ processes, and where the time goes.
 Each configuration runs in a fresh process (``torchrun --standalone`` for 2 processes, gloo),
 ``PROCESSESxTHREADS`` (torch threads per process), the preset's algorithm and model
 (``--policy``: another policy, with its default options); ``B/proc`` environments per process,
-so an update has ``procs * B * T`` env steps. One warm-up update, then ``--updates`` measured ones; the table shows medians over those. Columns: env,
+so an update has ``procs * B * T`` env steps. One warm-up update, then ``--updates`` measured
+ones; the table shows medians over those. Columns: env,
 forward (policy during collection, incl. the bootstrap value), backward, optimizer (gradient
 all-reduce, norm and RMSprop step), all in seconds per update on process 0; cpu s is the CPU
 time of process 0's main thread per update (``time.thread_time``: unlike the wall-clock columns

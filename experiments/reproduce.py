@@ -141,7 +141,7 @@ _MAGIC_GATV2 = Method("magic", dict(attention="gatv2"))
 # products of the agent's own state and its message, as the baselines' LSTM gives them
 _MAGIC_HIDDEN_HEAD = Method("magic", dict(head_hidden=128))
 # the long runs (TJ medium, PP-10, soccer): MAGIC and the two baselines the paper ranks it against
-_WITH_BASELINES = {"magic": Method("magic"), "commnet": _BASELINES["commnet"], "ic3net": _BASELINES["ic3net"]}
+_WITH_BASELINES = {"magic": Method("magic"), **{k: _BASELINES[k] for k in ("commnet", "ic3net")}}
 
 EXPERIMENTS: Dict[str, Experiment] = {
     "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2,

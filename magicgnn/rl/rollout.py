@@ -472,6 +472,14 @@ def _next_state(policy: CommPolicy, state: State, restart: Tensor, any_restart: 
     return policy.detach_state(state) if (t + 1) % tbptt == 0 else state
 
 
+def replay_needs_noise(policy: CommPolicy, minibatches: bool) -> bool:
+    """Whether ``replay`` of a batch plays its recorded Gumbel draws back, so that ``collect``
+    must record them (``record_noise=True``): a minibatch replay (``envs=``) takes its rows of
+    them, and a ``splits_readout`` policy's batched readout all steps' at once; a whole-batch
+    replay of any other policy restores the RNG state instead."""
+    return minibatches or getattr(policy, "splits_readout", False)
+
+
 def _readout_batches(policy: CommPolicy, batch: Batch, aux_actions: Optional[Tensor]) -> bool:
     """Whether replay may run the policy's readout on all steps at once: a ``splits_readout``
     policy without internal decisions, and its Gumbel draws recorded, the same number per

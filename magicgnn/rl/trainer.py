@@ -38,7 +38,7 @@ from .checkpoint import (from_safe, load_checkpoint, rng_states, save_checkpoint
 from .config import TrainConfig
 from .distributed import DistContext
 from .logger import Logger
-from .rollout import Collector, replay
+from .rollout import Collector, replay, replay_needs_noise
 from .value_norm import ValueNormalizer
 from .run_dir import CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train  # noqa: F401 (re-exported)
 from .run_spec import RunSpec
@@ -276,10 +276,7 @@ class Trainer:
         if c.lr_decay_steps is not None:  # from global_step, so a resumed run continues the schedule
             for group in self.optimizer.param_groups:
                 group["lr"] = c.lr_at(self.global_step)
-        # the Gumbel draws are recorded for a minibatch replay and a batched readout (rollout.py);
-        # a whole-batch replay of any other policy restores the RNG instead
-        splits = getattr(self.policy, "splits_readout", False)
-        record = replayed and (c.num_minibatches > 1 or splits)
+        record = replayed and replay_needs_noise(self.policy, minibatches=c.num_minibatches > 1)
         batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not replayed,
                                        record_noise=record)
         adv, returns = self._advantages(batch)
