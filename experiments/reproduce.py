@@ -51,6 +51,7 @@ import datetime as dt
 import json
 import os
 import shlex
+import signal
 import subprocess
 import sys
 import time
@@ -224,6 +225,7 @@ class Job:
         self.started = 0.0
         self.cmd: List[str] = []
         self.log = None
+        self.stopped_by: Optional[str] = None
 
     def remaining(self) -> float:
         return self.budget_s - trained_wall_time(self.path)
@@ -257,6 +259,13 @@ class Job:
         print(f"[{_now()}] start {self.exp}/{run_name(self.method, self.variant, self.seed)} "
               f"(session {self.sessions}, limit {limit}s)", flush=True)
 
+    def stop(self, signum: int) -> None:
+        """Ask the running session to end early: ``timeout`` passes the signal on to the trainer,
+        which finishes its update, saves a checkpoint and exits (wait for it with ``poll``)."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.stopped_by = signal.Signals(signum).name
+            self.proc.send_signal(signal.SIGTERM)
+
     def poll(self) -> bool:
         """True when the current session has ended (and was recorded)."""
         if self.proc is None or self.proc.poll() is None:
@@ -267,6 +276,8 @@ class Job:
                "trainer_wall_time_s": round(trained_wall_time(self.path), 1),
                "machine": self.machine,
                "code": self.code}
+        if self.stopped_by:
+            rec["stopped_by"] = self.stopped_by  # reproduce.py was interrupted, not at the budget
         with open(os.path.join(self.path, "sessions.jsonl"), "a") as f:
             f.write(json.dumps(rec) + "\n")
         self.log.close()
@@ -322,6 +333,41 @@ def cmd_train(args) -> int:
         deadline = now.replace(hour=hh, minute=mm, second=0, microsecond=0).timestamp()
     pending = [j for j in jobs if not j.done()]
     running: List[Job] = []
+    # Ctrl-C or kill: the trainers (in timeout's own process group, so a terminal's Ctrl-C does
+    # not reach them) are asked to checkpoint and waited for, and their sessions are recorded
+    previous = {s: signal.signal(s, _raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        _drive(pending, running, deadline, args)
+    except _Stop as stop:
+        for s in previous:  # a second signal while the trainers save must not cut the wait short
+            signal.signal(s, signal.SIG_IGN)
+        live = [j for j in jobs if j.proc is not None]
+        print(f"[{_now()}] {signal.Signals(stop.signum).name}: stopping {len(live)} training(s) "
+              "at their next checkpoint", flush=True)
+        for j in live:
+            j.stop(stop.signum)
+        while live:
+            time.sleep(0.2)
+            live = [j for j in live if not j.poll()]
+        return 128 + stop.signum
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return 0
+
+
+class _Stop(Exception):
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stop(signum, frame):
+    raise _Stop(signum)
+
+
+def _drive(pending: List[Job], running: List[Job], deadline: Optional[float], args) -> None:
+    """Keep ``args.jobs`` sessions running until every job has spent its budget."""
     while pending or running:
         while pending and len(running) < args.jobs:
             j = pending.pop(0)
@@ -338,7 +384,6 @@ def cmd_train(args) -> int:
                 running.remove(j)
                 if not j.done():
                     pending.insert(0, j)
-    return 0
 
 
 # ---------------------------------------------------------------------------- evaluation

@@ -243,3 +243,53 @@ def test_fig4_script_draws_and_tables_a_shipped_model(tmp_path, capsys):
     assert "after - before" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="Predator-Prey"):
         heatmap.main([str(models / "tj_easy_magic"), png, "--episodes", "2", "--num-envs", "2"])
+
+
+_FAKE_TRAINER = """
+import os, signal, sys, time
+path = sys.argv[1]
+def save(signum, frame):  # the real trainer: finish the update, write the checkpoint, exit 0
+    open(os.path.join(path, "checkpoint.pt"), "w").close()
+    sys.exit(0)
+signal.signal(signal.SIGTERM, save)
+with open(os.path.join(path, "metrics.csv"), "w") as f:
+    f.write("wall_time\\n12.5\\n")
+open(os.path.join(path, "started"), "w").close()
+time.sleep(120)
+"""
+
+
+def test_an_interrupted_reproduce_checkpoints_its_trainings_and_records_their_sessions(
+        tmp_path, monkeypatch, capsys):
+    import signal
+    import sys
+    import threading
+    import time
+
+    from experiments import reproduce
+    monkeypatch.setattr(reproduce, "RUNS", str(tmp_path))
+    monkeypatch.setattr(reproduce, "train_command",
+                        lambda e, method, variant, seed, path, budget_s:
+                        [sys.executable, "-c", _FAKE_TRAINER, path])
+    folders = [tmp_path / "pp5" / f"{m}_paper_seed0" for m in ("magic", "commnet")]
+
+    def interrupt():  # SIGTERM to this process once both trainers run, as `kill PID` would
+        deadline = time.time() + 60
+        while not all((f / "started").exists() for f in folders) and time.time() < deadline:
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    t0 = time.time()
+    rc = reproduce.main(["pp5", "--methods", "magic", "commnet", "--seeds", "0",
+                         "--variant", "paper", "--jobs", "2", "--budget-min", "30"])
+    assert rc == 128 + signal.SIGTERM
+    assert time.time() - t0 < 60  # the trainers were stopped, not waited out
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is put back
+    for f in folders:
+        assert (f / "checkpoint.pt").exists()  # the signal reached the trainer itself
+        (line,) = (f / "sessions.jsonl").read_text().splitlines()
+        rec = json.loads(line)
+        assert rec["stopped_by"] == "SIGTERM" and rec["rc"] == 0
+        assert rec["trainer_wall_time_s"] == 12.5
+    assert "SIGTERM: stopping 2 training(s)" in capsys.readouterr().out
