@@ -25,10 +25,12 @@ environments (B) and agent slots (N), float32::
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Optional, Tuple
+from typing import List, Optional, Tuple
 
 import torch
 from torch import Tensor, nn
+
+from .encoders import check_state
 
 State = Tuple[Tensor, ...]
 
@@ -48,7 +50,7 @@ class CommPolicy(nn.Module):
     """Base class: subclasses implement ``initial_state`` and ``forward``.
 
     A policy whose messages do not feed back into its recurrent state (MAGIC, GA-Comm, NoComm:
-    the LSTM reads the observation only, the messages go to the heads) may also split a step
+    the LSTM reads the observation only, the messages go to the heads) may instead split a step
     into ``recur`` and ``readout`` and set ``splits_readout = True``::
 
         h, state = policy.recur(obs, state, alive)   # the recurrent core alone
@@ -76,9 +78,19 @@ class CommPolicy(nn.Module):
     def initial_state(self, batch_size: int, num_agents: int) -> State:  # pragma: no cover
         raise NotImplementedError
 
+    def state_shapes(self) -> List[Tuple[int, ...]]:
+        """The shape of each state entry after its ``[B, N]``: by default an LSTM's ``(h, c)``
+        of ``hidden_size`` each."""
+        return [(self.hidden_size,), (self.hidden_size,)]
+
     def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
-                aux_actions: Optional[Tensor] = None) -> PolicyOutput:  # pragma: no cover
-        raise NotImplementedError
+                aux_actions: Optional[Tensor] = None) -> PolicyOutput:
+        """One step of every agent in every environment. This one serves the policies that
+        define ``recur`` and ``readout``: the inputs checked, then ``readout`` after ``recur``.
+        The others override it."""
+        alive = self.check_inputs(obs, alive)
+        check_state(state, obs.shape[0], obs.shape[1], self.state_shapes())
+        return self.recur_and_readout(obs, state, alive)
 
     def recur_and_readout(self, obs: Tensor, state: State, alive: Tensor) -> PolicyOutput:
         """A whole step of a ``splits_readout`` policy, ``readout`` after ``recur`` (its

@@ -63,7 +63,7 @@ class CommNet(CommPolicy):
                                       value_hidden=value_hidden)
 
     # --- hooks the gated subclasses override -------------------------------------------------
-    def _state_tails(self):
+    def state_shapes(self):
         return [(self.hidden_size,), (self.hidden_size,)]
 
     def _senders(self, state: State, alive: Tensor) -> Tensor:
@@ -85,13 +85,13 @@ class CommNet(CommPolicy):
     def initial_state(self, batch_size: int, num_agents: int) -> State:
         p = self.heads.value_head.weight
         return tuple(torch.zeros(batch_size, num_agents, *t, dtype=p.dtype, device=p.device)
-                     for t in self._state_tails())
+                     for t in self.state_shapes())
 
     def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
                 aux_actions: Optional[Tensor] = None) -> PolicyOutput:
         alive = self.check_inputs(obs, alive)
         B, N, _ = obs.shape
-        check_state(state, B, N, self._state_tails())
+        check_state(state, B, N, self.state_shapes())
         a = alive.to(obs.dtype)  # [B, N]
         x = self.core.encode(obs)  # [B, N, H]
         h, c = state[0], state[1]

@@ -22,7 +22,7 @@ from .base import CommPolicy, PolicyOutput, State
 from ..nn.gumbel import gumbel_edge
 from ..nn.masks import pair_mask
 from .comm_ops import masked_softmax
-from .encoders import ActorCriticHeads, RecurrentEncoder, check_state, positive_int
+from .encoders import ActorCriticHeads, RecurrentEncoder, positive_int
 
 
 @register("gacomm")
@@ -144,13 +144,6 @@ class GAComm(CommPolicy):
                            deterministic=not self.training)  # [B, N, N], straight-through 0/1
         off_diag = 1.0 - torch.eye(N, dtype=h.dtype, device=h.device)
         return edge * off_diag * pair_mask(alive)
-
-    def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
-                aux_actions: Optional[Tensor] = None) -> PolicyOutput:
-        alive = self.check_inputs(obs, alive)
-        B, N, _ = obs.shape
-        check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
-        return self.recur_and_readout(obs, state, alive)
 
     def recur(self, obs: Tensor, state: State, alive: Tensor):
         h, c = self.core.step(self.core.encode(obs), state[0], state[1])  # [B, N, H]

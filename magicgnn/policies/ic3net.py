@@ -58,7 +58,7 @@ class IC3Net(CommNet):
         self.force_gate = check_bool(force_gate, "force_gate")
         self.gate = None if force_gate else BinaryGate(hidden_size)
 
-    def _state_tails(self):
+    def state_shapes(self):
         return [(self.hidden_size,), (self.hidden_size,), ()]
 
     def _senders(self, state: State, alive: Tensor) -> Tensor:

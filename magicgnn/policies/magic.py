@@ -17,7 +17,7 @@ from ..nn import CommStack
 from ..nn.comm_stack import round_defaults
 from . import register
 from .base import CommPolicy, PolicyOutput, State
-from .encoders import ActorCriticHeads, RecurrentEncoder, check_bool, check_state, positive_int
+from .encoders import ActorCriticHeads, RecurrentEncoder, check_bool, positive_int
 
 _SCHEDULER_INPUTS = ("message", "hidden")
 
@@ -152,13 +152,6 @@ class MAGIC(CommPolicy):
 
     def initial_state(self, batch_size: int, num_agents: int) -> State:
         return self.core.initial_state(batch_size, num_agents)
-
-    def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
-                aux_actions: Optional[Tensor] = None) -> PolicyOutput:
-        alive = self.check_inputs(obs, alive)
-        B, N, _ = obs.shape
-        check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
-        return self.recur_and_readout(obs, state, alive)
 
     def recur(self, obs: Tensor, state: State, alive: Tensor):
         h, c = self.core.encode_step(obs, state[0], state[1])  # [B, N, H]

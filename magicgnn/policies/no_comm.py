@@ -1,14 +1,12 @@
 """The no-communication baseline: each agent acts on its own recurrent encoding of its observations."""
 from __future__ import annotations
 
-from typing import Optional
-
 import torch
 from torch import Tensor
 
 from . import register
 from .base import CommPolicy, PolicyOutput, State
-from .encoders import ActorCriticHeads, RecurrentEncoder, check_state, positive_int
+from .encoders import ActorCriticHeads, RecurrentEncoder, positive_int
 
 
 @register("no_comm")
@@ -44,13 +42,6 @@ class NoComm(CommPolicy):
 
     def initial_state(self, batch_size: int, num_agents: int) -> State:
         return self.core.initial_state(batch_size, num_agents)
-
-    def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
-                aux_actions: Optional[Tensor] = None) -> PolicyOutput:
-        alive = self.check_inputs(obs, alive)
-        B, N, _ = obs.shape
-        check_state(state, B, N, [(self.hidden_size,), (self.hidden_size,)])
-        return self.recur_and_readout(obs, state, alive)
 
     def recur(self, obs: Tensor, state: State, alive: Tensor):
         h, c = self.core.step(self.core.encode(obs), state[0], state[1])
