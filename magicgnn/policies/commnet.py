@@ -63,9 +63,6 @@ class CommNet(CommPolicy):
                                       value_hidden=value_hidden)
 
     # --- hooks the gated subclasses override -------------------------------------------------
-    def state_shapes(self):
-        return [(self.hidden_size,), (self.hidden_size,)]
-
     def _senders(self, state: State, alive: Tensor) -> Tensor:
         """Who may send this step, [B, N] float."""
         return alive
