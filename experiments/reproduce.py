@@ -102,6 +102,10 @@ VARIANTS: Dict[str, List[str]] = {
     # deterministic success sat at 93-94 % from 0.8M env steps on, its messages unused)
     "mappo_floordecay": ["--algo", "mappo", "--set", "min_action_prob=0.05",
                          "min_action_prob_decay_steps=1500000"],
+    # a 5x entropy bonus decayed linearly to 0 over 3M env steps: on soccer plain MAPPO's entropy
+    # fell from 2.9 to 1.7 nats within 0.23M env steps into "shoot at once" (7 steps, 7 %); the
+    # floor does not fit 19 actions (0.05 each would reserve 95 % of the probability)
+    "mappo_entdecay": ["--algo", "mappo", "--set", "entropy_coef=0.05", "entropy_coef_decay_steps=3000000"],
 }
 
 
