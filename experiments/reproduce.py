@@ -253,27 +253,46 @@ class Job:
         self.log.write(f"# {dt.datetime.now().isoformat(timespec='seconds')} timeout {limit}s: "
                        f"{shlex.join(self.cmd)}\n")
         self.log.flush()
-        # SIGTERM at the limit: the trainer finishes its update, saves a checkpoint and exits
+        # SIGTERM at the limit (poll), SIGKILL 120 s later. Not GNU timeout: it signals the child
+        # and then its whole process group, so the trainer could see two SIGTERMs and take the
+        # second as "stop now, without a checkpoint". Its own session: a terminal's Ctrl-C
+        # reaches this process only, which passes it on once (stop).
         self.code = _code_version()
-        self.proc = subprocess.Popen(["timeout", "-s", "TERM", "-k", "120", str(limit)] + self.cmd,
-                                     cwd=REPO, stdout=self.log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(self.cmd, cwd=REPO, stdout=self.log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
         self.started = time.time()
+        self.limit, self.termed = limit, None
         self.machine = machine_description()  # measured at the start: cores, load, CPU model
         self.sessions += 1
         print(f"[{_now()}] start {self.exp}/{run_name(self.method, self.variant, self.seed)} "
               f"(session {self.sessions}, limit {limit}s)", flush=True)
 
     def stop(self, signum: int) -> None:
-        """Ask the running session to end early: ``timeout`` passes the signal on to the trainer,
-        which finishes its update, saves a checkpoint and exits (wait for it with ``poll``)."""
+        """Ask the running session to end early: one SIGTERM, on which the trainer finishes its
+        update, saves a checkpoint and exits (wait for it with ``poll``)."""
         if self.proc is not None and self.proc.poll() is None:
             self.stopped_by = signal.Signals(signum).name
+            self._terminate()
+
+    def _terminate(self) -> None:
+        if self.termed is None:
+            self.termed = time.time()
             self.proc.send_signal(signal.SIGTERM)
 
     def poll(self) -> bool:
         """True when the current session has ended (and was recorded)."""
-        if self.proc is None or self.proc.poll() is None:
+        if self.proc is None:
             return False
+        if self.proc.poll() is None:  # still running: the safety net of the time limit
+            if time.time() - self.started > self.limit:
+                self._terminate()
+            if self.termed is not None and time.time() - self.termed > 120:
+                self.proc.kill()
+            return False
+        return self._record()
+
+    def _record(self) -> bool:
+        """Append the ended session to ``sessions.jsonl``; True."""
         end = time.time()
         rec = {"start": _iso(self.started), "end": _iso(end), "elapsed_s": round(end - self.started, 1),
                "rc": self.proc.returncode, "cmd": shlex.join(self.cmd),
@@ -335,13 +354,11 @@ def cmd_train(args) -> int:
         hh, mm = (int(x) for x in args.deadline.split(":"))
         now = dt.datetime.now()
         deadline = now.replace(hour=hh, minute=mm, second=0, microsecond=0).timestamp()
-    pending = [j for j in jobs if not j.done()]
-    running: List[Job] = []
-    # Ctrl-C or kill: the trainers (in timeout's own process group, so a terminal's Ctrl-C does
-    # not reach them) are asked to checkpoint and waited for, and their sessions are recorded
+    # Ctrl-C or kill: the trainers (in sessions of their own, so a terminal's Ctrl-C does not
+    # reach them) are asked to checkpoint and waited for, and their sessions are recorded
     previous = {s: signal.signal(s, _raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        _drive(pending, running, deadline, args)
+        _drive(jobs, deadline, args)
     except _Stop as stop:
         for s in previous:  # a second signal while the trainers save must not cut the wait short
             signal.signal(s, signal.SIG_IGN)
@@ -370,8 +387,10 @@ def _raise_stop(signum, frame):
     raise _Stop(signum)
 
 
-def _drive(pending: List[Job], running: List[Job], deadline: Optional[float], args) -> None:
+def _drive(jobs: List[Job], deadline: Optional[float], args) -> None:
     """Keep ``args.jobs`` sessions running until every job has spent its budget."""
+    pending = [j for j in jobs if not j.done()]
+    running: List[Job] = []
     while pending or running:
         while pending and len(running) < args.jobs:
             j = pending.pop(0)

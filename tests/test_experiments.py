@@ -293,3 +293,22 @@ def test_an_interrupted_reproduce_checkpoints_its_trainings_and_records_their_se
         assert rec["stopped_by"] == "SIGTERM" and rec["rc"] == 0
         assert rec["trainer_wall_time_s"] == 12.5
     assert "SIGTERM: stopping 2 training(s)" in capsys.readouterr().out
+
+
+def test_a_trainer_past_its_time_limit_gets_one_sigterm_and_checkpoints(tmp_path, monkeypatch):
+    import sys
+
+    from experiments import reproduce
+    monkeypatch.setattr(reproduce, "RUNS", str(tmp_path))
+    monkeypatch.setattr(reproduce, "STARTUP_S", -115)  # the safety net at 2 s, not budget + 115 s
+    monkeypatch.setattr(reproduce, "train_command",
+                        lambda e, method, variant, seed, path, budget_s:
+                        [sys.executable, "-c", _FAKE_TRAINER, path])
+    rc = reproduce.main(["pp5", "--methods", "magic", "--seeds", "0", "--variant", "paper",
+                         "--budget-min", "0.45"])  # 27 s: 14.5 s left after the fake's 12.5
+    assert rc == 0
+    f = tmp_path / "pp5" / "magic_paper_seed0"
+    assert (f / "checkpoint.pt").exists()
+    (line,) = (f / "sessions.jsonl").read_text().splitlines()
+    rec = json.loads(line)
+    assert rec["rc"] == 0 and "stopped_by" not in rec and rec["elapsed_s"] < 30
