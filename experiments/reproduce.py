@@ -349,11 +349,7 @@ def cmd_train(args) -> int:
             print(shlex.join(train_command(e, j.method, variant, j.seed, j.path, budget)),
                   f"  # budget {budget:.0f}s, trained {trained_wall_time(j.path):.0f}s")
         return 0
-    deadline = None
-    if args.deadline:
-        hh, mm = (int(x) for x in args.deadline.split(":"))
-        now = dt.datetime.now()
-        deadline = now.replace(hour=hh, minute=mm, second=0, microsecond=0).timestamp()
+    deadline = parse_deadline(args.deadline, dt.datetime.now()) if args.deadline else None
     # Ctrl-C or kill: the trainers (in sessions of their own, so a terminal's Ctrl-C does not
     # reach them) are asked to checkpoint and waited for, and their sessions are recorded
     previous = {s: signal.signal(s, _raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -385,6 +381,19 @@ class _Stop(Exception):
 
 def _raise_stop(signum, frame):
     raise _Stop(signum)
+
+
+def parse_deadline(text: str, now: dt.datetime) -> float:
+    """The timestamp of the next wall-clock time ``HH:MM`` after ``now``: ``00:30`` given at
+    22:00 is tomorrow's, so a deadline past midnight does not cut every budget to nothing."""
+    try:
+        hh, mm = (int(x) for x in text.split(":"))
+        deadline = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
+    except ValueError:
+        raise SystemExit(f"--deadline: expected a wall-clock time HH:MM such as 00:30, got {text!r}")
+    if deadline <= now:
+        deadline += dt.timedelta(days=1)
+    return deadline.timestamp()
 
 
 def _drive(jobs: List[Job], deadline: Optional[float], args) -> None:
@@ -457,7 +466,7 @@ def main(argv=None) -> int:
         p.add_argument("--budget-min", type=float, help="trainer wall time per run (default: the experiment's)")
         p.add_argument("--jobs", type=int, default=1, help="concurrent training processes (1 thread each)")
         p.add_argument("--deadline", metavar="HH:MM", help="cut budgets so that every session "
-                       "ends before this wall-clock time (today)")
+                       "ends before this wall-clock time (the next one: 00:30 given at 22:00 is tomorrow)")
         p.add_argument("--dry-run", action="store_true")
         p.set_defaults(func=cmd_train, experiment=name)
     p = sub.add_parser("eval", help="magicgnn eval on every run of an experiment without eval.json")

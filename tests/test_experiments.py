@@ -312,3 +312,16 @@ def test_a_trainer_past_its_time_limit_gets_one_sigterm_and_checkpoints(tmp_path
     (line,) = (f / "sessions.jsonl").read_text().splitlines()
     rec = json.loads(line)
     assert rec["rc"] == 0 and "stopped_by" not in rec and rec["elapsed_s"] < 30
+
+
+def test_a_deadline_past_midnight_is_tomorrows_and_a_bad_one_names_the_flag():
+    import datetime as dt
+
+    from experiments.reproduce import parse_deadline
+    evening = dt.datetime(2026, 12, 23, 22, 10)
+    assert parse_deadline("00:45", evening) == dt.datetime(2026, 12, 24, 0, 45).timestamp()
+    assert parse_deadline("23:30", evening) == dt.datetime(2026, 12, 23, 23, 30).timestamp()
+    assert parse_deadline("22:10", evening) == dt.datetime(2026, 12, 24, 22, 10).timestamp()
+    for bad in ("25:00", "noon", "1:2:3"):
+        with pytest.raises(SystemExit, match="--deadline: expected a wall-clock time HH:MM"):
+            parse_deadline(bad, evening)
