@@ -24,6 +24,19 @@ predator (row-major, ``v = vision``), each cell a vector of length
 
 giving 936 for 10x10 vision 1, 3636 for 20x20 vision 1 and 104 for 10x10 vision 0.
 
+With ``observation="coordinates"`` (not the paper's; an option to test how much the 400 absolute
+position one-hots of a 20x20 grid cost in samples), each predator instead sees its own cell as
+two numbers and, per window cell (row-major, :math:`K = (2v+1)^2`), the outside flag and the prey
+and predator counts:
+
+.. math::
+    o_i = \Big[\tfrac{r_i}{\text{dim}-1}, \tfrac{c_i}{\text{dim}-1},
+          \text{outside}_{1..K}, \text{prey}_{1..K}, \text{predators}_{1..K}\Big],
+    \qquad D = 2 + 3K
+
+(29 for vision 1). It holds the same information as the one-hot form: the window's cells follow
+from the predator's own.
+
 **Reward** per predator and step, after the moves, with ``p = time_penalty`` (-0.05),
 ``q = prey_reward`` (0.05) and :math:`n_\\text{on}` predators on the prey:
 
@@ -47,7 +60,7 @@ array written into by a caller must not be dropped back to the env, so copy befo
 10x10, 5 predators, vision 1, 40 steps; ``predator_prey_10`` is 20x20, 10 predators, vision 1,
 80 steps; ``predator_prey`` the config's defaults (those of ``predator_prey_5``).
 
-**Differences from the original** (``ic3net_envs/predator_prey_env.py``):
+**Differences from the original** (with the default ``observation="one_hot"``) (``ic3net_envs/predator_prey_env.py``):
 
 * The original tests ``action == 5`` for "stay", which no action index ever takes; its action 4
   stays in place only because no branch matches. Here 4 is stay by definition (the paper's five
@@ -76,6 +89,7 @@ from .base import (MultiAgentVectorEnv, NumpyRNGState, check_actions, check_coun
 from .grid_render import COLORS, color_array, rgb_grid, text_grid
 
 _MODES = ("mixed", "cooperative", "competitive")
+_OBSERVATIONS = ("one_hot", "coordinates")
 # (drow, dcol) of actions 0 up, 1 right, 2 down, 3 left, 4 stay
 _MOVES = np.array([[-1, 0], [0, 1], [1, 0], [0, -1], [0, 0]], dtype=np.int64)
 
@@ -93,6 +107,9 @@ class PredatorPreyConfig:
         time_penalty (float): reward per step off the prey. (default: :obj:`-0.05`)
         prey_reward (float): scale of the on-prey reward in the cooperative and competitive
             modes. (default: :obj:`0.05`)
+        observation (str): ``"one_hot"`` (the paper's, absolute cell one-hots) or
+            ``"coordinates"`` (the predator's cell as two numbers; see the card).
+            (default: :obj:`"one_hot"`)
     """
 
     dim: int = 10
@@ -102,6 +119,7 @@ class PredatorPreyConfig:
     mode: str = "mixed"
     time_penalty: float = -0.05
     prey_reward: float = 0.05
+    observation: str = "one_hot"
 
     def __post_init__(self):
         for name, low in (("dim", 2), ("n_predators", 1), ("vision", 0), ("max_steps", 1)):
@@ -115,6 +133,8 @@ class PredatorPreyConfig:
             )
         if self.mode not in _MODES:
             raise ValueError(f"mode: expected one of {_MODES}, got {self.mode!r}")
+        if self.observation not in _OBSERVATIONS:
+            raise ValueError(f"observation: expected one of {_OBSERVATIONS}, got {self.observation!r}")
 
 
 class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
@@ -127,6 +147,7 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
 
     Shapes:
         - **obs:** [B, N, D] float32, N = ``n_predators``, D = ``(2v+1)^2 (dim^2 + 4)``
+          (``2 + 3 (2v+1)^2`` with ``observation="coordinates"``)
         - **actions:** [B, N] int in ``[0, 5)``; **rewards:** [B, N] float32
     """
 
@@ -142,7 +163,8 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         self.vocab = dim * dim + 4
         self.outside_index, self.prey_index, self.predator_index = dim * dim + 1, dim * dim + 2, dim * dim + 3
         self.window = 2 * v + 1
-        self.obs_dim = self.window ** 2 * self.vocab
+        self.coordinates = config.observation == "coordinates"
+        self.obs_dim = 2 + 3 * self.window ** 2 if self.coordinates else self.window ** 2 * self.vocab
         # Padded grid (side P = dim + 2v) of each cell's one-hot index: its own location inside,
         # the outside class in the border.
         side = dim + 2 * v
@@ -162,7 +184,7 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         self._static_columns = np.arange(K) * self.vocab + classes  # [dim^2, K]
         self._prey_columns = np.arange(K) * self.vocab + self.prey_index  # [K]
         self._predator_columns = np.arange(K) * self.vocab + self.predator_index  # [K]
-        self.use_table = dim * dim * self.obs_dim * 4 <= 2 ** 21
+        self.use_table = not self.coordinates and dim * dim * self.obs_dim * 4 <= 2 ** 21
         self._table = None
         if self.use_table:
             table = np.zeros((dim * dim, K * self.vocab), dtype=np.float32)
@@ -198,6 +220,8 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
     def _observe(self, rows: np.ndarray) -> np.ndarray:
         """Observations [R, N, D] of the environments ``rows`` (an int index array), new array."""
         R, N = rows.size, self.num_agents
+        if self.coordinates:
+            return self._observe_coordinates(rows)
         if not self.use_table:
             obs = np.zeros((R, N, self.obs_dim), dtype=np.float32)
             self._write_obs(obs.reshape(-1), rows, np.arange(R))
@@ -218,6 +242,24 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
         flat[agent, self._predator_columns] = pred_count[env_base[:, None] + win_cell]
         return obs
+
+    def _observe_coordinates(self, rows: np.ndarray) -> np.ndarray:
+        """The ``observation="coordinates"`` form [R, N, 2 + 3K] of the environments ``rows``
+        (dense and small, so built whole rather than scattered into a recycled array)."""
+        R, N, dim, v = rows.size, self.num_agents, self.config.dim, self.config.vision
+        side, cells = self._side, self._side * self._side
+        pred, prey = self.predator_pos[rows], self.prey_pos[rows]  # [R, N, 2], [R, 2]
+        # padded cell of each window cell: the window's top-left padded cell has the agent's
+        # grid coordinates
+        win_cell = (pred[..., 0] * side + pred[..., 1])[..., None] + self._win_offset  # [R, N, K]
+        row, col = np.divmod(win_cell, side)
+        outside = (row < v) | (row >= v + dim) | (col < v) | (col >= v + dim)
+        prey_cell = (prey[:, 0] + v) * side + prey[:, 1] + v  # [R]
+        env_base = np.arange(R)[:, None, None] * cells
+        pred_flat = (env_base[:, :, 0] + (pred[..., 0] + v) * side + pred[..., 1] + v).ravel()
+        pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
+        return np.concatenate([pred / (dim - 1), outside, win_cell == prey_cell[:, None, None],
+                               pred_count[env_base + win_cell]], axis=-1, dtype=np.float32)
 
     def _write_obs(self, flat: np.ndarray, rows: np.ndarray, slots: np.ndarray) -> list[np.ndarray]:
         """Scatter path: write the observations of the environments ``rows`` into ``flat`` (a
@@ -325,7 +367,11 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         # Steps always scatter into a recycled array that is cleared only where the previous use
         # wrote (ArrayPool.zeros): ~20 nonzeros per row of 936 or more, measured 0.34 ms per step
         # against 0.46 ms with the table gather (predator_prey_5, B = 256).
-        obs, final_obs, any_done = pooled_step_obs(self._pool, self._write_obs, done)
+        if self.coordinates:
+            obs = final_obs = self._observe_coordinates(np.arange(B))
+            any_done = bool(done.any())
+        else:
+            obs, final_obs, any_done = pooled_step_obs(self._pool, self._write_obs, done)
         info = {"alive": self._alive.copy(), "arrived": np.zeros_like(self._alive),  # fixed agents
                 "reached": self.reached.copy(),
                 **episode_info(final_obs, self._alive.copy(), done, terminated.copy(), self.t,
@@ -333,7 +379,11 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         if any_done:
             rows = np.flatnonzero(done)
             self._draw_starts(rows)
-            pooled_write_rows(self._pool, self._write_obs, obs, rows)
+            if self.coordinates:
+                obs = final_obs.copy()
+                obs[rows] = self._observe_coordinates(rows)
+            else:
+                pooled_write_rows(self._pool, self._write_obs, obs, rows)
         return obs, rewards, terminated, truncated, info
 
     # ----------------------------------------------------------------------- rendering

@@ -40,6 +40,10 @@ Variants (training settings; both use the same models and environments):
   policy by the end of a 30-minute PP-5 run (about 8-9M env steps for MAGIC here).
 * ``paper_entdecay_lrdecay`` — ``paper_entdecay`` plus the learning rate decayed linearly to 0
   over 12M env steps (``lr_decay_steps``).
+* ``mappo``, ``mappo_floor``, ``mappo_floordecay``, ``mappo_entdecay`` — ``algo=mappo`` (Yu et
+  al. 2022's settings), alone or with the floor or entropy bonus; see the comments on ``VARIANTS``.
+* ``mappo_coords`` — ``mappo`` on Predator-Prey with ``observation="coordinates"`` (an
+  environment option, not in the paper: the predator's cell as two numbers).
 
 Defaults: ``paper`` for PP-5 and Table 4, ``paper_floor`` for TJ easy, ``a2c`` elsewhere.
 """
@@ -106,6 +110,10 @@ VARIANTS: Dict[str, List[str]] = {
     # fell from 2.9 to 1.7 nats within 0.23M env steps into "shoot at once" (7 steps, 7 %); the
     # floor does not fit 19 actions (0.05 each would reserve 95 % of the probability)
     "mappo_entdecay": ["--algo", "mappo", "--set", "entropy_coef=0.05", "entropy_coef_decay_steps=3000000"],
+    # an environment option, not a trainer one (Predator-Prey only): each predator sees its own
+    # cell as two numbers instead of absolute one-hots (29 inputs instead of 3636 on PP-10),
+    # to test whether learning 400 cells' one-hots one by one is what keeps PP-10 at 72-76 steps
+    "mappo_coords": ["--algo", "mappo", "--env-opt", "observation=coordinates"],
 }
 
 

@@ -477,10 +477,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, help="torch threads per process (default 1)")
     t.add_argument("--time-limit", type=float, help="stop with a checkpoint after this many seconds of training")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
-    t.add_argument("--set", nargs="*", metavar="FIELD=VALUE",
+    # action="extend": a repeated flag adds to the earlier ones (the last value of a key wins)
+    t.add_argument("--set", nargs="*", action="extend", metavar="FIELD=VALUE",
                    help="any TrainConfig field (list them: magicgnn fields [--algo A] [--preset P])")
-    t.add_argument("--env-opt", nargs="*", metavar="KEY=VALUE", help="environment overrides")
-    t.add_argument("--policy-opt", nargs="*", metavar="KEY=VALUE", help="policy options")
+    t.add_argument("--env-opt", nargs="*", action="extend", metavar="KEY=VALUE", help="environment overrides")
+    t.add_argument("--policy-opt", nargs="*", action="extend", metavar="KEY=VALUE", help="policy options")
     _import_options(t, "--resume: ")
     t.set_defaults(func=cmd_train)
 
@@ -498,7 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", help="output folder (default: RUN_DIR)")
     e.add_argument("--env", help="evaluate on this environment instead of the run's (same observation "
                                  "size and actions; e.g. grf_3v2 for a soccer_3v2 run); needs --out")
-    e.add_argument("--env-opt", nargs="*", metavar="KEY=VALUE",
+    e.add_argument("--env-opt", nargs="*", action="extend", metavar="KEY=VALUE",
                    help="environment options: merged over the run's, or with --env the only ones; needs --out")
     e.add_argument("--no-media", action="store_true", help="skip the heatmap PNG and the GIF")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")

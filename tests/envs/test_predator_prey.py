@@ -204,3 +204,42 @@ def test_config_is_frozen():
     cfg = PredatorPreyConfig()
     with pytest.raises(Exception):
         cfg.dim = 3
+
+
+def _coordinates_from_one_hot(env, obs):
+    """The ``observation="coordinates"`` form, decoded from one-hot observations [B, N, D]."""
+    dim, K = env.config.dim, env.window ** 2
+    cells = obs.reshape(*obs.shape[:2], K, env.vocab)
+    own = cells[:, :, K // 2, : dim * dim].argmax(-1)  # the centre cell is the predator's own
+    own_rc = np.stack(np.divmod(own, dim), axis=-1) / (dim - 1)
+    return np.concatenate([own_rc, cells[..., env.outside_index], cells[..., env.prey_index],
+                           cells[..., env.predator_index]], axis=-1).astype(np.float32)
+
+
+@pytest.mark.parametrize("vision", [0, 1, 2])
+def test_coordinates_observation_holds_what_the_one_hot_form_holds(vision):
+    """Same seed and actions: the same trajectory, and at every step (the final observations of
+    finished episodes included) the coordinates form is the one-hot form decoded."""
+    kw = dict(num_envs=5, seed=3, dim=5, n_predators=3, vision=vision, max_steps=12)
+    one_hot, coords = make_predator_prey(**kw), make_predator_prey(observation="coordinates", **kw)
+    K = (2 * vision + 1) ** 2
+    assert coords.obs_dim == 2 + 3 * K
+    a, _ = one_hot.reset()
+    b, _ = coords.reset()
+    np.testing.assert_allclose(b, _coordinates_from_one_hot(one_hot, a))
+    rng = np.random.default_rng(0)
+    finished = 0
+    for _ in range(40):
+        actions = rng.integers(0, 5, size=(5, 3))
+        a, ra, ta, ua, ia = one_hot.step(actions)
+        b, rb, tb, ub, ib = coords.step(actions)
+        assert b.dtype == np.float32 and b.shape == (5, 3, 2 + 3 * K)
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(ta, tb)
+        np.testing.assert_array_equal(ua, ub)
+        np.testing.assert_allclose(b, _coordinates_from_one_hot(one_hot, a))
+        np.testing.assert_allclose(ib["final_obs"], _coordinates_from_one_hot(one_hot, ia["final_obs"]))
+        finished += int(ib["episode_done"].sum())
+    assert finished > 0
+    with pytest.raises(ValueError, match="observation: expected one of"):
+        make_predator_prey(observation="pixels")

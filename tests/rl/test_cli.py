@@ -143,3 +143,16 @@ def test_fields_lists_every_setting_with_the_algorithms_and_presets_values(capsy
     assert "lr = 0.0003" in capsys.readouterr().out
     assert main(["fields", "--preset", "pp7"]) == 2
     assert "unknown preset" in capsys.readouterr().err
+
+
+def test_repeated_option_flags_add_up_and_the_last_value_of_a_key_wins():
+    from magicgnn.cli import _pairs, build_parser
+
+    args = build_parser().parse_args(
+        ["train", "predator_prey", "--set", "gamma=0.9", "--env-opt", "dim=5", "--set", "lr=0.01",
+         "gamma=0.5", "--env-opt", "observation=coordinates", "--policy-opt", "hidden_size=8"])
+    assert _pairs(args.set, "--set") == {"gamma": 0.5, "lr": 0.01}
+    assert _pairs(args.env_opt, "--env-opt") == {"dim": 5, "observation": "coordinates"}
+    assert _pairs(args.policy_opt, "--policy-opt") == {"hidden_size": 8}
+    args = build_parser().parse_args(["eval", "runs/x", "--env-opt", "dim=5", "--env-opt", "vision=0"])
+    assert _pairs(args.env_opt, "--env-opt") == {"dim": 5, "vision": 0}
