@@ -16,7 +16,12 @@ communication round:
 * the **density per step aligned on the first capture**: step ``k`` counted from the first step
   taken after a predator reached the prey (``k = 0``; the capturing step is ``k = -1``, as its
   graphs were drawn before the capture), the fraction of (receiver, sender) pairs on, mean and
-  standard error over the episodes that have a step ``k``.
+  standard error over the episodes that have a step ``k``;
+* **whether the others then head for the prey**: at the start of step ``k``, the mean Manhattan
+  distance to the prey of the predators not yet on it, aligned the same way, with messages and
+  in a second pass with messages blocked (``policy.comm_blocked``; same seed). If messages tell
+  where the prey is, the first curve falls after ``k = 0`` and the second does not (late steps
+  keep only the predators still searching, so both rise at the end).
 
 The density of a step is the fraction of all :math:`N^2` (receiver, sender) pairs on, self-pairs
 included (the library's ``graph_edges`` ratio, as every predator is alive for the whole episode).
@@ -49,26 +54,35 @@ class _Episodes:
         self.sums = {k: np.zeros((R, N, N)) for k in ("before", "after")}
         self.steps = {"before": 0, "after": 0}
         self.aligned = {}  # k -> list of per-episode densities (mean over rounds)
+        self.distances = [[] for _ in range(B)]  # per env: distance of the searching predators
+        self.approach = {}  # k -> list of per-episode distances at the start of step k
         self.split = []  # (density before, density after) per episode with steps on both sides
         self.example = None  # (episode graphs [T, R, N, N], first capture step)
         self.captured = self.missed = 0
 
-    def step(self, graphs: np.ndarray, reached: np.ndarray, done: np.ndarray) -> None:
+    def step(self, graphs: np.ndarray, reached: np.ndarray, done: np.ndarray,
+             distance: np.ndarray | None = None) -> None:
         """``graphs`` [R, B, N, N] of this step; ``reached`` [B]: some predator is on the prey
-        after it (in the episode the step belonged to); ``done`` [B]: the episode ended with it."""
+        after it (in the episode the step belonged to); ``done`` [B]: the episode ended with it;
+        ``distance`` [B]: the mean distance to the prey of the predators not on it at the start
+        of the step (optional)."""
         for b in range(graphs.shape[1]):
             self.graphs[b].append(graphs[:, b])
+            if distance is not None:
+                self.distances[b].append(float(distance[b]))
             if self.first[b] < 0 and reached[b]:
                 self.first[b] = len(self.graphs[b])
             if done[b]:
-                self._finish(np.stack(self.graphs[b]), int(self.first[b]))
-                self.graphs[b], self.first[b] = [], -1
+                self._finish(np.stack(self.graphs[b]), int(self.first[b]), self.distances[b])
+                self.graphs[b], self.distances[b], self.first[b] = [], [], -1
 
-    def _finish(self, g: np.ndarray, first: int) -> None:
+    def _finish(self, g: np.ndarray, first: int, distances: list) -> None:
         if first < 0:
             self.missed += 1
             return
         self.captured += 1
+        for t, d in enumerate(distances):
+            self.approach.setdefault(t - first, []).append(d)
         before, after = g[:first], g[first:]
         self.sums["before"] += before.sum(0)
         self.sums["after"] += after.sum(0)
@@ -90,7 +104,14 @@ def _mean_se(x) -> tuple[float, float]:
     return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan
 
 
-def _plot(ep: _Episodes, out: str, title: str) -> None:
+def _aligned_curve(aligned: dict, least: int = 5):
+    """Steps ``k`` with at least ``least`` episodes, and the mean and standard error there."""
+    ks = sorted(k for k, v in aligned.items() if len(v) >= least)
+    stats = [_mean_se(aligned[k]) for k in ks]
+    return ks, np.array([m for m, _ in stats]), np.array([se for _, se in stats])
+
+
+def _plot(ep: _Episodes, blocked: _Episodes, out: str, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -109,8 +130,8 @@ def _plot(ep: _Episodes, out: str, title: str) -> None:
             panels.append((f"{ep.captured} episodes, {key}\n({ep.steps[key]} steps)",
                            ep.sums[key] / ep.steps[key]))
     cols = max(len(panels), 1)
-    fig = plt.figure(figsize=(2.3 * cols + 0.6, 2.3 * R + 2.8))
-    grid = fig.add_gridspec(R + 1, cols, height_ratios=[1] * R + [1.15])
+    fig = plt.figure(figsize=(2.3 * cols + 0.6, 2.3 * R + 5.0))
+    grid = fig.add_gridspec(R + 2, cols, height_ratios=[1] * R + [1.15, 1.15], hspace=0.75)
     im = None
     for c, (label, img) in enumerate(panels):
         for r in range(R):
@@ -127,22 +148,66 @@ def _plot(ep: _Episodes, out: str, title: str) -> None:
     if im is not None:
         fig.colorbar(im, ax=fig.axes, shrink=0.6, label="fraction of steps the edge was on")
     ax = fig.add_subplot(grid[R, :])
-    ks = sorted(k for k, v in ep.aligned.items() if len(v) >= 5)
+    ks, m, se = _aligned_curve(ep.aligned)
     if ks:
-        m = np.array([np.mean(ep.aligned[k]) for k in ks])
-        se = np.array([_mean_se(ep.aligned[k])[1] for k in ks])
         ax.plot(ks, m, color="tab:blue", lw=1.4)
         ax.fill_between(ks, m - se, m + se, color="tab:blue", alpha=0.25)
-    ax.axvline(0, color="k", ls="--", lw=0.8)
-    ax.set_xlabel("step relative to the first capture (0: the first step after a predator "
-                  "reached the prey)", fontsize=7)
     ax.set_ylabel("graph density\n(mean over rounds)", fontsize=7)
     ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
-    ax.tick_params(labelsize=6)
     ax.set_title("density per step, mean and standard error over episodes (steps with >= 5)", fontsize=7)
+    ax2 = fig.add_subplot(grid[R + 1, :], sharex=ax)
+    for e, label, color in ((ep, "messages", "tab:blue"), (blocked, "messages blocked", "tab:red")):
+        ks, m, se = _aligned_curve(e.approach)
+        if ks:
+            ax2.plot(ks, m, color=color, lw=1.4, label=f"{label} ({e.captured} episodes)")
+            ax2.fill_between(ks, m - se, m + se, color=color, alpha=0.25)
+    ax2.set_ylabel("distance to the prey\n(predators not on it)", fontsize=7)
+    ax2.set_title("do the others head for the prey? mean Manhattan distance at the start of "
+                  "each step", fontsize=7)
+    ax2.legend(fontsize=6)
+    ax2.set_xlabel("step relative to the first capture (0: the first step after a predator "
+                   "reached the prey)", fontsize=7)
+    for a in (ax, ax2):
+        a.axvline(0, color="k", ls="--", lw=0.8)
+        a.grid(alpha=0.3)
+        a.tick_params(labelsize=6)
     fig.suptitle(title, fontsize=8)
     save_figure(fig, out, dpi=90)
+
+
+def _play(env, policy, args, comm_blocked: bool) -> _Episodes:
+    """``args.episodes`` episodes from the seed ``args.seed``, with the policy's messages or
+    without (``comm_blocked``), recorded in an :class:`_Episodes`."""
+    from magicgnn.rl.rollout import EnvLoop
+
+    torch.manual_seed(args.seed)
+    loop = EnvLoop(env, policy, action_seed=args.seed)
+    loop.reset(seed=args.seed)
+    policy.eval() if args.deterministic else policy.train()
+    policy.comm_blocked = comm_blocked
+    ep = None
+    finished = 0
+    try:
+        with torch.no_grad():
+            while finished < args.episodes:
+                state = env.get_state()  # the start of the step
+                free = ~state["reached"]
+                dist = np.abs(state["predator_pos"] - state["prey_pos"][:, None]).sum(-1)  # [B, N]
+                with np.errstate(invalid="ignore"):  # nan where every predator is on the prey
+                    searching = (dist * free).sum(-1) / free.sum(-1)
+                tr = loop.step(greedy=args.deterministic)
+                g = tr.result.graphs.numpy()  # [R, B, N, N]
+                if ep is None:
+                    if g.shape[0] == 0:
+                        raise SystemExit("heatmap: the policy reports no graphs (no communication rounds)")
+                    ep = _Episodes(env.num_envs, g.shape[0], g.shape[2], args.min_steps)
+                done = np.asarray(tr.done, dtype=bool)
+                # the predators on the prey after the step, taken before a finished row resets
+                ep.step(g, np.asarray(tr.info["reached"]).any(-1), done, searching)
+                finished += int(done.sum())
+    finally:
+        policy.comm_blocked = False
+    return ep
 
 
 def main(argv=None) -> int:
@@ -165,29 +230,18 @@ def main(argv=None) -> int:
     torch.manual_seed(args.seed)
     from magicgnn.cli import load_trained
     from magicgnn.rl.checkpoint import write_atomic
-    from magicgnn.rl.rollout import EnvLoop
 
     spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed)
     if not spec["env"].startswith("predator_prey"):
         raise SystemExit(f"heatmap: expected a Predator-Prey run (the split uses the prey), "
                          f"got env {spec['env']!r}")
-    loop = EnvLoop(env, policy, action_seed=args.seed)
-    loop.reset(seed=args.seed)
-    policy.eval() if args.deterministic else policy.train()
-    ep = None
-    finished = 0
-    with torch.no_grad():
-        while finished < args.episodes:
-            tr = loop.step(greedy=args.deterministic)
-            g = tr.result.graphs.numpy()  # [R, B, N, N]
-            if ep is None:
-                if g.shape[0] == 0:
-                    raise SystemExit("heatmap: the policy reports no graphs (no communication rounds)")
-                ep = _Episodes(env.num_envs, g.shape[0], g.shape[2], args.min_steps)
-            done = np.asarray(tr.done, dtype=bool)
-            # the predators on the prey after the step, taken before a finished row resets
-            ep.step(g, np.asarray(tr.info["reached"]).any(-1), done)
-            finished += int(done.sum())
+    ep = _play(env, policy, args, comm_blocked=False)
+    blocked = _play(env, policy, args, comm_blocked=True)
+    for e, label in ((ep, "messages"), (blocked, "messages blocked")):
+        at = {k: _mean_se(e.approach.get(k, []))[0] for k in (0, 8, 16)}
+        print(f"{label}: mean distance to the prey of the predators not on it, at the first "
+              f"capture {at[0]:.2f}, 8 steps later {at[8]:.2f}, 16 steps later {at[16]:.2f} "
+              f"({e.captured} episodes with a capture)")
     (b_m, b_se), (a_m, a_se) = (_mean_se([s[i] for s in ep.split]) for i in (0, 1))
     d_m, d_se = _mean_se([s[1] - s[0] for s in ep.split])
     for r in range(ep.R):
@@ -201,16 +255,19 @@ def main(argv=None) -> int:
     if args.csv:
         buf = io.StringIO()
         w = csv.writer(buf)
-        w.writerow(["step_from_first_capture", "episodes", "density_mean", "density_stderr"])
+        w.writerow(["step_from_first_capture", "episodes", "density_mean", "density_stderr",
+                    "distance_mean", "distance_blocked_mean"])
+        cell = lambda x: "" if math.isnan(x) else f"{x:.4f}"
         for k in sorted(ep.aligned):
             m, se = _mean_se(ep.aligned[k])
-            w.writerow([k, len(ep.aligned[k]), f"{m:.4f}", "" if math.isnan(se) else f"{se:.4f}"])
+            w.writerow([k, len(ep.aligned[k]), cell(m), cell(se), cell(_mean_se(ep.approach[k])[0]),
+                        cell(_mean_se(blocked.approach.get(k, []))[0])])
         write_atomic(args.csv, buf.getvalue().encode())
         print(f"wrote {args.csv}")
     mode = "argmax" if args.deterministic else "sampled"
-    _plot(ep, args.out, f"{spec['env']}: communication before and after the first capture "
-                        f"({mode}; update {ck['update']}, {ck['global_step']:,} env steps)")
-    print(f"wrote {args.out} ({finished} episodes)")
+    _plot(ep, blocked, args.out, f"{spec['env']}: communication before and after the first capture "
+                                 f"({mode}; update {ck['update']}, {ck['global_step']:,} env steps)")
+    print(f"wrote {args.out} ({ep.captured + ep.missed} episodes)")
     return 0
 
 

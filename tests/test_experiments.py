@@ -216,8 +216,11 @@ def test_fig4_episodes_split_at_the_first_capture_and_align_on_it():
     # env 1: no capture in its 5 steps
     for t in range(5):
         g = (full if t < 3 else empty).copy()
-        ep.step(g, reached=np.array([t >= 2, False]), done=np.array([t == 4, t == 4]))
+        ep.step(g, reached=np.array([t >= 2, False]), done=np.array([t == 4, t == 4]),
+                distance=np.array([10.0 - t, 7.0]))
     assert (ep.captured, ep.missed) == (1, 1)
+    # the searchers' distance at the start of each step, aligned the same way (env 1: no capture)
+    assert ep.approach == {-3: [10.0], -2: [9.0], -1: [8.0], 0: [7.0], 1: [6.0]}
     assert ep.steps == {"before": 3, "after": 2}
     assert np.all(ep.sums["before"] == 3) and np.all(ep.sums["after"] == 0)
     assert sorted(ep.aligned) == [-3, -2, -1, 0, 1]
@@ -225,7 +228,7 @@ def test_fig4_episodes_split_at_the_first_capture_and_align_on_it():
     assert ep.split == [(1.0, 0.0)]
     g, first = ep.example
     assert first == 3 and g.shape == (5, 1, 2, 2)
-    assert ep.graphs == [[], []] and list(ep.first) == [-1, -1]  # ready for the next episodes
+    assert ep.graphs == [[], []] and ep.distances == [[], []] and list(ep.first) == [-1, -1]
 
 
 def test_fig4_script_draws_and_tables_a_shipped_model(tmp_path, capsys):
@@ -238,9 +241,13 @@ def test_fig4_script_draws_and_tables_a_shipped_model(tmp_path, capsys):
     assert os.path.getsize(png) > 1000
     with open(table, newline="") as f:
         rows = list(csv.DictReader(f))
-    assert rows and {"step_from_first_capture", "episodes", "density_mean"} <= set(rows[0])
+    assert rows and {"step_from_first_capture", "episodes", "density_mean", "distance_mean",
+                     "distance_blocked_mean"} <= set(rows[0])
     assert all(0.0 <= float(r["density_mean"]) <= 1.0 for r in rows)
-    assert "after - before" in capsys.readouterr().out
+    # a distance on the 10x10 grid is at most 18 (a row is empty where nobody was searching)
+    assert all(0.0 <= float(r["distance_mean"]) <= 18 for r in rows if r["distance_mean"])
+    out = capsys.readouterr().out
+    assert "after - before" in out and "messages blocked: mean distance to the prey" in out
     with pytest.raises(SystemExit, match="Predator-Prey"):
         heatmap.main([str(models / "tj_easy_magic"), png, "--episodes", "2", "--num-envs", "2"])
 
