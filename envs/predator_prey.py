@@ -30,9 +30,9 @@ two numbers and, per window cell (row-major, :math:`K = (2v+1)^2`), the outside 
 and predator counts:
 
 .. math::
-    o_i = \Big[\tfrac{r_i}{\text{dim}-1}, \tfrac{c_i}{\text{dim}-1},
-          \text{outside}_{1..K}, \text{prey}_{1..K}, \text{predators}_{1..K}\Big],
-    \qquad D = 2 + 3K
+    o_i = \\Big[\\tfrac{r_i}{\\text{dim}-1}, \\tfrac{c_i}{\\text{dim}-1},
+          \\text{outside}_{1..K}, \\text{prey}_{1..K}, \\text{predators}_{1..K}\\Big],
+    \\qquad D = 2 + 3K
 
 (29 for vision 1). It holds the same information as the one-hot form: the window's cells follow
 from the predator's own.
@@ -217,6 +217,24 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         self.t[rows] = 0
         self.episode_return[rows] = 0.0
 
+    def _window_cells(self, pred: np.ndarray) -> np.ndarray:
+        """Padded cells [R*N, K] of each agent's window, from the agents' cells ``pred``
+        [R*N, 2]: the window's top-left padded cell has the agent's grid coordinates."""
+        return (pred[:, 0] * self._side + pred[:, 1])[:, None] + self._win_offset
+
+    def _window_predators(self, pred: np.ndarray, win_cell: np.ndarray,
+                          env_base: np.ndarray | None = None) -> np.ndarray:
+        """Predators in each window cell [R*N, K], by one bincount over the padded grids of the
+        R environments; ``env_base`` [R*N]: the first padded cell of each agent's environment
+        (computed when not given)."""
+        v, side, N = self.config.vision, self._side, self.num_agents
+        R = pred.shape[0] // N
+        if env_base is None:
+            env_base = np.repeat(np.arange(R) * side * side, N)
+        pred_flat = env_base + (pred[:, 0] + v) * side + pred[:, 1] + v  # [R*N] padded cells
+        pred_count = np.bincount(pred_flat, minlength=R * side * side)
+        return pred_count.take(env_base[:, None] + win_cell)
+
     def _observe(self, rows: np.ndarray) -> np.ndarray:
         """Observations [R, N, D] of the environments ``rows`` (an int index array), new array."""
         R, N = rows.size, self.num_agents
@@ -226,40 +244,33 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
             obs = np.zeros((R, N, self.obs_dim), dtype=np.float32)
             self._write_obs(obs.reshape(-1), rows, np.arange(R))
             return obs
-        side, v, cells = self._side, self.config.vision, self._side * self._side
+        side, v = self._side, self.config.vision
         pred = self.predator_pos[rows].reshape(R * N, 2)
         prey = self.prey_pos[rows]  # [R, 2]
         cell = pred[:, 0] * self.config.dim + pred[:, 1]  # [R*N] grid cell of each agent
         obs = np.take(self._table, cell.reshape(R, N), axis=0)
         flat = obs.reshape(R * N, self.obs_dim)  # a view: obs is contiguous
         agent = np.arange(R * N)[:, None]  # [R*N, 1]
-        # the window's top-left padded cell has the agent's grid coordinates
-        win_cell = (pred[:, 0] * side + pred[:, 1])[:, None] + self._win_offset  # [R*N, K]
+        win_cell = self._window_cells(pred)  # [R*N, K]
         prey_cell = np.repeat((prey[:, 0] + v) * side + prey[:, 1] + v, N)  # [R*N] padded cell
         flat[agent, self._prey_columns] = win_cell == prey_cell[:, None]
-        env_base = np.repeat(np.arange(R) * cells, N)  # [R*N]
-        pred_flat = env_base + (pred[:, 0] + v) * side + pred[:, 1] + v  # [R*N] padded cells
-        pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
-        flat[agent, self._predator_columns] = pred_count[env_base[:, None] + win_cell]
+        flat[agent, self._predator_columns] = self._window_predators(pred, win_cell)
         return obs
 
     def _observe_coordinates(self, rows: np.ndarray) -> np.ndarray:
         """The ``observation="coordinates"`` form [R, N, 2 + 3K] of the environments ``rows``
         (dense and small, so built whole rather than scattered into a recycled array)."""
         R, N, dim, v = rows.size, self.num_agents, self.config.dim, self.config.vision
-        side, cells = self._side, self._side * self._side
-        pred, prey = self.predator_pos[rows], self.prey_pos[rows]  # [R, N, 2], [R, 2]
-        # padded cell of each window cell: the window's top-left padded cell has the agent's
-        # grid coordinates
-        win_cell = (pred[..., 0] * side + pred[..., 1])[..., None] + self._win_offset  # [R, N, K]
+        side = self._side
+        pred = self.predator_pos[rows].reshape(R * N, 2)
+        prey = self.prey_pos[rows]  # [R, 2]
+        win_cell = self._window_cells(pred)  # [R*N, K]
         row, col = np.divmod(win_cell, side)
         outside = (row < v) | (row >= v + dim) | (col < v) | (col >= v + dim)
-        prey_cell = (prey[:, 0] + v) * side + prey[:, 1] + v  # [R]
-        env_base = np.arange(R)[:, None, None] * cells
-        pred_flat = (env_base[:, :, 0] + (pred[..., 0] + v) * side + pred[..., 1] + v).ravel()
-        pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
-        return np.concatenate([pred / (dim - 1), outside, win_cell == prey_cell[:, None, None],
-                               pred_count[env_base + win_cell]], axis=-1, dtype=np.float32)
+        prey_cell = np.repeat((prey[:, 0] + v) * side + prey[:, 1] + v, N)  # [R*N]
+        obs = np.concatenate([pred / (dim - 1), outside, win_cell == prey_cell[:, None],
+                              self._window_predators(pred, win_cell)], axis=-1, dtype=np.float32)
+        return obs.reshape(R, N, self.obs_dim)
 
     def _write_obs(self, flat: np.ndarray, rows: np.ndarray, slots: np.ndarray) -> list[np.ndarray]:
         """Scatter path: write the observations of the environments ``rows`` into ``flat`` (a
@@ -267,7 +278,7 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         flat indices written (for :meth:`ArrayPool.record`: a row has a few dozen nonzeros, so
         clearing only those beats zeroing the array when it comes back)."""
         R, N, D = rows.size, self.num_agents, self.obs_dim
-        side, v, cells = self._side, self.config.vision, self._side * self._side
+        v = self.config.vision
         every = R == self.num_envs  # rows (sorted, distinct) is arange(B): no row gathers
         pred = (self.predator_pos if every else self.predator_pos[rows]).reshape(R * N, 2)
         prey = self.prey_pos if every else self.prey_pos[rows]  # [R, 2]
@@ -276,21 +287,18 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
             row, env_base = self._all_rows, self._all_env_base
         else:
             row = ((slots[:, None] * N + np.arange(N)).reshape(-1) * D)[:, None]  # [R*N, 1] row offsets
-            env_base = np.repeat(np.arange(R) * cells, N)  # [R*N] first padded cell of its env
+            env_base = None  # computed by _window_predators
         static = (row + np.take(self._static_columns, cell, axis=0)).reshape(-1)
         flat[static] = 1.0
-        # the window's top-left padded cell has the agent's grid coordinates
-        win_cell = (pred[:, 0] * side + pred[:, 1])[:, None] + self._win_offset  # [R*N, K]
+        win_cell = self._window_cells(pred)  # [R*N, K]
         # the prey is in at most one window cell: its offset from the window's top-left cell
         dr = (np.repeat(prey[:, 0], N) + v - pred[:, 0])  # [R*N]
         dc = (np.repeat(prey[:, 1], N) + v - pred[:, 1])
         seen = (dr >= 0) & (dr < self.window) & (dc >= 0) & (dc < self.window)
         prey_index = row[seen, 0] + self._prey_columns[dr[seen] * self.window + dc[seen]]
         flat[prey_index] = 1.0
-        pred_flat = env_base + (pred[:, 0] + v) * side + pred[:, 1] + v  # [R*N] padded cells
-        pred_count = np.bincount(pred_flat, minlength=R * cells)  # predators per padded cell
         # most window cells hold no predator: write (and later clear) only the nonzero counts
-        near = pred_count.take((env_base[:, None] + win_cell).reshape(-1))  # [R*N*K]
+        near = self._window_predators(pred, win_cell, env_base).reshape(-1)  # [R*N*K]
         hit = (near > 0).nonzero()[0]  # (on a bool mask: 3x faster than on the ints)
         K = self.window ** 2
         pred_index = row[hit // K, 0] + self._predator_columns[hit % K]

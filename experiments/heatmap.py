@@ -1,7 +1,7 @@
 """The paper's Fig. 4 for a trained Predator-Prey run: who sends to whom before and after the
 first predator reaches the prey, and whether the graphs become sparser after it.
 
-    python experiments/heatmap.py runs/pp10/magic_paper_seed0 docs/figures/pp10_magic_fig4.png
+    python experiments/heatmap.py models/pp10_magic docs/figures/pp10_magic_fig4.png
     python experiments/heatmap.py models/pp5_magic docs/figures/pp5_magic_heatmap.png --episodes 500
 
 Plays ``--episodes`` episodes with the training-time behaviour (actions and graphs sampled, as
@@ -178,35 +178,31 @@ def _plot(ep: _Episodes, blocked: _Episodes, out: str, title: str) -> None:
 def _play(env, policy, args, comm_blocked: bool) -> _Episodes:
     """``args.episodes`` episodes from the seed ``args.seed``, with the policy's messages or
     without (``comm_blocked``), recorded in an :class:`_Episodes`."""
+    from magicgnn.rl.evaluate import policy_mode
     from magicgnn.rl.rollout import EnvLoop
 
-    torch.manual_seed(args.seed)
-    loop = EnvLoop(env, policy, action_seed=args.seed)
-    loop.reset(seed=args.seed)
-    policy.eval() if args.deterministic else policy.train()
-    policy.comm_blocked = comm_blocked
     ep = None
     finished = 0
-    try:
-        with torch.no_grad():
-            while finished < args.episodes:
-                state = env.get_state()  # the start of the step
-                free = ~state["reached"]
-                dist = np.abs(state["predator_pos"] - state["prey_pos"][:, None]).sum(-1)  # [B, N]
-                with np.errstate(invalid="ignore"):  # nan where every predator is on the prey
-                    searching = (dist * free).sum(-1) / free.sum(-1)
-                tr = loop.step(greedy=args.deterministic)
-                g = tr.result.graphs.numpy()  # [R, B, N, N]
-                if ep is None:
-                    if g.shape[0] == 0:
-                        raise SystemExit("heatmap: the policy reports no graphs (no communication rounds)")
-                    ep = _Episodes(env.num_envs, g.shape[0], g.shape[2], args.min_steps)
-                done = np.asarray(tr.done, dtype=bool)
-                # the predators on the prey after the step, taken before a finished row resets
-                ep.step(g, np.asarray(tr.info["reached"]).any(-1), done, searching)
-                finished += int(done.sum())
-    finally:
-        policy.comm_blocked = False
+    # the mode, the blocking and a seeded fork of the torch RNG, all restored afterwards
+    with policy_mode(policy, args.deterministic, comm_blocked, args.seed), torch.no_grad():
+        loop = EnvLoop(env, policy, action_seed=args.seed)
+        loop.reset(seed=args.seed)
+        while finished < args.episodes:
+            state = env.get_state()  # the start of the step
+            free = ~state["reached"]
+            dist = np.abs(state["predator_pos"] - state["prey_pos"][:, None]).sum(-1)  # [B, N]
+            with np.errstate(invalid="ignore"):  # nan where every predator is on the prey
+                searching = (dist * free).sum(-1) / free.sum(-1)
+            tr = loop.step(greedy=args.deterministic)
+            g = tr.result.graphs.numpy()  # [R, B, N, N]
+            if ep is None:
+                if g.shape[0] == 0:
+                    raise SystemExit("heatmap: the policy reports no graphs (no communication rounds)")
+                ep = _Episodes(env.num_envs, g.shape[0], g.shape[2], args.min_steps)
+            done = np.asarray(tr.done, dtype=bool)
+            # the predators on the prey after the step, taken before a finished row resets
+            ep.step(g, np.asarray(tr.info["reached"]).any(-1), done, searching)
+            finished += int(done.sum())
     return ep
 
 
@@ -220,14 +216,14 @@ def main(argv=None) -> int:
     ap.add_argument("--min-steps", type=int, default=3,
                     help="the one-episode panels need this many steps on each side of the capture")
     ap.add_argument("--deterministic", action="store_true", help="argmax actions and graphs")
-    ap.add_argument("--csv", help="write the aligned density (step, episodes, mean, stderr) here")
+    ap.add_argument("--csv", help="write the aligned curves here (step, episodes, density mean and "
+                    "stderr, distance with messages, episodes and distance with messages blocked)")
     args = ap.parse_args(argv)
     for name, least in (("episodes", 1), ("num_envs", 1), ("min_steps", 0)):
         if getattr(args, name) < least:
             raise SystemExit(f"heatmap: --{name.replace('_', '-')}: expected an int >= {least}, "
                              f"got {getattr(args, name)}")
     torch.set_num_threads(1)
-    torch.manual_seed(args.seed)
     from magicgnn.cli import load_trained
     from magicgnn.rl.checkpoint import write_atomic
 
@@ -238,10 +234,13 @@ def main(argv=None) -> int:
     ep = _play(env, policy, args, comm_blocked=False)
     blocked = _play(env, policy, args, comm_blocked=True)
     for e, label in ((ep, "messages"), (blocked, "messages blocked")):
-        at = {k: _mean_se(e.approach.get(k, []))[0] for k in (0, 8, 16)}
-        print(f"{label}: mean distance to the prey of the predators not on it, at the first "
-              f"capture {at[0]:.2f}, 8 steps later {at[8]:.2f}, 16 steps later {at[16]:.2f} "
-              f"({e.captured} episodes with a capture)")
+        at = []
+        for k in (0, 8, 16):
+            v = e.approach.get(k, [])
+            m, se = _mean_se(v) if len(v) >= 5 else (math.nan, math.nan)  # the plot's rule
+            at.append(f"{k} steps after: {m:.2f} +- {se:.2f} (n={len(v)})")
+        print(f"{label}: mean distance to the prey of the predators not on it, "
+              f"{'; '.join(at)}; {e.captured} episodes with a capture")
     (b_m, b_se), (a_m, a_se) = (_mean_se([s[i] for s in ep.split]) for i in (0, 1))
     d_m, d_se = _mean_se([s[1] - s[0] for s in ep.split])
     for r in range(ep.R):
@@ -256,12 +255,13 @@ def main(argv=None) -> int:
         buf = io.StringIO()
         w = csv.writer(buf)
         w.writerow(["step_from_first_capture", "episodes", "density_mean", "density_stderr",
-                    "distance_mean", "distance_blocked_mean"])
+                    "distance_mean", "distance_blocked_episodes", "distance_blocked_mean"])
         cell = lambda x: "" if math.isnan(x) else f"{x:.4f}"
-        for k in sorted(ep.aligned):
-            m, se = _mean_se(ep.aligned[k])
-            w.writerow([k, len(ep.aligned[k]), cell(m), cell(se), cell(_mean_se(ep.approach[k])[0]),
-                        cell(_mean_se(blocked.approach.get(k, []))[0])])
+        for k in sorted(set(ep.aligned) | set(blocked.approach)):  # the passes' steps differ
+            m, se = _mean_se(ep.aligned.get(k, []))
+            b = blocked.approach.get(k, [])
+            w.writerow([k, len(ep.aligned.get(k, [])), cell(m), cell(se),
+                        cell(_mean_se(ep.approach.get(k, []))[0]), len(b), cell(_mean_se(b)[0])])
         write_atomic(args.csv, buf.getvalue().encode())
         print(f"wrote {args.csv}")
     mode = "argmax" if args.deterministic else "sampled"

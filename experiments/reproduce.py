@@ -19,7 +19,7 @@ Each holds the trainer's ``run.json``, ``metrics.csv``, ``checkpoint.pt`` and ``
 ``eval`` the evaluator's ``eval.json``. ``experiments/build_results.py`` turns them into the
 tables and figures of ``docs/results.md``.
 
-Variants (training settings; both use the same models and environments):
+Variants (training settings, and one environment option, ``mappo_coords``; the same models):
 
 * ``paper`` — the preset's paper algorithm unchanged (MAGIC §4.4: REINFORCE with a value
   baseline, Monte-Carlo returns with gamma 1, RMSprop lr 1e-3, 8000 env steps per update).
@@ -352,12 +352,14 @@ def cmd_train(args) -> int:
             raise SystemExit(f"--methods: {m!r} is not a method of {args.experiment} ({sorted(e.methods)})")
     # seed-major order: every method's first seed before any second seed
     jobs = [Job(args.experiment, e, m, variant, s, budget) for s in seeds for m in methods]
+    deadline = parse_deadline(args.deadline, dt.datetime.now()) if args.deadline else None
     if args.dry_run:
         for j in jobs:
             print(shlex.join(train_command(e, j.method, variant, j.seed, j.path, budget)),
                   f"  # budget {budget:.0f}s, trained {trained_wall_time(j.path):.0f}s")
+        if deadline is not None:
+            print(f"# deadline {dt.datetime.fromtimestamp(deadline):%Y-%m-%d %H:%M}")
         return 0
-    deadline = parse_deadline(args.deadline, dt.datetime.now()) if args.deadline else None
     # Ctrl-C or kill: the trainers (in sessions of their own, so a terminal's Ctrl-C does not
     # reach them) are asked to checkpoint and waited for, and their sessions are recorded
     previous = {s: signal.signal(s, _raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -398,7 +400,7 @@ def parse_deadline(text: str, now: dt.datetime) -> float:
         hh, mm = (int(x) for x in text.split(":"))
         deadline = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
     except ValueError:
-        raise SystemExit(f"--deadline: expected a wall-clock time HH:MM such as 00:30, got {text!r}")
+        raise SystemExit(f"--deadline: expected a wall-clock time HH:MM such as 00:30, got {text!r}") from None
     if deadline <= now:
         deadline += dt.timedelta(days=1)
     return deadline.timestamp()

@@ -444,7 +444,7 @@ def cmd_fields(args) -> int:
 # ---------------------------------------------------------------------- parser
 def _import_options(parser, when: str = "") -> None:
     """``--import`` and ``--trust-imports`` (train and eval)."""
-    parser.add_argument("--import", dest="imports", nargs="*", metavar="FILE_OR_MODULE",
+    parser.add_argument("--import", dest="imports", nargs="*", action="extend", metavar="FILE_OR_MODULE",
                         help="user code to import first (e.g. the module registering a policy)")
     parser.add_argument("--trust-imports", action="store_true",
                         help=f"{when}import the user code the run folder's run.json lists (it runs)")

@@ -243,9 +243,14 @@ def test_fig4_script_draws_and_tables_a_shipped_model(tmp_path, capsys):
         rows = list(csv.DictReader(f))
     assert rows and {"step_from_first_capture", "episodes", "density_mean", "distance_mean",
                      "distance_blocked_mean"} <= set(rows[0])
-    assert all(0.0 <= float(r["density_mean"]) <= 1.0 for r in rows)
-    # a distance on the 10x10 grid is at most 18 (a row is empty where nobody was searching)
-    assert all(0.0 <= float(r["distance_mean"]) <= 18 for r in rows if r["distance_mean"])
+    # a row per step of either pass (a cell is empty where that pass has no episode or nobody
+    # was searching); a distance on the 10x10 grid is at most 18
+    assert all(0.0 <= float(r["density_mean"]) <= 1.0 for r in rows if r["density_mean"])
+    for column in ("distance_mean", "distance_blocked_mean"):
+        assert any(r[column] for r in rows)
+        assert all(0.0 <= float(r[column]) <= 18 for r in rows if r[column])
+    assert all((int(r["distance_blocked_episodes"]) > 0) == bool(r["distance_blocked_mean"])
+               for r in rows)
     out = capsys.readouterr().out
     assert "after - before" in out and "messages blocked: mean distance to the prey" in out
     with pytest.raises(SystemExit, match="Predator-Prey"):

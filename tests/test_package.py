@@ -49,3 +49,27 @@ def test_layers_import_from_the_package_and_unknown_names_raise():
         "assert 'DiffGATConv' in dir(magicgnn)\n"
         "try:\n    magicgnn.no_such_thing\nexcept AttributeError: pass\n"
         "else: raise SystemExit('no AttributeError')")
+
+
+def test_every_source_file_compiles_without_syntax_warnings():
+    """An invalid escape such as ``\\B`` in a docstring's math (a ``SyntaxWarning`` since Python
+    3.12, a ``DeprecationWarning`` before): compile every tracked ``.py`` file with warnings as
+    errors."""
+    import pathlib
+    import subprocess
+    import warnings
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    listed = subprocess.run(["git", "ls-files", "*.py"], cwd=root, capture_output=True, text=True)
+    files = [root / f for f in listed.stdout.split()] if listed.returncode == 0 else \
+        [p for p in root.rglob("*.py") if ".venv" not in p.parts]
+    assert len(files) > 50
+    bad = []
+    for path in files:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            try:
+                compile(path.read_text(encoding="utf-8"), str(path), "exec")
+            except (SyntaxError, SyntaxWarning, DeprecationWarning) as err:
+                bad.append(f"{path.relative_to(root)}: {err}")
+    assert not bad, "\n".join(bad)

@@ -49,7 +49,7 @@ class EvalResult:
 
 
 @contextlib.contextmanager
-def _mode(policy, deterministic: bool, comm_blocked: bool, seed: Optional[int] = None):
+def policy_mode(policy, deterministic: bool, comm_blocked: bool, seed: Optional[int] = None):
     """Set the policy's mode and, for ``seed``, seed the global torch RNG (the policy's own
     random draws) inside a fork, so each evaluation is reproducible and the caller's RNG
     stream is untouched."""
@@ -96,7 +96,7 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
     edges, pairs = None, 0.0
     counts, per_episode = np.zeros((B, len(EVENT_COUNTERS))), []  # running sums, finished rows
     seen = set()  # the counters this env reports
-    with _mode(policy, deterministic, comm_blocked, seed):
+    with policy_mode(policy, deterministic, comm_blocked, seed):
         for _ in range(max_steps):
             if (done_count >= quota).all():
                 break
@@ -166,7 +166,7 @@ def record_episode(policy, env, seed: int = 0, deterministic: bool = True, frame
     loop = EnvLoop(env, policy, action_seed=int(seed), device=device)
     loop.reset(seed=seed)
     out = {"graphs": [], "alive": [], "actions": [], "frames": []}
-    with _mode(policy, deterministic, False, seed):
+    with policy_mode(policy, deterministic, False, seed):
         for _ in range(100_000):
             if frames:
                 out["frames"].append(np.asarray(env.render("rgb_array", index=0)))

@@ -25,6 +25,8 @@ class LoopPredatorPrey:
     """One Predator-Prey game with per-agent Python loops (state: lists of ``[row, col]``)."""
 
     def __init__(self, config: PredatorPreyConfig, seed: int | None = None):
+        if config.observation != "one_hot":
+            raise ValueError(f"observation: the reference builds 'one_hot' only, got {config.observation!r}")
         self.cfg = config
         dim, v = config.dim, config.vision
         self.n = config.n_predators

@@ -154,5 +154,7 @@ def test_repeated_option_flags_add_up_and_the_last_value_of_a_key_wins():
     assert _pairs(args.set, "--set") == {"gamma": 0.5, "lr": 0.01}
     assert _pairs(args.env_opt, "--env-opt") == {"dim": 5, "observation": "coordinates"}
     assert _pairs(args.policy_opt, "--policy-opt") == {"hidden_size": 8}
+    args = build_parser().parse_args(["train", "predator_prey", "--import", "a.py", "--import", "b"])
+    assert args.imports == ["a.py", "b"]
     args = build_parser().parse_args(["eval", "runs/x", "--env-opt", "dim=5", "--env-opt", "vision=0"])
     assert _pairs(args.env_opt, "--env-opt") == {"dim": 5, "vision": 0}
