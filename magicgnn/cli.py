@@ -192,6 +192,9 @@ def cmd_train(args) -> int:
                 raise CLIError("--resume: expected --run-dir of the run to continue")
             if args.force:
                 raise CLIError("--resume and --force: choose one (continue the run, or replace it)")
+            if args.init_from:
+                raise CLIError("--resume and --init-from: choose one (a resumed run continues from "
+                               "its own checkpoint)")
             stored = RunSpec.load(args.run_dir)
             import_user_code(run_imports(stored.to_dict(), args.run_dir, args.imports,
                                          args.trust_imports))
@@ -219,7 +222,8 @@ def cmd_train(args) -> int:
             spec = RunSpec.build(preset=args.preset, env=args.env, policy=args.policy,
                                  env_options=_pairs(args.env_opt, "--env-opt"),
                                  policy_options=_pairs(args.policy_opt, "--policy-opt"),
-                                 train=overrides, imports=[_norm(i) for i in imports])
+                                 train=overrides, imports=[_norm(i) for i in imports],
+                                 init_from=args.init_from)
         except ValueError as err:
             raise CLIError(f"train: {err}")
         env, policy, cfg = spec.env, spec.policy, spec.train
@@ -482,6 +486,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="any TrainConfig field (list them: magicgnn fields [--algo A] [--preset P])")
     t.add_argument("--env-opt", nargs="*", action="extend", metavar="KEY=VALUE", help="environment overrides")
     t.add_argument("--policy-opt", nargs="*", action="extend", metavar="KEY=VALUE", help="policy options")
+    t.add_argument("--init-from", metavar="RUN_OR_MODEL_DIR",
+                   help="start from the policy weights of this run or model folder (same policy "
+                        "and options; e.g. a curriculum from a smaller grid)")
     _import_options(t, "--resume: ")
     t.set_defaults(func=cmd_train)
 

@@ -37,6 +37,12 @@ class RunSpec:
         env_options, policy_options: their keyword options.
         train: the :class:`TrainConfig`.
         imports: user modules or files the run needs (imported before building it).
+        init_from: a run folder or model folder (``magicgnn export``) whose policy weights
+            start this run instead of a random initialisation: fine-tuning, or a curriculum
+            (a Predator-Prey policy with ``observation="coordinates"`` has the same inputs on
+            every grid size). The policy and its options must be the source's; the optimizer
+            and the step counters start afresh. A resumed run ignores it (its weights are in
+            its checkpoint).
     """
 
     env: str
@@ -45,6 +51,7 @@ class RunSpec:
     policy_options: Mapping[str, Any] = field(default_factory=dict)
     train: TrainConfig = field(default_factory=TrainConfig)
     imports: tuple = ()
+    init_from: Optional[str] = None
 
     def __post_init__(self):
         if not isinstance(self.env, str) or not self.env:
@@ -54,6 +61,8 @@ class RunSpec:
         for name in ("env_options", "policy_options"):
             if not isinstance(getattr(self, name), Mapping):
                 raise ValueError(f"{name}: expected a dict, got {getattr(self, name)!r}")
+        if self.init_from is not None and (not isinstance(self.init_from, str) or not self.init_from):
+            raise ValueError(f"init_from: expected a run or model folder, got {self.init_from!r}")
         if not isinstance(self.train, TrainConfig):
             raise ValueError(f"train: expected a TrainConfig, got {type(self.train).__name__}")
         object.__setattr__(self, "env_options", dict(self.env_options))
@@ -65,7 +74,7 @@ class RunSpec:
     def build(cls, preset: Optional[str] = None, env: Optional[str] = None,
               policy: Optional[str] = None, env_options: Optional[Mapping] = None,
               policy_options: Optional[Mapping] = None, train: Optional[Mapping] = None,
-              imports: Sequence[str] = ()) -> "RunSpec":
+              imports: Sequence[str] = (), init_from: Optional[str] = None) -> "RunSpec":
         """A run from a preset (optional) plus overrides, with the rules of the module docstring.
 
         ``train`` holds ``TrainConfig`` field overrides (``algo`` among them); without a preset
@@ -85,7 +94,7 @@ class RunSpec:
             cfg = p.config(**overrides)
         else:
             cfg = TrainConfig.for_algo(overrides.pop("algo", "paper"), **overrides)
-        return cls(env, policy, env_opts, pol_opts, cfg, tuple(imports))
+        return cls(env, policy, env_opts, pol_opts, cfg, tuple(imports), init_from)
 
     def make_env(self, num_envs: Optional[int] = None, seed: Optional[int] = None):
         """The run's environment: ``num_envs`` (default ``train.num_envs``) copies, ``seed``
@@ -102,6 +111,30 @@ class RunSpec:
 
         return (factory or policies.make)(self.policy, env.obs_dim, env.num_actions,
                                           **self.policy_options)
+
+    def load_initial_weights(self, policy) -> None:
+        """Load the policy weights of ``init_from`` into ``policy`` (this run's, just built);
+        ``ValueError`` naming ``init_from`` when the source is another policy or its weights
+        do not fit (other options, observation size or number of actions)."""
+        from .model_folder import load_model_payload, weights_path
+
+        src = self.init_from
+        try:
+            source = load_run_spec(src)
+            payload = load_model_payload(weights_path(src))
+        except (OSError, ValueError) as err:
+            raise ValueError(f"init_from: {src!r}: expected a run folder (run.json and "
+                             f"checkpoint.pt) or a model folder (run.json and model.pt): {err}") from None
+        if source["policy"] != self.policy:
+            raise ValueError(f"init_from: {src!r} holds a {source['policy']!r} policy, this run "
+                             f"trains {self.policy!r}")
+        try:
+            policy.load_state_dict(payload["model"])
+        except RuntimeError as err:
+            first = str(err).strip().splitlines()[1:3]
+            raise ValueError(f"init_from: {src!r}: its {source['policy']} weights do not fit this "
+                             f"run's (policy options {dict(source['policy_options'])} there, "
+                             f"{dict(self.policy_options)} here; {' '.join(s.strip() for s in first)})") from None
 
     # ------------------------------------------------------------------ resume
     def resumed(self, train: Optional[Mapping] = None) -> "RunSpec":
@@ -153,9 +186,12 @@ class RunSpec:
     # ------------------------------------------------------------------ run.json
     def to_dict(self) -> dict:
         """The JSON form of ``run.json``."""
-        return {"env": self.env, "env_options": dict(self.env_options), "policy": self.policy,
-                "policy_options": dict(self.policy_options), "train": self.train.to_dict(),
-                "imports": list(self.imports)}
+        out = {"env": self.env, "env_options": dict(self.env_options), "policy": self.policy,
+               "policy_options": dict(self.policy_options), "train": self.train.to_dict(),
+               "imports": list(self.imports)}
+        if self.init_from is not None:  # (absent otherwise: older run.json files stay as they were)
+            out["init_from"] = self.init_from
+        return out
 
     @classmethod
     def from_dict(cls, spec: Mapping, source: str = "run spec") -> "RunSpec":
@@ -164,7 +200,7 @@ class RunSpec:
         except ValueError as err:
             raise ValueError(f"{source}: field 'train': {err}") from None
         return cls(spec["env"], spec["policy"], spec["env_options"], spec["policy_options"],
-                   train, tuple(spec.get("imports", ())))
+                   train, tuple(spec.get("imports", ())), spec.get("init_from"))
 
     @classmethod
     def load(cls, run_dir: str) -> "RunSpec":

@@ -158,3 +158,38 @@ def test_repeated_option_flags_add_up_and_the_last_value_of_a_key_wins():
     assert args.imports == ["a.py", "b"]
     args = build_parser().parse_args(["eval", "runs/x", "--env-opt", "dim=5", "--env-opt", "vision=0"])
     assert _pairs(args.env_opt, "--env-opt") == {"dim": 5, "vision": 0}
+
+
+def test_init_from_starts_a_run_from_another_runs_weights_on_another_grid(tmp_path, capsys):
+    """A curriculum step: weights trained on a 5x5 grid (coordinates observations, the same
+    inputs on every grid size) start a run on a 7x7 grid; the new run's first checkpoint moved
+    away from them by one update only, its run.json records the source, and it resumes."""
+    small = ["predator_prey", "--policy", "magic", "--env-opt", "n_predators=2", "max_steps=10",
+             "observation=coordinates", "--policy-opt", "hidden_size=16", "--num-envs", "4",
+             "--rollout-steps", "10", "--no-progress", "--set", "tensorboard=false"]
+    first, second = str(tmp_path / "first"), str(tmp_path / "second")
+    assert cli.main(["train", *small, "--env-opt", "dim=5", "--total-steps", "80", "--run-dir", first]) == 0
+    source = load_checkpoint(os.path.join(first, "checkpoint.pt"))["model"]
+    assert cli.main(["train", *small, "--env-opt", "dim=7", "--total-steps", "40", "--lr", "1e-12",
+                     "--seed", "5", "--run-dir", second, "--init-from", first]) == 0
+    ck = load_checkpoint(os.path.join(second, "checkpoint.pt"))
+    assert ck["update"] == 1 and ck["global_step"] == 40  # counters start afresh
+    # one update at lr 1e-12 leaves the weights where the source left them (a fresh init would not)
+    assert all(torch.allclose(ck["model"][k], v, atol=1e-6) for k, v in source.items())
+    assert json.load(open(os.path.join(second, "run.json")))["init_from"] == first
+    assert cli.main(["train", "--run-dir", second, "--resume", "--total-steps", "80", "--no-progress"]) == 0
+    assert load_checkpoint(os.path.join(second, "checkpoint.pt"))["update"] == 2
+    capsys.readouterr()
+    # one-line errors: another policy, weights of another size, no weights there, with --resume
+    for argv, message in (
+            (["--policy", "commnet", "--run-dir", str(tmp_path / "a"), "--init-from", first],
+             "holds a 'magic' policy, this run trains 'commnet'"),
+            (["--policy-opt", "hidden_size=8", "--run-dir", str(tmp_path / "b"), "--init-from", first],
+             "weights do not fit this run's"),
+            (["--run-dir", str(tmp_path / "c"), "--init-from", str(tmp_path)],
+             "expected a run folder (run.json and checkpoint.pt) or a model folder")):
+        assert cli.main(["train", *small, "--total-steps", "40", *argv]) == 2
+        err = capsys.readouterr().err
+        assert "init_from" in err and message in err and len(err.strip().splitlines()) == 1, err
+    assert cli.main(["train", "--run-dir", second, "--resume", "--init-from", first]) == 2
+    assert "--resume and --init-from: choose one" in capsys.readouterr().err

@@ -49,6 +49,13 @@ def test_run_json_round_trip(tmp_path):
     (tmp_path / "run.json").write_text(json.dumps(bad))
     with pytest.raises(ValueError, match="run.json: field 'train'.*learning_rate"):
         RunSpec.load(str(tmp_path))
+    # init_from travels through run.json; a run without it writes no such key
+    assert "init_from" not in s.to_dict()
+    warm = RunSpec.build(preset="pp5", init_from="models/pp5_magic")
+    warm.save(str(tmp_path))
+    assert RunSpec.load(str(tmp_path)) == warm and warm.to_dict()["init_from"] == "models/pp5_magic"
+    with pytest.raises(ValueError, match="init_from: expected a run or model folder"):
+        RunSpec.build(preset="pp5", init_from="")
 
 
 def test_a_resumed_run_may_change_its_budget_only():
