@@ -282,7 +282,8 @@ PAPER_TJ_EASY = {"magic": "99.9 ± 0.1 %", "commnet": "99.3 ± 0.6 %", "ic3net":
                  "tarmac_ic3net": "84.8 ± 4.5 %", "gacomm": "95.9 ± 0.1 %"}
 # the paper's figures for the longer tasks, as far as docs/results.md quotes them; the soccer
 # ones are on Google Research Football, not on our simulator
-PAPER_TJ_MEDIUM = {"magic": "99.9 %", "commnet": "97.2 %"}
+PAPER_TJ_MEDIUM = {"magic": "99.9 ± 0.1 %", "commnet": "97.2 ± 0.3 %", "ic3net": "96.0 ± 0.7 %",
+                   "tarmac_ic3net": "95.5 ± 1.3 %", "gacomm": "97.1 ± 0.7 %"}
 PAPER_PP10 = {"magic": "32.88 ± 0.14", "gacomm": "35.78"}
 PAPER_SOCCER = {"magic": "98.2 % (GRF)", "gacomm": "88.8 % (GRF)"}
 # env -> (the paper's numbers, the headline quantity)
