@@ -304,9 +304,12 @@ def cmd_eval(args) -> int:
     from .rl.progress import EpisodeProgress
     from .rl.run_dir import check_writable
 
-    if args.episodes < 1 or args.num_envs < 1:
-        raise CLIError(f"eval: --episodes and --num-envs must be >= 1, got {args.episodes} and "
-                       f"{args.num_envs}")
+    if args.episodes < 1 or args.num_envs < 1 or args.threads < 1:
+        raise CLIError(f"eval: --episodes, --num-envs and --threads must be >= 1, got "
+                       f"{args.episodes}, {args.num_envs} and {args.threads}")
+    # deliberately few: beside trainings, torch's default (every core) oversubscribes the cores
+    # and its spinning threads made a 30-second evaluation take 15 minutes
+    torch.set_num_threads(args.threads)
     out_dir = args.out or args.run_dir
     if not os.path.isdir(args.run_dir):
         raise CLIError(f"eval: no run folder {args.run_dir!r}")
@@ -502,6 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="episodes per mode, rounded up to a multiple of --num-envs (default 100)")
     e.add_argument("--num-envs", type=int, default=20, help="environments stepped together (default 20)")
     e.add_argument("--seed", type=int, default=12345, help="seed of the envs and the sampling (default 12345)")
+    e.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     e.add_argument("--checkpoint", help="checkpoint file (default: RUN_DIR/checkpoint.pt)")
     e.add_argument("--out", help="output folder (default: RUN_DIR)")
     e.add_argument("--env", help="evaluate on this environment instead of the run's (same observation "

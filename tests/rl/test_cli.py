@@ -26,7 +26,13 @@ def test_train_eval_plot_end_to_end(tmp_path, capsys):
     spec = json.load(open(os.path.join(runs[0], "run.json")))
     assert spec["env_options"] == {"dim": 5, "n_predators": 2, "max_steps": 10}
     assert spec["train"]["entropy_coef"] == 0.01 and spec["train"]["num_envs"] == 4
-    assert cli.main(["eval", runs[0], "--episodes", "4", "--num-envs", "2"]) == 0
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        assert cli.main(["eval", runs[0], "--episodes", "4", "--num-envs", "2"]) == 0
+        assert torch.get_num_threads() == 1  # --threads 1 by default, like train
+    finally:
+        torch.set_num_threads(threads)
     out = capsys.readouterr().out
     assert "deterministic" in out and "efficiency" in out
     report = json.load(open(os.path.join(runs[0], "eval.json")))
