@@ -222,6 +222,13 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         [R*N, 2]: the window's top-left padded cell has the agent's grid coordinates."""
         return (pred[:, 0] * self._side + pred[:, 1])[:, None] + self._win_offset
 
+    def _window_prey(self, prey: np.ndarray, win_cell: np.ndarray) -> np.ndarray:
+        """Whether each window cell [R*N, K] holds the prey, from the R environments' prey cells
+        ``prey`` [R, 2]."""
+        v, side = self.config.vision, self._side
+        prey_cell = np.repeat((prey[:, 0] + v) * side + prey[:, 1] + v, self.num_agents)  # [R*N]
+        return win_cell == prey_cell[:, None]
+
     def _window_predators(self, pred: np.ndarray, win_cell: np.ndarray,
                           env_base: np.ndarray | None = None) -> np.ndarray:
         """Predators in each window cell [R*N, K], by one bincount over the padded grids of the
@@ -244,16 +251,13 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
             obs = np.zeros((R, N, self.obs_dim), dtype=np.float32)
             self._write_obs(obs.reshape(-1), rows, np.arange(R))
             return obs
-        side, v = self._side, self.config.vision
         pred = self.predator_pos[rows].reshape(R * N, 2)
-        prey = self.prey_pos[rows]  # [R, 2]
         cell = pred[:, 0] * self.config.dim + pred[:, 1]  # [R*N] grid cell of each agent
         obs = np.take(self._table, cell.reshape(R, N), axis=0)
         flat = obs.reshape(R * N, self.obs_dim)  # a view: obs is contiguous
         agent = np.arange(R * N)[:, None]  # [R*N, 1]
         win_cell = self._window_cells(pred)  # [R*N, K]
-        prey_cell = np.repeat((prey[:, 0] + v) * side + prey[:, 1] + v, N)  # [R*N] padded cell
-        flat[agent, self._prey_columns] = win_cell == prey_cell[:, None]
+        flat[agent, self._prey_columns] = self._window_prey(self.prey_pos[rows], win_cell)
         flat[agent, self._predator_columns] = self._window_predators(pred, win_cell)
         return obs
 
@@ -261,14 +265,11 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         """The ``observation="coordinates"`` form [R, N, 2 + 3K] of the environments ``rows``
         (dense and small, so built whole rather than scattered into a recycled array)."""
         R, N, dim, v = rows.size, self.num_agents, self.config.dim, self.config.vision
-        side = self._side
         pred = self.predator_pos[rows].reshape(R * N, 2)
-        prey = self.prey_pos[rows]  # [R, 2]
         win_cell = self._window_cells(pred)  # [R*N, K]
-        row, col = np.divmod(win_cell, side)
+        row, col = np.divmod(win_cell, self._side)
         outside = (row < v) | (row >= v + dim) | (col < v) | (col >= v + dim)
-        prey_cell = np.repeat((prey[:, 0] + v) * side + prey[:, 1] + v, N)  # [R*N]
-        obs = np.concatenate([pred / (dim - 1), outside, win_cell == prey_cell[:, None],
+        obs = np.concatenate([pred / (dim - 1), outside, self._window_prey(self.prey_pos[rows], win_cell),
                               self._window_predators(pred, win_cell)], axis=-1, dtype=np.float32)
         return obs.reshape(R, N, self.obs_dim)
 

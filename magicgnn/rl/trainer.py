@@ -485,14 +485,10 @@ def train_run(env, policy: str = "magic", env_options: Optional[dict] = None,
                       seed=rank_seed(config.seed, ctx.rank))
     torch.manual_seed(config.seed)  # the same initial parameters on every process
     p = spec.make_policy(e, policy_factory)
-    if spec.init_from is not None and not resume:
-        try:
-            spec.load_initial_weights(p)
-        except ValueError:
-            e.close()
-            raise
-    trainer = Trainer(e, p, config, run_dir=run_dir, dist_ctx=ctx, run_spec=spec.to_dict())
     try:
+        if spec.init_from is not None and not resume:
+            spec.load_initial_weights(p)
+        trainer = Trainer(e, p, config, run_dir=run_dir, dist_ctx=ctx, run_spec=spec.to_dict())
         return trainer.train(resume=resume)
     finally:
         e.close()
