@@ -12,12 +12,17 @@ its budget is spent, and skips finished ones. So a long experiment can be split 
     python experiments/reproduce.py table4 --jobs 2
     python experiments/reproduce.py eval pp5                  # magicgnn eval on every finished run
     python experiments/reproduce.py pp5 --dry-run             # print the commands only
+    python experiments/reproduce.py pp10_curriculum --seeds 0 # pp10_small (10x10) first, then 20x20
 
 Run folders: ``$MAGICGNN_RUNS`` (default ``runs/``) ``/<experiment>/<method>_<variant>_seed<S>``.
 Each holds the trainer's ``run.json``, ``metrics.csv``, ``checkpoint.pt`` and ``sessions.jsonl``
 (one line per session: command, start and end time, elapsed seconds, exit status), and after
 ``eval`` the evaluator's ``eval.json``. ``experiments/build_results.py`` turns them into the
 tables and figures of ``docs/results.md``.
+
+A curriculum stage (``Experiment.init_from``, e.g. ``pp10_curriculum``) starts each new run from the
+final weights of the same method and seed in its earlier-stage experiment (``pp10_small``), and
+trains that run first, with the earlier stage's own variant and budget, where it is unfinished.
 
 Variants (training settings, and one environment option, ``mappo_coords``; the same models):
 
@@ -134,6 +139,10 @@ class Experiment:
     variant: str = "a2c"
     max_steps: float = 1e9  # env-step cap; the wall-time budget normally binds first
     eval_episodes: int = 500
+    # a curriculum: each new run starts from the final weights of the same method and seed in
+    # this (earlier-stage) experiment, trained with that experiment's own variant and budget
+    # (``magicgnn train --init-from``); ``reproduce.py`` runs that stage first where unfinished
+    init_from: Optional[str] = None
     note: str = ""
 
 
@@ -173,6 +182,18 @@ EXPERIMENTS: Dict[str, Experiment] = {
                        seeds=(0,), note="Table 1, 20x20, 10 predators; 2-hour run"),
     "soccer": Experiment("soccer_3v2", 7200, _WITH_BASELINES, preset="soccer",
                          seeds=(0,), note="Table 3 on our simulator; 2-hour run"),
+    # the PP-10 curriculum (not in the paper): 10 predators first learn on a 10x10 grid with 40
+    # steps, then go on to the paper's 20x20 grid from those weights; coordinates observations,
+    # whose size does not depend on the grid, so the same network fits both
+    "pp10_small": Experiment("predator_prey_10", 2100, _WITH_BASELINES, preset="pp10",
+                             env_opts=dict(dim=10, max_steps=40, observation="coordinates"),
+                             seeds=(0, 1), variant="mappo",
+                             note="stage 1 of pp10_curriculum: PP-10's 10 predators on 10x10, 40 steps"),
+    "pp10_curriculum": Experiment("predator_prey_10", 8700, _WITH_BASELINES, preset="pp10",
+                                  env_opts=dict(observation="coordinates"), seeds=(0, 1),
+                                  variant="mappo", init_from="pp10_small",
+                                  note="Table 1, 20x20, 10 predators, from pp10_small's weights; "
+                                       "35 + 145 min"),
     "table4": Experiment("predator_prey", 210, {"magic": _MAGIC_1ROUND, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
         env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20), seeds=(0,), variant="paper",
@@ -187,6 +208,12 @@ def run_name(method: str, variant: str, seed: int) -> str:
 
 def run_dir(exp: str, method: str, variant: str, seed: int) -> str:
     return os.path.join(RUNS, exp, run_name(method, variant, seed))
+
+
+def first_stage_dir(e: Experiment, method: str, seed: int) -> str:
+    """The run whose final weights a new run of the curriculum stage ``e`` starts from."""
+    first = EXPERIMENTS[e.init_from]
+    return run_dir(e.init_from, method, first.variant, seed)
 
 
 def trained_wall_time(path: str) -> float:
@@ -217,6 +244,8 @@ def train_command(e: Experiment, method: str, variant: str, seed: int, path: str
     cmd += ["--seed", str(seed), "--run-dir", path, "--threads", "1", "--no-progress",
             "--total-steps", f"{e.max_steps:.0f}", "--time-limit", f"{budget_s:.0f}"]
     cmd += VARIANTS[variant]
+    if e.init_from:
+        cmd += ["--init-from", first_stage_dir(e, method, seed)]
     if e.env_opts:
         cmd += ["--env-opt"] + _kv(e.env_opts)
     if m.policy_opts:
@@ -228,10 +257,12 @@ def train_command(e: Experiment, method: str, variant: str, seed: int, path: str
 class Job:
     """One run driven to its budget: a session, then resumed sessions while time is left."""
 
-    def __init__(self, exp: str, e: Experiment, method: str, variant: str, seed: int, budget_s: float):
+    def __init__(self, exp: str, e: Experiment, method: str, variant: str, seed: int, budget_s: float,
+                 after: Optional["Job"] = None):
         self.exp, self.e, self.method, self.variant, self.seed = exp, e, method, variant, seed
+        self.after = after  # the earlier curriculum stage whose final weights this run starts from
         self.path = run_dir(exp, method, variant, seed)
-        self.budget_s = budget_s
+        self.budget_s = self.planned_s = budget_s
         self.proc: Optional[subprocess.Popen] = None
         self.sessions = 0
         self.started = 0.0
@@ -244,6 +275,22 @@ class Job:
 
     def done(self) -> bool:
         return self.remaining() < 15 or self.sessions >= MAX_SESSIONS
+
+    def complete(self) -> bool:
+        """Trained for its whole planned budget (not one cut by --deadline)."""
+        return self.planned_s - trained_wall_time(self.path) < 15
+
+    def _new(self) -> bool:
+        return not os.path.isfile(os.path.join(self.path, "checkpoint.pt"))
+
+    def waiting(self) -> bool:
+        """A new run whose earlier stage is still training (a started run has its weights)."""
+        return self.after is not None and self._new() and not self.after.done()
+
+    def blocked(self) -> bool:
+        """A new run whose earlier stage stopped short of its budget (a crash, or --deadline):
+        it would start from half-trained weights, so it waits for a later invocation."""
+        return self.after is not None and self._new() and self.after.done() and not self.after.complete()
 
     def cap_to(self, deadline: Optional[float]) -> None:
         """Shorten the budget so that this session ends (with its checkpoint) before ``deadline``
@@ -350,13 +397,22 @@ def cmd_train(args) -> int:
     for m in methods:
         if m not in e.methods:
             raise SystemExit(f"--methods: {m!r} is not a method of {args.experiment} ({sorted(e.methods)})")
-    # seed-major order: every method's first seed before any second seed
-    jobs = [Job(args.experiment, e, m, variant, s, budget) for s in seeds for m in methods]
+    # seed-major order: every method's first seed before any second seed; a curriculum stage's
+    # run comes after the run of the earlier stage it starts from (which keeps its own settings)
+    jobs = []
+    for s in seeds:
+        for m in methods:
+            after = None
+            if e.init_from:
+                first = EXPERIMENTS[e.init_from]
+                after = Job(e.init_from, first, m, first.variant, s, first.budget_s)
+                jobs.append(after)
+            jobs.append(Job(args.experiment, e, m, variant, s, budget, after))
     deadline = parse_deadline(args.deadline, dt.datetime.now()) if args.deadline else None
     if args.dry_run:
         for j in jobs:
-            print(shlex.join(train_command(e, j.method, variant, j.seed, j.path, budget)),
-                  f"  # budget {budget:.0f}s, trained {trained_wall_time(j.path):.0f}s")
+            print(shlex.join(train_command(j.e, j.method, j.variant, j.seed, j.path, j.budget_s)),
+                  f"  # budget {j.budget_s:.0f}s, trained {trained_wall_time(j.path):.0f}s")
         if deadline is not None:
             print(f"# deadline {dt.datetime.fromtimestamp(deadline):%Y-%m-%d %H:%M}")
         return 0
@@ -411,8 +467,18 @@ def _drive(jobs: List[Job], deadline: Optional[float], args) -> None:
     pending = [j for j in jobs if not j.done()]
     running: List[Job] = []
     while pending or running:
-        while pending and len(running) < args.jobs:
-            j = pending.pop(0)
+        for j in [j for j in pending if j.blocked()]:
+            pending.remove(j)
+            print(f"[{_now()}] skip  {j.exp}/{run_name(j.method, j.variant, j.seed)}: its earlier "
+                  f"stage {j.after.path} has {j.after.planned_s - trained_wall_time(j.after.path):.0f}s "
+                  "of its budget left "
+                  "(cut by --deadline, or see its train.log)", flush=True)
+        while len(running) < args.jobs:
+            ready = [j for j in pending if not j.waiting()]
+            if not ready:
+                break
+            j = ready[0]
+            pending.remove(j)
             j.cap_to(deadline)
             if j.done():
                 print(f"[{_now()}] skip  {j.exp}/{run_name(j.method, j.variant, j.seed)}: no time "
@@ -460,7 +526,7 @@ def cmd_eval(args) -> int:
 
 def cmd_list(args) -> int:
     for name, e in EXPERIMENTS.items():
-        print(f"{name:<10}{e.env:<25}{e.budget_s / 60:>5.0f} min  seeds {list(e.seeds)}  "
+        print(f"{name:<16}{e.env:<25}{e.budget_s / 60:>5.0f} min  seeds {list(e.seeds)}  "
               f"methods {', '.join(e.methods)}  ({e.note})")
     return 0
 
@@ -472,8 +538,10 @@ def main(argv=None) -> int:
         p = sub.add_parser(name, help=EXPERIMENTS[name].note.replace("%", "%%"))
         p.add_argument("--methods", nargs="+")
         p.add_argument("--seeds", nargs="+", type=int)
-        p.add_argument("--variant", choices=sorted(VARIANTS))
-        p.add_argument("--budget-min", type=float, help="trainer wall time per run (default: the experiment's)")
+        p.add_argument("--variant", choices=sorted(VARIANTS), help="training settings (default: the "
+                       "experiment's; a curriculum's earlier stage keeps its own)")
+        p.add_argument("--budget-min", type=float, help="trainer wall time per run (default: the "
+                       "experiment's; a curriculum's earlier stage keeps its own)")
         p.add_argument("--jobs", type=int, default=1, help="concurrent training processes (1 thread each)")
         p.add_argument("--deadline", metavar="HH:MM", help="cut budgets so that every session "
                        "ends before this wall-clock time (the next one: 00:30 given at 22:00 is tomorrow)")

@@ -337,3 +337,51 @@ def test_a_deadline_past_midnight_is_tomorrows_and_a_bad_one_names_the_flag():
     for bad in ("25:00", "noon", "1:2:3"):
         with pytest.raises(SystemExit, match="--deadline: expected a wall-clock time HH:MM"):
             parse_deadline(bad, evening)
+
+
+_FAKE_STAGE = """
+import os, sys
+path, budget, rc = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
+with open(os.path.join(os.path.dirname(os.path.dirname(path)), "order.txt"), "a") as f:
+    f.write(path + "\\n")
+if rc == 0:  # the budget spent, as the trainer would leave it
+    with open(os.path.join(path, "metrics.csv"), "w") as f:
+        f.write("wall_time\\n%s\\n" % budget)
+    open(os.path.join(path, "checkpoint.pt"), "w").close()
+sys.exit(rc)
+"""
+
+
+@pytest.mark.parametrize("first_stage_rc", [0, 1])
+def test_a_curriculum_stage_starts_from_its_finished_first_stage_or_not_at_all(
+        tmp_path, monkeypatch, capsys, first_stage_rc):
+    import sys
+
+    from experiments import reproduce
+    monkeypatch.setattr(reproduce, "RUNS", str(tmp_path))
+    commands, real = {}, reproduce.train_command
+
+    def fake(e, method, variant, seed, path, budget_s):
+        commands[path] = real(e, method, variant, seed, path, budget_s)
+        rc = first_stage_rc if "pp10_small" in path else 0
+        return [sys.executable, "-c", _FAKE_STAGE, path, str(budget_s), str(rc)]
+
+    monkeypatch.setattr(reproduce, "train_command", fake)
+    rc = reproduce.main(["pp10_curriculum", "--methods", "magic", "--seeds", "0", "--jobs", "2",
+                         "--budget-min", "1"])
+    assert rc == 0
+    first = str(tmp_path / "pp10_small" / "magic_mappo_seed0")
+    second = str(tmp_path / "pp10_curriculum" / "magic_mappo_seed0")
+    order = (tmp_path / "order.txt").read_text().split()
+    # the first stage with its own budget (35 min) and 10x10 grid
+    cmd = commands[first]
+    assert cmd[cmd.index("--time-limit") + 1] == "2100" and "dim=10" in cmd
+    assert "--init-from" not in cmd
+    if first_stage_rc == 0:
+        assert order == [first, second]  # the second waited, though --jobs 2 left it a slot
+        cmd = commands[second]
+        assert cmd[cmd.index("--init-from") + 1] == first
+        assert cmd[cmd.index("--time-limit") + 1] == "60" and "dim=10" not in cmd
+    else:  # a crashed first stage: tried once, then nothing to start the second from
+        assert order == [first]
+        assert "its earlier stage" in capsys.readouterr().out
