@@ -13,7 +13,9 @@ For each experiment it writes
 
 * ``docs/results/<exp>_runs.csv``: one row per run (method, variant, seed, env steps, trainer wall
   time, summed session time, the training curve's final value, and the ``magicgnn eval`` results:
-  stochastic and deterministic success and steps, comm-blocked steps, density, efficiency);
+  stochastic and deterministic success and steps, comm-blocked steps, density, efficiency; for a
+  run started from another's weights, ``init_from`` and that run's env steps and wall time,
+  which the headline table adds to the run's own);
 * ``docs/figures/<exp>_curves.png``: the training metric against env steps and against wall time,
   mean and standard error over seeds per method;
 
@@ -106,6 +108,15 @@ def collect(exp: str) -> list:
                "final_train_success": final_value(metrics["charts/success"], metrics.get("charts/episodes")),
                "final_train_steps": final_value(metrics["charts/steps_taken"], metrics.get("charts/episodes")),
                "_metrics": metrics}
+        init = spec.get("init_from")  # a curriculum stage: the run its weights came from
+        if init:
+            first = read_csv(os.path.join(init, "metrics.csv")) if os.path.isfile(
+                os.path.join(init, "metrics.csv")) else {}
+            row["init_from"] = os.path.relpath(init, RUNS) if os.path.isabs(init) else init
+            if first:
+                row["init_env_steps"] = int(first["global_step"][-1])
+                row["init_train_wall_s"] = float(first["wall_time"][-1])
+                row["_init_metrics"] = first
         ev_path = os.path.join(path, "eval.json")
         if os.path.isfile(ev_path):
             ev = json.load(open(ev_path))
@@ -190,7 +201,35 @@ def write_csv(exp: str, rows: list) -> str:
     return path
 
 
+def _smoothed(m: dict, metric: str, x: str):
+    """(x, episode-weighted moving average of ``metric``) of one run's metrics, or None if the
+    run has no finished episode yet. The window is ~1/40 of the run: updates where the lockstep
+    envs all time out alternate with updates of a few short episodes."""
+    ep = np.nan_to_num(m.get("charts/episodes", np.ones_like(m[metric])))
+    ok = np.isfinite(m[metric]) & (ep > 0)
+    xs, ys, ws = m[x][ok], m[metric][ok], ep[ok]
+    w = max(4, len(ys) // 40)
+    k = np.ones(w)
+    ys = np.convolve(ys * ws, k, mode="valid") / np.convolve(ws, k, mode="valid")
+    return (xs[w - 1:], ys) if len(ys) else None
+
+
+def _draw_mean(ax, curves: list, scale: float, **style):
+    """The mean (and standard error band, over several runs) of ``curves`` on their common span."""
+    grid = np.linspace(max(c[0][0] for c in curves), min(c[0][-1] for c in curves), 200)
+    ys = np.stack([np.interp(grid, cx, cy) for cx, cy in curves])
+    mean = ys.mean(0)
+    line, = ax.plot(grid / scale, mean, lw=1.3, **style)
+    if len(curves) > 1:
+        se = ys.std(0, ddof=1) / math.sqrt(len(curves))
+        ax.fill_between(grid / scale, mean - se, mean + se, color=line.get_color(), alpha=0.25, lw=0)
+    return line
+
+
 def plot(exp: str, rows: list, name: str = None) -> str:
+    """Training curves per method and variant: mean and standard error over seeds. A run started
+    from another run's weights (``init_from``, a curriculum stage) is drawn after that run's
+    curve, dotted, whose env steps and wall time it is shifted by."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -202,38 +241,38 @@ def plot(exp: str, rows: list, name: str = None) -> str:
     metric = rows[0]["metric"]
     groups = defaultdict(list)
     for r in rows:
-        groups[f"{r['method']} ({r['variant']})"].append(r["_metrics"])
+        groups[f"{r['method']} ({r['variant']})"].append(r)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.3))
+    staged = False
     for ax, x, xlabel in ((axes[0], "global_step", "env steps"), (axes[1], "wall_time", "trainer wall time [min]")):
+        scale = 60 if x == "wall_time" else 1
         for label, runs in sorted(groups.items()):
-            curves = []
-            for m in runs:
-                ep = np.nan_to_num(m.get("charts/episodes", np.ones_like(m[metric])))
-                ok = np.isfinite(m[metric]) & (ep > 0)
-                xs, ys, ws = m[x][ok], m[metric][ok], ep[ok]
-                # episode-weighted moving average over ~1/40 of the run: updates where the
-                # lockstep envs all time out alternate with updates of a few short episodes
-                w = max(4, len(ys) // 40)
-                k = np.ones(w)
-                ys = np.convolve(ys * ws, k, mode="valid") / np.convolve(ws, k, mode="valid")
-                if len(ys):  # a run that has just started has no curve yet
-                    curves.append((xs[w - 1:], ys))
+            curves, firsts = [], []
+            for r in runs:
+                c = _smoothed(r["_metrics"], metric, x)
+                offset = 0.0
+                if "_init_metrics" in r:  # shifted by the first stage's totals
+                    first = _smoothed(r["_init_metrics"], metric, x)
+                    if first is not None:
+                        firsts.append(first)
+                    offset = float(r["_init_metrics"][x][-1])
+                if c is not None:  # a run that has just started has no curve yet
+                    curves.append((c[0] + offset, c[1]))
             if not curves:
                 continue
-            hi = min(c[0][-1] for c in curves)
-            grid = np.linspace(max(c[0][0] for c in curves), hi, 200)
-            ys = np.stack([np.interp(grid, cx, cy) for cx, cy in curves])
-            mean = ys.mean(0)
-            gx = grid / 60 if x == "wall_time" else grid
-            line, = ax.plot(gx, mean, label=f"{label} n={len(curves)}", lw=1.3)
-            if len(curves) > 1:
-                se = ys.std(0, ddof=1) / math.sqrt(len(curves))
-                ax.fill_between(gx, mean - se, mean + se, color=line.get_color(), alpha=0.25, lw=0)
+            line = _draw_mean(ax, curves, scale, label=f"{label} n={len(curves)}")
+            if firsts:
+                staged = True
+                source = os.path.dirname(runs[0].get("init_from", "")) or "first stage"
+                _draw_mean(ax, firsts, scale, color=line.get_color(), ls=":",
+                           label=f"{label}: from {source} (its own env)")
+                ax.axvline(float(np.mean([f[0][-1] for f in firsts])) / scale, color="0.5", lw=0.6)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(metric.split("/")[-1].replace("_", " ") + " (training)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"{exp}: {rows[0]['env']}", fontsize=9)
+    title = f"{exp}: {rows[0]['env']}"
+    fig.suptitle(title + (" (dotted: the first stage it starts from)" if staged else ""), fontsize=9)
     fig.tight_layout()
     path = os.path.join(DOCS, "figures", f"{name or exp + '_curves'}.png")
     return save_figure(fig, path, dpi=80)  # makes the folder
@@ -338,9 +377,15 @@ def headline(rows: list, paper: dict, key: str) -> str:
         s = mean_se(xs)
         return s if s == "-" else s + unit
 
+    def total(r, k):  # a curriculum stage's figure plus its first stage's
+        first = r.get("init_" + k, math.nan)
+        return r[k] + (first if first is not None and np.isfinite(first) else 0.0)
+
     for (m, v), rs in sorted(groups.items(), key=lambda kv: (_paper_key(kv[0][0], paper) != "magic", kv[0])):
-        lines.append(f"| {m} ({v}) | {len(rs)} | {mean_se(r['env_steps'] / 1e6 for r in rs)}M | "
-                     f"{mean_se(r['train_wall_s'] / 60 for r in rs)} min | "
+        firsts = _finite(r.get("init_train_wall_s") for r in rs)
+        first = f" (first stage {mean_se(firsts / 60)} min)" if firsts.size else ""
+        lines.append(f"| {m} ({v}) | {len(rs)} | {mean_se(total(r, 'env_steps') / 1e6 for r in rs)}M | "
+                     f"{mean_se(total(r, 'train_wall_s') / 60 for r in rs)} min{first} | "
                      f"{cell((r.get('stochastic_' + key) or math.nan) * scale for r in rs)} | "
                      f"{cell((r.get('deterministic_' + key) or math.nan) * scale for r in rs)} | "
                      f"{cell(r['final_train'] * scale for r in rs)} | {paper.get(_paper_key(m, paper), '-')} |")

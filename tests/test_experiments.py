@@ -47,6 +47,37 @@ def test_kept_rows_go_into_the_headline_table(tmp_path):
     assert "| magic (paper) | 2 |" in table and "13.00 ± 1.00 (n=2)" in table
 
 
+def _fake_run(path, spec, steps, wall, metric_values):
+    path.mkdir(parents=True)
+    (path / "run.json").write_text(json.dumps(spec))
+    n = len(metric_values)
+    _write(path / "metrics.csv", [
+        {"update": i + 1, "global_step": steps * (i + 1) // n, "wall_time": wall * (i + 1) / n,
+         "charts/episodes": 4, "charts/steps_taken": v, "charts/success": 0.5} for i, v in enumerate(metric_values)])
+
+
+def test_a_curriculum_stage_counts_its_first_stage_in_the_headline_and_draws_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(build_results, "RUNS", str(tmp_path))
+    monkeypatch.setattr(build_results, "DOCS", str(tmp_path / "docs"))
+    first = tmp_path / "pp10_small" / "magic_mappo_seed0"
+    _fake_run(first, {"env": "predator_prey_10", "env_options": {"dim": 10}}, 500_000, 2100, [30.0] * 40)
+    _fake_run(tmp_path / "pp10_curriculum" / "magic_mappo_seed0",
+              {"env": "predator_prey_10", "init_from": str(first)}, 1_500_000, 8700, [45.0] * 40)
+    (row,) = build_results.collect("pp10_curriculum")
+    assert row["init_from"] == "pp10_small/magic_mappo_seed0"
+    assert row["init_env_steps"] == 500_000 and row["init_train_wall_s"] == 2100 and row["env_steps"] == 1_500_000
+    line = build_results.headline([row], build_results.PAPER_PP10, "steps").splitlines()[2]
+    # 0.5M + 1.5M env steps, 35 + 145 min
+    assert line.startswith("| magic (mappo) | 1 | 2.00M | 180 min (first stage 35.00 min) |"), line
+    png = build_results.plot("pp10_curriculum", [row])
+    assert os.path.getsize(png) > 1000
+    # the CSV keeps the first stage's figures for the page (no curves)
+    csv_path = build_results.write_csv("pp10_curriculum", [row])
+    (kept,) = build_results.kept_rows(csv_path, [])
+    assert kept["init_env_steps"] == 500_000 and kept["init_from"] == "pp10_small/magic_mappo_seed0"
+    assert build_results.headline([kept], build_results.PAPER_PP10, "steps").splitlines()[2] == line
+
+
 def _snapshot(root, name, step, success, blocked):
     d = root / "magic_run" / name
     d.mkdir(parents=True)
