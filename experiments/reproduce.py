@@ -210,8 +210,9 @@ def run_dir(exp: str, method: str, variant: str, seed: int) -> str:
     return os.path.join(RUNS, exp, run_name(method, variant, seed))
 
 
-def first_stage_dir(e: Experiment, method: str, seed: int) -> str:
-    """The run whose final weights a new run of the curriculum stage ``e`` starts from."""
+def earlier_stage_dir(e: Experiment, method: str, seed: int) -> str:
+    """The run whose final weights a new run of the curriculum stage ``e`` starts from: the same
+    method and seed in the experiment ``e.init_from``, with that experiment's variant."""
     first = EXPERIMENTS[e.init_from]
     return run_dir(e.init_from, method, first.variant, seed)
 
@@ -245,7 +246,7 @@ def train_command(e: Experiment, method: str, variant: str, seed: int, path: str
             "--total-steps", f"{e.max_steps:.0f}", "--time-limit", f"{budget_s:.0f}"]
     cmd += VARIANTS[variant]
     if e.init_from:
-        cmd += ["--init-from", first_stage_dir(e, method, seed)]
+        cmd += ["--init-from", earlier_stage_dir(e, method, seed)]
     if e.env_opts:
         cmd += ["--env-opt"] + _kv(e.env_opts)
     if m.policy_opts:
@@ -388,6 +389,14 @@ def _now() -> str:
     return dt.datetime.now().strftime("%H:%M:%S")
 
 
+def stage_jobs(exp: str, method: str, seed: int) -> List[Job]:
+    """The runs of a curriculum up to stage ``exp`` (earliest first, each after the one before),
+    each with its experiment's own variant and budget."""
+    e = EXPERIMENTS[exp]
+    chain = stage_jobs(e.init_from, method, seed) if e.init_from else []
+    return chain + [Job(exp, e, method, e.variant, seed, e.budget_s, chain[-1] if chain else None)]
+
+
 def cmd_train(args) -> int:
     e = EXPERIMENTS[args.experiment]
     variant = args.variant or e.variant
@@ -402,12 +411,8 @@ def cmd_train(args) -> int:
     jobs = []
     for s in seeds:
         for m in methods:
-            after = None
-            if e.init_from:
-                first = EXPERIMENTS[e.init_from]
-                after = Job(e.init_from, first, m, first.variant, s, first.budget_s)
-                jobs.append(after)
-            jobs.append(Job(args.experiment, e, m, variant, s, budget, after))
+            earlier = stage_jobs(e.init_from, m, s) if e.init_from else []
+            jobs += earlier + [Job(args.experiment, e, m, variant, s, budget, earlier[-1] if earlier else None)]
     deadline = parse_deadline(args.deadline, dt.datetime.now()) if args.deadline else None
     if args.dry_run:
         for j in jobs:

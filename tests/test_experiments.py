@@ -370,6 +370,21 @@ def test_a_deadline_past_midnight_is_tomorrows_and_a_bad_one_names_the_flag():
             parse_deadline(bad, evening)
 
 
+def test_every_curriculum_stage_starts_from_an_experiment_with_its_methods_and_observations():
+    from experiments.reproduce import EXPERIMENTS
+
+    for name, e in EXPERIMENTS.items():
+        seen = {name}
+        while e.init_from:
+            assert e.init_from in EXPERIMENTS and e.init_from not in seen, (name, e.init_from)
+            earlier = EXPERIMENTS[e.init_from]
+            assert set(e.methods) <= set(earlier.methods) and e.env == earlier.env
+            # the weights carry over only where the observation size does not change
+            assert e.env_opts.get("observation") == earlier.env_opts.get("observation")
+            seen.add(e.init_from)
+            e = earlier
+
+
 _FAKE_STAGE = """
 import os, sys
 path, budget, rc = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
