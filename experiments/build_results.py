@@ -55,7 +55,7 @@ if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): t
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # on the path
 
 from experiments.common import REPO, RUNS, metric_of  # noqa: E402
-from experiments.reproduce import VARIANTS  # noqa: E402
+from experiments.reproduce import INIT_RECORD, VARIANTS  # noqa: E402
 
 DOCS = os.path.join(REPO, "docs")
 # run folders are named by reproduce.run_name; longest variant first ("paper_floor" before "paper")
@@ -108,15 +108,8 @@ def collect(exp: str) -> list:
                "final_train_success": final_value(metrics["charts/success"], metrics.get("charts/episodes")),
                "final_train_steps": final_value(metrics["charts/steps_taken"], metrics.get("charts/episodes")),
                "_metrics": metrics}
-        init = spec.get("init_from")  # a curriculum stage: the run its weights came from
-        if init:
-            first = read_csv(os.path.join(init, "metrics.csv")) if os.path.isfile(
-                os.path.join(init, "metrics.csv")) else {}
-            row["init_from"] = os.path.relpath(init, RUNS) if os.path.isabs(init) else init
-            if first:
-                row["init_env_steps"] = int(first["global_step"][-1])
-                row["init_train_wall_s"] = float(first["wall_time"][-1])
-                row["_init_metrics"] = first
+        if spec.get("init_from"):  # a curriculum stage: the run its weights came from
+            row.update(init_columns(path, spec["init_from"]))
         ev_path = os.path.join(path, "eval.json")
         if os.path.isfile(ev_path):
             ev = json.load(open(ev_path))
@@ -135,6 +128,36 @@ def collect(exp: str) -> list:
                 row[f"{mode}_efficiency"] = e.get("efficiency", math.nan)
                 row[f"{mode}_success_efficiency"] = e.get("success_efficiency", math.nan)
         out.append(row)
+    return out
+
+
+def init_columns(path: str, init_from: str) -> dict:
+    """The source of a run started from another's weights: ``init_from`` (relative to
+    ``$MAGICGNN_RUNS``), its env steps and trainer wall time then (``init.json``, written by
+    reproduce.py when the run started; else the source's metrics.csv as it is now), and its
+    curve up to then (``_init_metrics``, where the source folder is still there)."""
+    rec = {}
+    if os.path.isfile(os.path.join(path, INIT_RECORD)):
+        with open(os.path.join(path, INIT_RECORD)) as f:
+            rec = json.load(f)
+    source = os.path.join(RUNS, rec["init_from"]) if rec else (
+        init_from if os.path.isabs(init_from) else os.path.join(RUNS, init_from))
+    metrics = read_csv(os.path.join(source, "metrics.csv")) if os.path.isfile(
+        os.path.join(source, "metrics.csv")) else {}
+    if metrics and rec:  # the source may have trained on since
+        keep = metrics["global_step"] <= rec["global_step"]
+        metrics = {k: v[keep] for k, v in metrics.items()}
+    out = {"init_from": rec.get("init_from") or os.path.relpath(source, RUNS)}
+    if rec:
+        out["init_env_steps"], out["init_train_wall_s"] = int(rec["global_step"]), float(rec["wall_time"])
+    elif metrics and len(metrics["global_step"]):
+        out["init_env_steps"] = int(metrics["global_step"][-1])
+        out["init_train_wall_s"] = float(metrics["wall_time"][-1])
+    else:
+        print(f"warning: {path}: started from {init_from}, which is gone and no {INIT_RECORD} says "
+              "how far it had trained: its env steps and wall time are left out", file=sys.stderr)
+    if metrics and len(metrics["global_step"]):
+        out["_init_metrics"] = metrics
     return out
 
 
@@ -227,9 +250,10 @@ def _draw_mean(ax, curves: list, scale: float, **style):
 
 
 def plot(exp: str, rows: list, name: str = None) -> str:
-    """Training curves per method and variant: mean and standard error over seeds. A run started
-    from another run's weights (``init_from``, a curriculum stage) is drawn after that run's
-    curve, dotted, whose env steps and wall time it is shifted by."""
+    """Training curves per method and variant: mean and standard error over seeds. For a run
+    started from another run's weights (``init_from``, a curriculum stage), that source run's
+    curve is drawn first, dotted (on its own environment), and the run's own curve after it,
+    shifted by the source's env steps and wall time."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -263,16 +287,16 @@ def plot(exp: str, rows: list, name: str = None) -> str:
             line = _draw_mean(ax, curves, scale, label=f"{label} n={len(curves)}")
             if firsts:
                 staged = True
-                source = os.path.dirname(runs[0].get("init_from", "")) or "first stage"
+                source = os.path.dirname(runs[0].get("init_from", "")) or "the source run"
                 _draw_mean(ax, firsts, scale, color=line.get_color(), ls=":",
-                           label=f"{label}: from {source} (its own env)")
+                           label=f"{label}: first stage, {source} (its env)")
                 ax.axvline(float(np.mean([f[0][-1] for f in firsts])) / scale, color="0.5", lw=0.6)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(metric.split("/")[-1].replace("_", " ") + " (training)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     title = f"{exp}: {rows[0]['env']}"
-    fig.suptitle(title + (" (dotted: the first stage it starts from)" if staged else ""), fontsize=9)
+    fig.suptitle(title + (" (dotted: the earlier stage its runs start from)" if staged else ""), fontsize=9)
     fig.tight_layout()
     path = os.path.join(DOCS, "figures", f"{name or exp + '_curves'}.png")
     return save_figure(fig, path, dpi=80)  # makes the folder
@@ -364,7 +388,9 @@ def _paper_key(method: str, paper: dict):
 
 
 def headline(rows: list, paper: dict, key: str) -> str:
-    """Ours (mean ± SE over seeds, eval stochastic and deterministic) beside the paper's."""
+    """Ours (mean ± SE over seeds, eval stochastic and deterministic) beside the paper's. A
+    curriculum stage's env steps and wall time include its earlier stage's (``init_*``), whose
+    share the wall-time cell names."""
     lines = [f"| method (variant) | seeds | env steps | trainer wall time | eval stochastic {key} | "
              f"eval deterministic {key} | final training {key} | paper |", "|---|---|---|---|---|---|---|---|"]
     groups = defaultdict(list)

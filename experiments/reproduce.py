@@ -22,7 +22,8 @@ tables and figures of ``docs/results.md``.
 
 A curriculum stage (``Experiment.init_from``, e.g. ``pp10_curriculum``) starts each new run from the
 final weights of the same method and seed in its earlier-stage experiment (``pp10_small``), and
-trains that run first, with the earlier stage's own variant and budget, where it is unfinished.
+trains that run first, with the earlier stage's own variant and budget, where it is unfinished;
+the later run's ``init.json`` records the earlier run's env steps and wall time at that point.
 
 Variants (training settings, and one environment option, ``mappo_coords``; the same models):
 
@@ -73,6 +74,9 @@ if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): t
 from experiments.common import REPO, RUNS, machine_description  # noqa: E402
 
 PYTHON = sys.executable
+# in a curriculum stage's run folder: its source run (relative to $MAGICGNN_RUNS) and that run's
+# env steps and trainer wall time when this run started from its weights
+INIT_RECORD = "init.json"
 STARTUP_S = 25  # allowance for imports and env construction before the first update
 MAX_SESSIONS = 6  # per invocation and run: a run that keeps stopping short is reported, not looped on
 
@@ -217,14 +221,24 @@ def earlier_stage_dir(e: Experiment, method: str, seed: int) -> str:
     return run_dir(e.init_from, method, first.variant, seed)
 
 
-def trained_wall_time(path: str) -> float:
-    """The trainer's wall time of a run so far (last row of metrics.csv), 0 if none."""
+def progress(path: str) -> Dict[str, float]:
+    """``global_step`` and ``wall_time`` of the last complete row of a run's metrics.csv (0 and 0
+    if none): the trainer may be appending a row while this reads."""
     f = os.path.join(path, "metrics.csv")
-    if not os.path.isfile(f):
-        return 0.0
-    with open(f, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    return float(rows[-1]["wall_time"]) if rows else 0.0
+    if os.path.isfile(f):
+        with open(f, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        for row in reversed(rows):
+            try:
+                return {"global_step": float(row.get("global_step") or 0), "wall_time": float(row["wall_time"])}
+            except (KeyError, TypeError, ValueError):
+                continue
+    return {"global_step": 0.0, "wall_time": 0.0}
+
+
+def trained_wall_time(path: str) -> float:
+    """The trainer's wall time of a run so far (summed over its sessions), 0 if none."""
+    return progress(path)["wall_time"]
 
 
 def _kv(items: Dict[str, object]) -> List[str]:
@@ -270,6 +284,7 @@ class Job:
         self.cmd: List[str] = []
         self.log = None
         self.stopped_by: Optional[str] = None
+        self.last_rc: Optional[int] = None
 
     def remaining(self) -> float:
         return self.budget_s - trained_wall_time(self.path)
@@ -285,12 +300,12 @@ class Job:
         return not os.path.isfile(os.path.join(self.path, "checkpoint.pt"))
 
     def waiting(self) -> bool:
-        """A new run whose earlier stage is still training (a started run has its weights)."""
+        """A new run whose earlier stage has not yet spent its budget (not started, or training)."""
         return self.after is not None and self._new() and not self.after.done()
 
     def blocked(self) -> bool:
-        """A new run whose earlier stage stopped short of its budget (a crash, or --deadline):
-        it would start from half-trained weights, so it waits for a later invocation."""
+        """A new run whose earlier stage gave up short of its budget (a crash, or --deadline):
+        it would start from half-trained weights, so this invocation does not start it."""
         return self.after is not None and self._new() and self.after.done() and not self.after.complete()
 
     def cap_to(self, deadline: Optional[float]) -> None:
@@ -302,6 +317,10 @@ class Job:
 
     def start(self) -> None:
         os.makedirs(self.path, exist_ok=True)
+        if self.after is not None and self._new():
+            # what the weights had behind them, kept with the run (the source may move or go on)
+            write_json(os.path.join(self.path, INIT_RECORD), {
+                "init_from": os.path.relpath(self.after.path, RUNS), **progress(self.after.path)})
         self.cmd = train_command(self.e, self.method, self.variant, self.seed, self.path, self.budget_s)
         # a safety net only: the trainer stops itself at its --time-limit
         limit = int(self.remaining() + STARTUP_S + 90)
@@ -363,6 +382,7 @@ class Job:
         print(f"[{_now()}] end   {self.exp}/{run_name(self.method, self.variant, self.seed)} rc "
               f"{self.proc.returncode}, trained {rec['trainer_wall_time_s']}s of {self.budget_s:.0f}s",
               flush=True)
+        self.last_rc = self.proc.returncode
         if self.proc.returncode not in (0, 124, -15, 143):
             self.sessions = MAX_SESSIONS  # a crash: do not retry, the log says why
         self.proc = None
@@ -381,6 +401,19 @@ def _code_version() -> str:
         return "unknown"
 
 
+def _label(j: "Job") -> str:
+    return f"{j.exp}/{run_name(j.method, j.variant, j.seed)}"
+
+
+def write_json(path: str, obj) -> None:
+    """``obj`` as JSON at ``path``, atomically (a temporary file beside it, then a rename)."""
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
 def _iso(t: float) -> str:
     return dt.datetime.fromtimestamp(t).isoformat(timespec="seconds")
 
@@ -389,12 +422,37 @@ def _now() -> str:
     return dt.datetime.now().strftime("%H:%M:%S")
 
 
-def stage_jobs(exp: str, method: str, seed: int) -> List[Job]:
-    """The runs of a curriculum up to stage ``exp`` (earliest first, each after the one before),
-    each with its experiment's own variant and budget."""
+def stage_jobs(exp: str, method: str, seed: int, variant: Optional[str] = None,
+               budget_s: Optional[float] = None) -> List[Job]:
+    """The runs of a curriculum up to stage ``exp``, earliest first, each after the one before;
+    ``variant`` and ``budget_s`` apply to ``exp``'s run, the earlier stages keep their
+    experiment's. An earlier stage is left out once the run after it has started: it has its
+    weights, whatever became of the earlier run's folder since."""
     e = EXPERIMENTS[exp]
-    chain = stage_jobs(e.init_from, method, seed) if e.init_from else []
-    return chain + [Job(exp, e, method, e.variant, seed, e.budget_s, chain[-1] if chain else None)]
+    last = Job(exp, e, method, variant or e.variant, seed, e.budget_s if budget_s is None else budget_s)
+    if not e.init_from or not last._new():
+        return [last]
+    chain = stage_jobs(e.init_from, method, seed)
+    last.after = chain[-1]
+    return chain + [last]
+
+
+def check_stages(exp: str, methods: List[str]) -> None:
+    """SystemExit naming the experiment unless every stage of ``exp``'s curriculum exists, has
+    ``methods`` with the same policies and options, and the chain ends."""
+    seen = [exp]
+    e = EXPERIMENTS[exp]
+    while e.init_from:
+        if e.init_from not in EXPERIMENTS or e.init_from in seen:
+            raise SystemExit(f"{seen[-1]}: init_from {e.init_from!r} is "
+                             + ("a cycle" if e.init_from in seen else "not an experiment"))
+        earlier = EXPERIMENTS[e.init_from]
+        for m in methods:
+            if earlier.methods.get(m) != e.methods[m]:
+                raise SystemExit(f"{seen[-1]}: method {m!r} is not the same in its earlier stage "
+                                 f"{e.init_from} ({earlier.methods.get(m)} there, {e.methods[m]} here)")
+        seen.append(e.init_from)
+        e = earlier
 
 
 def cmd_train(args) -> int:
@@ -406,18 +464,18 @@ def cmd_train(args) -> int:
     for m in methods:
         if m not in e.methods:
             raise SystemExit(f"--methods: {m!r} is not a method of {args.experiment} ({sorted(e.methods)})")
+    check_stages(args.experiment, methods)
     # seed-major order: every method's first seed before any second seed; a curriculum stage's
-    # run comes after the run of the earlier stage it starts from (which keeps its own settings)
-    jobs = []
-    for s in seeds:
-        for m in methods:
-            earlier = stage_jobs(e.init_from, m, s) if e.init_from else []
-            jobs += earlier + [Job(args.experiment, e, m, variant, s, budget, earlier[-1] if earlier else None)]
+    # new run comes after the run of the earlier stage it starts from (with that one's settings)
+    jobs = [j for s in seeds for m in methods for j in stage_jobs(args.experiment, m, s, variant, budget)]
     deadline = parse_deadline(args.deadline, dt.datetime.now()) if args.deadline else None
     if args.dry_run:
         for j in jobs:
+            after = "" if j.after is None else (
+                f", starts after {_label(j.after)} (trained {trained_wall_time(j.after.path):.0f}s "
+                f"of {j.after.planned_s:.0f}s)")
             print(shlex.join(train_command(j.e, j.method, j.variant, j.seed, j.path, j.budget_s)),
-                  f"  # budget {j.budget_s:.0f}s, trained {trained_wall_time(j.path):.0f}s")
+                  f"  # budget {j.budget_s:.0f}s, trained {trained_wall_time(j.path):.0f}s{after}")
         if deadline is not None:
             print(f"# deadline {dt.datetime.fromtimestamp(deadline):%Y-%m-%d %H:%M}")
         return 0
@@ -468,16 +526,19 @@ def parse_deadline(text: str, now: dt.datetime) -> float:
 
 
 def _drive(jobs: List[Job], deadline: Optional[float], args) -> None:
-    """Keep ``args.jobs`` sessions running until every job has spent its budget."""
+    """Keep ``args.jobs`` sessions running until every job has spent its budget, or has been
+    skipped (no time before the deadline; an earlier curriculum stage that stopped short)."""
     pending = [j for j in jobs if not j.done()]
     running: List[Job] = []
     while pending or running:
         for j in [j for j in pending if j.blocked()]:
             pending.remove(j)
-            print(f"[{_now()}] skip  {j.exp}/{run_name(j.method, j.variant, j.seed)}: its earlier "
-                  f"stage {j.after.path} has {j.after.planned_s - trained_wall_time(j.after.path):.0f}s "
-                  "of its budget left "
-                  "(cut by --deadline, or see its train.log)", flush=True)
+            a = j.after
+            why = (f"rc {a.last_rc}, see {os.path.join(a.path, 'train.log')}" if a.last_rc not in (None, 0)
+                   else "--deadline" if deadline is not None else f"see {os.path.join(a.path, 'train.log')}")
+            print(f"[{_now()}] skip  {_label(j)}: not started; its earlier stage {_label(a)} stopped "
+                  f"{a.planned_s - trained_wall_time(a.path):.0f}s short of its {a.planned_s:.0f}s "
+                  f"budget ({why}); the same command again finishes that stage first", flush=True)
         while len(running) < args.jobs:
             ready = [j for j in pending if not j.waiting()]
             if not ready:

@@ -56,7 +56,7 @@ def _fake_run(path, spec, steps, wall, metric_values):
          "charts/episodes": 4, "charts/steps_taken": v, "charts/success": 0.5} for i, v in enumerate(metric_values)])
 
 
-def test_a_curriculum_stage_counts_its_first_stage_in_the_headline_and_draws_it(tmp_path, monkeypatch):
+def test_a_curriculum_stage_counts_its_first_stage_in_the_headline_and_draws_it(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(build_results, "RUNS", str(tmp_path))
     monkeypatch.setattr(build_results, "DOCS", str(tmp_path / "docs"))
     first = tmp_path / "pp10_small" / "magic_mappo_seed0"
@@ -71,11 +71,39 @@ def test_a_curriculum_stage_counts_its_first_stage_in_the_headline_and_draws_it(
     assert line.startswith("| magic (mappo) | 1 | 2.00M | 180 min (first stage 35.00 min) |"), line
     png = build_results.plot("pp10_curriculum", [row])
     assert os.path.getsize(png) > 1000
+    from magicgnn.rl import plotting
+    figures = []
+    monkeypatch.setattr(plotting, "save_figure", lambda fig, path, dpi: figures.append(fig) or path)
+    build_results.plot("pp10_curriculum", [row])
+    steps_axis = figures[0].axes[0]
+    own, = [l for l in steps_axis.get_lines() if l.get_label() == "magic (mappo) n=1"]
+    dotted, = [l for l in steps_axis.get_lines() if "first stage, pp10_small" in l.get_label()]
+    assert dotted.get_linestyle() == ":"
+    # the first stage up to its 0.5M env steps, then the run's own curve shifted by them
+    assert dotted.get_xdata().max() <= 500_000 < own.get_xdata().min()
+    assert own.get_xdata().max() == pytest.approx(2_000_000)
+    assert set(np.round(dotted.get_ydata(), 6)) == {30.0} and set(np.round(own.get_ydata(), 6)) == {45.0}
     # the CSV keeps the first stage's figures for the page (no curves)
     csv_path = build_results.write_csv("pp10_curriculum", [row])
     (kept,) = build_results.kept_rows(csv_path, [])
     assert kept["init_env_steps"] == 500_000 and kept["init_from"] == "pp10_small/magic_mappo_seed0"
     assert build_results.headline([kept], build_results.PAPER_PP10, "steps").splitlines()[2] == line
+    # the first stage trained on after the second started from it: init.json says from where
+    second = tmp_path / "pp10_curriculum" / "magic_mappo_seed0"
+    (second / "init.json").write_text(json.dumps(
+        {"init_from": "pp10_small/magic_mappo_seed0", "global_step": 250_000, "wall_time": 1050.0}))
+    (row,) = build_results.collect("pp10_curriculum")
+    assert row["init_env_steps"] == 250_000 and row["init_train_wall_s"] == 1050.0
+    assert row["_init_metrics"]["global_step"].max() == 250_000  # the curve up to then only
+    # the source gone: the record still gives the figures; with no record either, a warning
+    import shutil
+    shutil.rmtree(first)
+    (row,) = build_results.collect("pp10_curriculum")
+    assert row["init_env_steps"] == 250_000 and "_init_metrics" not in row
+    (second / "init.json").unlink()
+    (row,) = build_results.collect("pp10_curriculum")
+    assert "init_env_steps" not in row and row["init_from"] == "pp10_small/magic_mappo_seed0"
+    assert "which is gone and no init.json says" in capsys.readouterr().err
 
 
 def _snapshot(root, name, step, success, blocked):
@@ -370,19 +398,36 @@ def test_a_deadline_past_midnight_is_tomorrows_and_a_bad_one_names_the_flag():
             parse_deadline(bad, evening)
 
 
-def test_every_curriculum_stage_starts_from_an_experiment_with_its_methods_and_observations():
-    from experiments.reproduce import EXPERIMENTS
+def test_every_curriculum_stage_starts_from_an_experiment_with_its_methods_and_observations(monkeypatch):
+    from experiments import reproduce
 
-    for name, e in EXPERIMENTS.items():
-        seen = {name}
+    def observation(e):  # the environment option, from the experiment or its variant
+        args = reproduce.VARIANTS[e.variant]
+        given = [a.split("=", 1)[1] for a in args if a.startswith("observation=")]
+        return e.env_opts.get("observation", given[0] if given else "one_hot")
+
+    for name, e in reproduce.EXPERIMENTS.items():
+        reproduce.check_stages(name, list(e.methods))  # the chain ends; same methods and options
         while e.init_from:
-            assert e.init_from in EXPERIMENTS and e.init_from not in seen, (name, e.init_from)
-            earlier = EXPERIMENTS[e.init_from]
-            assert set(e.methods) <= set(earlier.methods) and e.env == earlier.env
+            earlier = reproduce.EXPERIMENTS[e.init_from]
+            assert all(earlier.methods[m] == e.methods[m] for m in e.methods) and e.env == earlier.env
             # the weights carry over only where the observation size does not change
-            assert e.env_opts.get("observation") == earlier.env_opts.get("observation")
-            seen.add(e.init_from)
+            assert observation(e) == observation(earlier)
             e = earlier
+    staged = reproduce.Experiment("predator_prey_10", 60, {"magic": reproduce.Method("magic")}, init_from="b")
+    monkeypatch.setitem(reproduce.EXPERIMENTS, "a", staged)
+    monkeypatch.setitem(reproduce.EXPERIMENTS, "b", reproduce.Experiment(
+        "predator_prey_10", 60, {"magic": reproduce.Method("magic", {"rounds": 1})}, init_from="a"))
+    with pytest.raises(SystemExit, match="a: method 'magic' is not the same in its earlier stage b"):
+        reproduce.check_stages("a", ["magic"])
+    monkeypatch.setitem(reproduce.EXPERIMENTS, "b", reproduce.Experiment(
+        "predator_prey_10", 60, {"magic": reproduce.Method("magic")}, init_from="a"))
+    with pytest.raises(SystemExit, match="b: init_from 'a' is a cycle"):
+        reproduce.check_stages("a", ["magic"])
+    monkeypatch.setitem(reproduce.EXPERIMENTS, "b", reproduce.Experiment(
+        "predator_prey_10", 60, {"magic": reproduce.Method("magic")}, init_from="nowhere"))
+    with pytest.raises(SystemExit, match="b: init_from 'nowhere' is not an experiment"):
+        reproduce.check_stages("a", ["magic"])
 
 
 _FAKE_STAGE = """
@@ -392,7 +437,7 @@ with open(os.path.join(os.path.dirname(os.path.dirname(path)), "order.txt"), "a"
     f.write(path + "\\n")
 if rc == 0:  # the budget spent, as the trainer would leave it
     with open(os.path.join(path, "metrics.csv"), "w") as f:
-        f.write("wall_time\\n%s\\n" % budget)
+        f.write("global_step,wall_time\\n1280,%s\\n" % budget)
     open(os.path.join(path, "checkpoint.pt"), "w").close()
 sys.exit(rc)
 """
@@ -406,9 +451,14 @@ def test_a_curriculum_stage_starts_from_its_finished_first_stage_or_not_at_all(
     from experiments import reproduce
     monkeypatch.setattr(reproduce, "RUNS", str(tmp_path))
     commands, real = {}, reproduce.train_command
+    first = str(tmp_path / "pp10_small" / "magic_mappo_seed0")
+    second = str(tmp_path / "pp10_curriculum" / "magic_mappo_seed0")
+    first_done_before_second = []
 
     def fake(e, method, variant, seed, path, budget_s):
         commands[path] = real(e, method, variant, seed, path, budget_s)
+        if path == second:
+            first_done_before_second.append(os.path.isfile(os.path.join(first, "checkpoint.pt")))
         rc = first_stage_rc if "pp10_small" in path else 0
         return [sys.executable, "-c", _FAKE_STAGE, path, str(budget_s), str(rc)]
 
@@ -416,18 +466,26 @@ def test_a_curriculum_stage_starts_from_its_finished_first_stage_or_not_at_all(
     rc = reproduce.main(["pp10_curriculum", "--methods", "magic", "--seeds", "0", "--jobs", "2",
                          "--budget-min", "1"])
     assert rc == 0
-    first = str(tmp_path / "pp10_small" / "magic_mappo_seed0")
-    second = str(tmp_path / "pp10_curriculum" / "magic_mappo_seed0")
     order = (tmp_path / "order.txt").read_text().split()
     # the first stage with its own budget (35 min) and 10x10 grid
     cmd = commands[first]
     assert cmd[cmd.index("--time-limit") + 1] == "2100" and "dim=10" in cmd
     assert "--init-from" not in cmd
     if first_stage_rc == 0:
-        assert order == [first, second]  # the second waited, though --jobs 2 left it a slot
+        # the second waited for the first's checkpoint, though --jobs 2 left it a slot
+        assert order == [first, second] and first_done_before_second == [True]
         cmd = commands[second]
         assert cmd[cmd.index("--init-from") + 1] == first
         assert cmd[cmd.index("--time-limit") + 1] == "60" and "dim=10" not in cmd
+        # what the weights had behind them is kept with the second stage
+        rec = json.loads((tmp_path / "pp10_curriculum" / "magic_mappo_seed0" / "init.json").read_text())
+        assert rec == {"init_from": "pp10_small/magic_mappo_seed0", "global_step": 1280.0, "wall_time": 2100.0}
+        # once started, the second stage no longer needs the first: gone, it is not retrained
+        import shutil
+        shutil.rmtree(first)
+        reproduce.main(["pp10_curriculum", "--methods", "magic", "--seeds", "0", "--budget-min", "2"])
+        assert (tmp_path / "order.txt").read_text().split() == [first, second, second]
     else:  # a crashed first stage: tried once, then nothing to start the second from
-        assert order == [first]
-        assert "its earlier stage" in capsys.readouterr().out
+        assert order == [first] and first_done_before_second == []
+        out = capsys.readouterr().out
+        assert "skip  pp10_curriculum/magic_mappo_seed0: not started" in out and "(rc 1, see" in out
