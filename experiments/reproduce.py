@@ -44,6 +44,8 @@ Variants (training settings, and one environment option, ``mappo_coords``; the s
 * ``paper_entdecay`` — ``paper`` plus the entropy bonus 0.01 decayed linearly to 0 over the first
   6M env steps (``entropy_coef_decay_steps``): early exploration as ``paper_ent``, a sharp
   policy by the end of a 30-minute PP-5 run (about 8-9M env steps for MAGIC here).
+* ``paper_entdecay_floor`` — ``paper_entdecay`` plus the exploration floor ``min_action_prob=0.01``
+  (soccer: without it the policy collapsed to shooting at once after the bonus had decayed).
 * ``paper_entdecay_lrdecay`` — ``paper_entdecay`` plus the learning rate decayed linearly to 0
   over 12M env steps (``lr_decay_steps``).
 * ``mappo``, ``mappo_floor``, ``mappo_floordecay``, ``mappo_entdecay`` — ``algo=mappo`` (Yu et
@@ -92,6 +94,12 @@ VARIANTS: Dict[str, List[str]] = {
     "paper_floordecay": ["--set", "min_action_prob=0.05", "min_action_prob_decay_steps=10000000"],
     "paper_ent": ["--set", "entropy_coef=0.01"],
     "paper_entdecay": ["--set", "entropy_coef=0.01", "entropy_coef_decay_steps=6000000"],
+    # the same plus a low exploration floor (1 % per action, 19 % of the probability on soccer's
+    # 19 actions): on soccer, once the bonus had decayed, paper_entdecay's entropy fell from 2.6 to
+    # 0.1 nats by 16M env steps into "shoot at once" (8 steps, 7.6 % success); the floor's
+    # restoring force, unlike the bonus's gradient, does not vanish at saturation
+    "paper_entdecay_floor": ["--set", "entropy_coef=0.01", "entropy_coef_decay_steps=6000000",
+                             "min_action_prob=0.01"],
     # the same plus the learning rate decayed linearly to 0 over 12M env steps (a 30-minute PP-5
     # run is ~9M): late updates move a sharpened policy less, where the constant lr let it
     # fall back from 13 to 20+ steps for a few hundred thousand env steps (docs/results.md)
