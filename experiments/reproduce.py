@@ -74,6 +74,7 @@ if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): t
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # on the path
 
 from experiments.common import REPO, RUNS, machine_description  # noqa: E402
+from magicgnn.rl.checkpoint import write_atomic  # noqa: E402
 
 PYTHON = sys.executable
 # in a curriculum stage's run folder: its source run (relative to $MAGICGNN_RUNS) and that run's
@@ -327,8 +328,8 @@ class Job:
         os.makedirs(self.path, exist_ok=True)
         if self.after is not None and self._new():
             # what the weights had behind them, kept with the run (the source may move or go on)
-            write_json(os.path.join(self.path, INIT_RECORD), {
-                "init_from": os.path.relpath(self.after.path, RUNS), **progress(self.after.path)})
+            record = {"init_from": os.path.relpath(self.after.path, RUNS), **progress(self.after.path)}
+            write_atomic(os.path.join(self.path, INIT_RECORD), (json.dumps(record, indent=2) + "\n").encode())
         self.cmd = train_command(self.e, self.method, self.variant, self.seed, self.path, self.budget_s)
         # a safety net only: the trainer stops itself at its --time-limit
         limit = int(self.remaining() + STARTUP_S + 90)
@@ -347,7 +348,7 @@ class Job:
         self.limit, self.termed = limit, None
         self.machine = machine_description()  # measured at the start: cores, load, CPU model
         self.sessions += 1
-        print(f"[{_now()}] start {self.exp}/{run_name(self.method, self.variant, self.seed)} "
+        print(f"[{_now()}] start {_label(self)} "
               f"(session {self.sessions}, limit {limit}s)", flush=True)
 
     def stop(self, signum: int) -> None:
@@ -387,7 +388,7 @@ class Job:
         with open(os.path.join(self.path, "sessions.jsonl"), "a") as f:
             f.write(json.dumps(rec) + "\n")
         self.log.close()
-        print(f"[{_now()}] end   {self.exp}/{run_name(self.method, self.variant, self.seed)} rc "
+        print(f"[{_now()}] end   {_label(self)} rc "
               f"{self.proc.returncode}, trained {rec['trainer_wall_time_s']}s of {self.budget_s:.0f}s",
               flush=True)
         self.last_rc = self.proc.returncode
@@ -411,15 +412,6 @@ def _code_version() -> str:
 
 def _label(j: "Job") -> str:
     return f"{j.exp}/{run_name(j.method, j.variant, j.seed)}"
-
-
-def write_json(path: str, obj) -> None:
-    """``obj`` as JSON at ``path``, atomically (a temporary file beside it, then a rename)."""
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def _iso(t: float) -> str:
@@ -555,7 +547,7 @@ def _drive(jobs: List[Job], deadline: Optional[float], args) -> None:
             pending.remove(j)
             j.cap_to(deadline)
             if j.done():
-                print(f"[{_now()}] skip  {j.exp}/{run_name(j.method, j.variant, j.seed)}: no time "
+                print(f"[{_now()}] skip  {_label(j)}: no time "
                       f"left before --deadline {args.deadline}", flush=True)
                 continue
             j.start()
