@@ -12,15 +12,27 @@ trainer builds anything, and ``magicgnn eval`` calls :func:`check_writable` befo
 Why ``run.json`` is validated: it is the one file of a run folder that steers what gets built,
 and run folders are shared (downloaded, copied); a hand-edited or foreign one must fail with the
 file and the field named, not with a ``KeyError`` deep inside.
+
+Why a lock: two trainings writing one folder (a second ``--resume`` while the first still runs,
+two ``reproduce.py`` calls over the same runs) interleave their checkpoints and metrics rows, and
+``--force`` would delete the files of a run in progress. :func:`training_lock` holds an OS file
+lock on ``RUN_DIR/.train.lock`` for as long as a training runs; the OS drops it when the process
+ends, however it ends (``kill -9`` included), so a lock is never left stale.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import sys
 import tempfile
-from typing import Optional
+from typing import Iterator, Optional
+
+try:  # POSIX; where it is missing (Windows) trainings are not locked
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None
 
 CHECKPOINT = "checkpoint.pt"
 RUN_SPEC = "run.json"
@@ -28,10 +40,58 @@ RUN_SPEC = "run.json"
 RUN_FILES = (CHECKPOINT, RUN_SPEC, "metrics.csv", "eval.json", "graphs.png", "episode.gif",
              "learning_curves.png")
 RUN_FOLDERS = ("tb",)
+LOCK_FILE = ".train.lock"
 
 
 class RunExistsError(FileExistsError):
     """A fresh run was asked for in a folder that already holds one."""
+
+
+class RunBusyError(OSError):
+    """Another process is training in the run folder."""
+
+
+_held: set = set()  # realpaths of the run folders this process holds the lock of
+
+
+@contextlib.contextmanager
+def training_lock(run_dir: str, create: bool = True) -> Iterator[None]:
+    """Hold ``RUN_DIR/.train.lock`` while the block runs; raise :class:`RunBusyError` (naming the
+    folder and the other process's pid) if another process holds it.
+
+    ``create=False`` (a resume): a missing ``run_dir`` is not created, and nothing is locked (the
+    resume's own checks then refuse it). Re-entrant within a process (``train_run`` takes it
+    before ``Trainer.train`` does). The file stays behind when the lock is let go: it is the OS
+    lock on it, not the file, that counts.
+    """
+    key = os.path.realpath(run_dir)
+    if not create and not os.path.isdir(run_dir):
+        yield
+        return
+    if key in _held:
+        yield
+        return
+    check_writable(run_dir)
+    f = open(os.path.join(run_dir, LOCK_FILE), "a+")
+    if fcntl is not None:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            pid = f.read().strip() or "unknown"
+            f.close()
+            raise RunBusyError(f"run_dir {run_dir!r} is in use: another process (pid {pid}) is "
+                               f"training in it; wait for it to end, or stop it first") from None
+    f.seek(0)
+    f.truncate()
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    _held.add(key)
+    try:
+        yield
+    finally:
+        _held.discard(key)
+        f.close()  # closing the file drops the OS lock
 
 
 def check_folder(path: str, what: str = "run_dir") -> None:
@@ -57,7 +117,8 @@ def check_writable(path: str, what: str = "run_dir") -> None:
 
 def prepare_train(run_dir: Optional[str], resume: bool, force: bool = False,
                   require_spec: bool = True) -> None:
-    """The checks of a training run, before the env and policy are built.
+    """The checks of a training run, before the env and policy are built (call it inside
+    :func:`training_lock`, so that ``force`` cannot delete the files of a run in progress).
 
     * ``run_dir`` must be a folder (or not exist) and be writable.
     * ``resume``: it must hold ``checkpoint.pt`` and (``require_spec``: runs built by name)

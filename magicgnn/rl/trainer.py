@@ -20,6 +20,7 @@ The uninterrupted run and the resumed one do the same at that update, so they ma
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -40,7 +41,8 @@ from .distributed import DistContext
 from .logger import Logger
 from .rollout import Collector, replay, replay_needs_noise
 from .value_norm import ValueNormalizer
-from .run_dir import CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train  # noqa: F401 (re-exported)
+from .run_dir import (CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train,  # noqa: F401 (re-exported)
+                      training_lock)
 from .run_spec import RunSpec
 
 
@@ -357,7 +359,18 @@ class Trainer:
         (``"signal"``, ``"time_limit"`` or ``None`` for a finished run).
 
         A fresh run into a ``run_dir`` that holds a checkpoint is refused unless ``force``
-        (``run_dir.prepare_train``)."""
+        (``run_dir.prepare_train``), and so is a ``run_dir`` another process trains in
+        (``run_dir.RunBusyError``)."""
+        with self._run_dir_lock(resume):
+            return self._train(resume, force)
+
+    def _run_dir_lock(self, resume: bool):
+        """The run folder's training lock, held by the main process (``run_dir.training_lock``)."""
+        if self.run_dir and self.ctx.is_main:
+            return training_lock(self.run_dir, create=not resume)
+        return contextlib.nullcontext()
+
+    def _train(self, resume: bool, force: bool) -> dict:
         c = self.cfg
         if self.run_dir and self.ctx.is_main:
             prepare_train(self.run_dir, resume, force, require_spec=False)
@@ -458,7 +471,18 @@ def train_run(env, policy: str = "magic", env_options: Optional[dict] = None,
         the trainer's final metrics (see :meth:`Trainer.train`).
     """
     ctx = dist_ctx or DistContext()
-    if run_dir is not None or resume:  # before anything is built (a file, a read-only folder, ...)
+    if resume and run_dir is None:
+        raise ValueError("resume: expected a run_dir")
+    lock = (training_lock(run_dir, create=not resume) if run_dir is not None and ctx.is_main
+            else contextlib.nullcontext())
+    with lock:  # held from the checks to the end: no other process trains in (or --force clears) it
+        return _build_and_train(env, policy, env_options, policy_options, config, run_dir,
+                                resume, ctx, policy_factory, imports, force)
+
+
+def _build_and_train(env, policy, env_options, policy_options, config, run_dir, resume, ctx,
+                     policy_factory, imports, force) -> dict:
+    if run_dir is not None:  # before anything is built (a file, a read-only folder, ...)
         if ctx.is_main:
             prepare_train(run_dir, resume, force)
         ctx.barrier()
@@ -472,8 +496,6 @@ def train_run(env, policy: str = "magic", env_options: Optional[dict] = None,
         spec = RunSpec(env, policy, env_options or {}, policy_options or {},
                        config or TrainConfig(), tuple(imports))
     if resume:
-        if run_dir is None:
-            raise ValueError("resume: expected a run_dir")
         stored = RunSpec.load(run_dir)
         stored.check_same_run(spec)
         spec = stored.resumed(spec.train.to_dict() if explicit else None)

@@ -76,6 +76,45 @@ def test_a_fresh_train_refuses_an_existing_run_and_force_replaces_it(run, capsys
     assert json.load(open(os.path.join(run, "run.json")))["train"]["total_steps"] == 80
 
 
+def _hold_lock(run):
+    """A second process that holds ``run``'s training lock until killed."""
+    import subprocess
+    import sys
+
+    code = ("import sys, time; from magicgnn.rl.run_dir import training_lock\n"
+            "with training_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(600)")
+    proc = subprocess.Popen([sys.executable, "-c", code, run], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_run_folder_holds_one_training_at_a_time_and_a_killed_one_leaves_no_lock(run, capsys):
+    before = {name: open(os.path.join(run, name), "rb").read() for name in ("metrics.csv", "checkpoint.pt")}
+    proc = _hold_lock(run)
+    try:
+        err = fails(["train", "--run-dir", run, "--resume", "--total-steps", "80"], capsys,
+                    "is in use", f"pid {proc.pid}")
+        assert run in err
+        fails(["train", *SMALL, "--total-steps", "40", "--run-dir", run, "--force"], capsys, "is in use")
+        after = {name: open(os.path.join(run, name), "rb").read() for name in before}
+        assert after == before  # --force deleted nothing of the run in progress
+    finally:
+        proc.kill()  # SIGKILL: no clean-up code runs, the OS drops the lock
+        proc.wait()
+    assert cli.main(["train", "--run-dir", run, "--resume", "--total-steps", "80", "--no-progress"]) == 0
+
+
+def test_the_training_lock_is_reentrant_and_a_resume_does_not_create_a_folder(tmp_path):
+    from magicgnn.rl.run_dir import training_lock
+
+    with training_lock(str(tmp_path / "a")):
+        with training_lock(str(tmp_path / "a")):  # train_run, then Trainer.train
+            pass
+    with training_lock(str(tmp_path / "missing"), create=False):
+        pass
+    assert not (tmp_path / "missing").exists()
+
+
 # ------------------------------------------------------------------ 5. resume rules
 @pytest.mark.parametrize("extra, needle", [
     (["--policy", "commnet"], "--policy 'commnet'"), (["--num-envs", "8"], "--num-envs 8"),
