@@ -76,12 +76,15 @@ def training_lock(run_dir: str, create: bool = True) -> Iterator[None]:
     if fcntl is not None:
         try:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except BlockingIOError:  # held by another process
             f.seek(0)
             pid = f.read().strip() or "unknown"
             f.close()
             raise RunBusyError(f"run_dir {run_dir!r} is in use: another process (pid {pid}) is "
                                f"training in it; wait for it to end, or stop it first") from None
+        except OSError as err:  # a file system without locks (some network mounts): go on
+            print(f"note: run_dir {run_dir!r}: cannot lock {LOCK_FILE} ({err.strerror or err}); "
+                  f"training without the one-training-per-folder check", file=sys.stderr)
     f.seek(0)
     f.truncate()
     f.write(f"{os.getpid()}\n")
