@@ -347,7 +347,8 @@ PAPER_TJ_EASY = {"magic": "99.9 ± 0.1 %", "commnet": "99.3 ± 0.6 %", "ic3net":
 # ones are on Google Research Football, not on our simulator
 PAPER_TJ_MEDIUM = {"magic": "99.9 ± 0.1 %", "commnet": "97.2 ± 0.3 %", "ic3net": "96.0 ± 0.7 %",
                    "tarmac_ic3net": "95.5 ± 1.3 %", "gacomm": "97.1 ± 0.7 %"}
-PAPER_PP10 = {"magic": "32.88 ± 0.14", "commnet": "73.12 ± 0.68", "ic3net": "55.13 ± 4.80", "gacomm": "35.78"}
+PAPER_PP10 = {"magic": "32.88 ± 0.14", "commnet": "73.12 ± 0.68", "ic3net": "55.13 ± 4.80",
+              "tarmac_ic3net": "36.16 ± 0.97", "gacomm": "35.78 ± 0.37"}
 PAPER_SOCCER = {"magic": "98.2 % (GRF)", "gacomm": "88.8 % (GRF)"}
 # env -> (the paper's numbers, the headline quantity)
 PAPER_BY_ENV = {"predator_prey_5": (PAPER_PP5, "steps"), "traffic_junction_easy": (PAPER_TJ_EASY, "success"),
