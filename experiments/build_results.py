@@ -349,7 +349,8 @@ PAPER_TJ_MEDIUM = {"magic": "99.9 ± 0.1 %", "commnet": "97.2 ± 0.3 %", "ic3net
                    "tarmac_ic3net": "95.5 ± 1.3 %", "gacomm": "97.1 ± 0.7 %"}
 PAPER_PP10 = {"magic": "32.88 ± 0.14", "commnet": "73.12 ± 0.68", "ic3net": "55.13 ± 4.80",
               "tarmac_ic3net": "36.16 ± 0.97", "gacomm": "35.78 ± 0.37"}
-PAPER_SOCCER = {"magic": "98.2 % (GRF)", "gacomm": "88.8 % (GRF)"}
+PAPER_SOCCER = {"magic": "98.2 ± 1.0 % (GRF)", "commnet": "59.2 ± 13.7 % (GRF)", "ic3net": "70.0 ± 9.8 % (GRF)",
+                "tarmac_ic3net": "73.5 ± 8.3 % (GRF)", "gacomm": "88.8 ± 3.9 % (GRF)"}  # Table 3
 # env -> (the paper's numbers, the headline quantity)
 PAPER_BY_ENV = {"predator_prey_5": (PAPER_PP5, "steps"), "traffic_junction_easy": (PAPER_TJ_EASY, "success"),
                 "traffic_junction_medium": (PAPER_TJ_MEDIUM, "success"),
