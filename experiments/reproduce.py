@@ -166,6 +166,7 @@ _BASELINES = {
     "gacomm": Method("gacomm"),
 }
 # Table 4: one round of communication for every method (the paper's §6.4).
+_TABLE4_ENV = dict(dim=5, n_predators=3, vision=0, max_steps=20)  # Table 4's 5x5 task
 _MAGIC_1ROUND = Method("magic", dict(rounds=1, heads=[1], graphs=["learned"], scheduler_encoder=True,
                                      scheduler_encoder_heads=8, directed=True, self_loops="keep"))
 
@@ -209,8 +210,13 @@ EXPERIMENTS: Dict[str, Experiment] = {
                                        "35 + 145 min"),
     "table4": Experiment("predator_prey", 210, {"magic": _MAGIC_1ROUND, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
-        env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20), seeds=(0,), variant="paper",
+        env_opts=_TABLE4_ENV, seeds=(0,), variant="paper",
         note="Table 4: 5x5, 3 predators, vision 0, 20 steps, one round"),
+    # the methods whose 15-minute Table 4 curves were still falling, given 40 minutes, in a
+    # folder of their own so that the 15-minute runs stay as they are
+    "table4_40min": Experiment("predator_prey", 2400, {"magic": _MAGIC_1ROUND, "gacomm": _BASELINES["gacomm"]},
+                               env_opts=_TABLE4_ENV, seeds=(0, 1, 2), variant="paper",
+                               note="Table 4's MAGIC and GA-Comm for 40 minutes"),
 }
 
 
