@@ -217,6 +217,11 @@ EXPERIMENTS: Dict[str, Experiment] = {
     "table4_40min": Experiment("predator_prey", 2400, {"magic": _MAGIC_1ROUND, "gacomm": _BASELINES["gacomm"]},
                                env_opts=_TABLE4_ENV, seeds=(0, 1, 2), variant="paper",
                                note="Table 4's MAGIC and GA-Comm for 40 minutes"),
+    # GA-Comm's curves were still falling at 40 minutes, and its BiLSTM gets about a sixth of
+    # MAGIC's env steps per minute: 90 minutes (our runs continued the 40-minute folders)
+    "table4_90min": Experiment("predator_prey", 5400, {"gacomm": _BASELINES["gacomm"]},
+                               env_opts=_TABLE4_ENV, seeds=(0, 1, 2), variant="paper",
+                               note="Table 4's GA-Comm for 90 minutes"),
 }
 
 
