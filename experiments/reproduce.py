@@ -68,7 +68,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): the repository root
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # on the path
@@ -166,9 +166,14 @@ _BASELINES = {
     "gacomm": Method("gacomm"),
 }
 # Table 4: one round of communication for every method (the paper's §6.4).
-_TABLE4_ENV = dict(dim=5, n_predators=3, vision=0, max_steps=20)  # Table 4's 5x5 task
 _MAGIC_1ROUND = Method("magic", dict(rounds=1, heads=[1], graphs=["learned"], scheduler_encoder=True,
                                      scheduler_encoder_heads=8, directed=True, self_loops="keep"))
+
+
+def _table4(budget_s: float, methods: Dict[str, Method], seeds: Tuple[int, ...], note: str) -> Experiment:
+    """Table 4's task (5x5, 3 predators, vision 0, 20 steps) with the paper's algorithm."""
+    return Experiment("predator_prey", budget_s, methods, env_opts=dict(dim=5, n_predators=3, vision=0, max_steps=20),
+                      seeds=seeds, variant="paper", note=note)
 
 # MAGIC with GATv2 scores in its Sub-Processors (not in the paper): per-receiver attention, so
 # agents on a complete graph can each listen to a different sender (docs/results.md)
@@ -208,20 +213,17 @@ EXPERIMENTS: Dict[str, Experiment] = {
                                   variant="mappo", init_from="pp10_small",
                                   note="Table 1, 20x20, 10 predators, from pp10_small's weights; "
                                        "35 + 145 min"),
-    "table4": Experiment("predator_prey", 210, {"magic": _MAGIC_1ROUND, **{
-        k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
-        env_opts=_TABLE4_ENV, seeds=(0,), variant="paper",
-        note="Table 4: 5x5, 3 predators, vision 0, 20 steps, one round"),
+    "table4": _table4(210, {"magic": _MAGIC_1ROUND, **{
+        k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}}, (0,),
+        "Table 4: 5x5, 3 predators, vision 0, 20 steps, one round"),
     # the methods whose 15-minute Table 4 curves were still falling, given 40 minutes, in a
     # folder of their own so that the 15-minute runs stay as they are
-    "table4_40min": Experiment("predator_prey", 2400, {"magic": _MAGIC_1ROUND, "gacomm": _BASELINES["gacomm"]},
-                               env_opts=_TABLE4_ENV, seeds=(0, 1, 2), variant="paper",
-                               note="Table 4's MAGIC and GA-Comm for 40 minutes"),
+    "table4_40min": _table4(2400, {"magic": _MAGIC_1ROUND, "gacomm": _BASELINES["gacomm"]}, (0, 1, 2),
+                            "Table 4's MAGIC and GA-Comm for 40 minutes"),
     # GA-Comm's curves were still falling at 40 minutes, and its BiLSTM gets about a sixth of
     # MAGIC's env steps per minute: 90 minutes (our runs continued the 40-minute folders)
-    "table4_90min": Experiment("predator_prey", 5400, {"gacomm": _BASELINES["gacomm"]},
-                               env_opts=_TABLE4_ENV, seeds=(0, 1, 2), variant="paper",
-                               note="Table 4's GA-Comm for 90 minutes"),
+    "table4_90min": _table4(5400, {"gacomm": _BASELINES["gacomm"]}, (0, 1, 2),
+                            "Table 4's GA-Comm for 90 minutes"),
 }
 
 
