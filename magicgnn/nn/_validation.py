@@ -15,6 +15,7 @@ from torch import Tensor
 
 SELF_LOOP_MODES = ("keep", "add", "remove")
 ATTENTION_KINDS = ("gat", "gatv2")
+ADJACENCY_GRADS = ("eq8", "reference")
 
 
 def check_self_loops(self_loops: str) -> str:
@@ -28,6 +29,12 @@ def check_attention(attention: str) -> str:
     if attention not in ATTENTION_KINDS:
         raise ValueError(f"attention must be one of {ATTENTION_KINDS}, got {attention!r}")
     return attention
+
+
+def check_adjacency_grad(adjacency_grad: str) -> str:
+    if adjacency_grad not in ADJACENCY_GRADS:
+        raise ValueError(f"adjacency_grad must be one of {ADJACENCY_GRADS}, got {adjacency_grad!r}")
+    return adjacency_grad
 
 
 def check_size(name: str, value) -> int:

@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ._validation import (check_attention, check_features, check_mask, check_per_round, check_rank,
+from ._validation import (check_adjacency_grad, check_attention, check_features, check_mask, check_per_round, check_rank,
                           check_self_loops, check_size)
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .diff_gat_conv import DiffGATConv
@@ -109,6 +109,14 @@ class CommStack(torch.nn.Module):
         attention (str, optional): score of the processor layers, ``"gat"`` (the paper's) or
             ``"gatv2"`` (per-receiver ranking of the senders, see :class:`DiffGATConv`); the
             scheduler's encoder keeps GAT. (default: :obj:`"gat"`)
+        adjacency_grad (str, optional): gradient of the processor layers in the graph:
+            ``"eq8"`` (exact) or ``"reference"`` (the original code's formula, same forward
+            value; see :class:`DiffGATConv`). (default: :obj:`"eq8"`)
+
+    ``forward(..., return_probs=True)`` also returns the edge probabilities ``probs``
+    :math:`(L, B, N, N)`: a learned round's :math:`p_{ij} = P(g_{ij} = 1)` with gradient
+    (:meth:`Scheduler.forward_from_encoding`), a shared round's those of the round it shares, a
+    complete or fixed round's graph itself (constant).
 
     Shapes:
         - **input:** ``x`` :math:`(B, N, C_{in})`, ``mask`` :math:`(B, N)` bool or ``None``,
@@ -124,7 +132,7 @@ class CommStack(torch.nn.Module):
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
                  activation: Union[str, Callable, None] = "elu", dropout: float = 0.0,
                  form: str = "dense", scheduler_in_channels: Optional[int] = None,
-                 attention: str = "gat"):
+                 attention: str = "gat", adjacency_grad: str = "eq8"):
         super().__init__()
         in_channels = check_size("in_channels", in_channels)
         out_channels = check_size("out_channels", out_channels)
@@ -141,6 +149,7 @@ class CommStack(torch.nn.Module):
         graphs = tuple(check_per_round("graphs", graphs, rounds))
         check_self_loops(self_loops)
         self.attention = check_attention(attention)
+        self.adjacency_grad = check_adjacency_grad(adjacency_grad)
         if activation is None:
             activation = "none"
         if isinstance(activation, str):
@@ -199,7 +208,8 @@ class CommStack(torch.nn.Module):
             last = l == rounds - 1
             out = out_channels if last else hidden_channels
             self.convs.append(conv_cls(dim, out, heads=heads[l], concat=not last,
-                                       dropout=dropout, attention=attention))
+                                       dropout=dropout, attention=attention,
+                                       adjacency_grad=adjacency_grad))
             dim = out if last else out * heads[l]
 
     def reset_parameters(self):
@@ -211,7 +221,8 @@ class CommStack(torch.nn.Module):
 
     def forward(self, x: Tensor, mask: Optional[Tensor] = None,
                 scheduler_input: Optional[Tensor] = None,
-                deterministic: Optional[bool] = None, *, _trusted: bool = False) -> Tuple[Tensor, Tensor]:
+                deterministic: Optional[bool] = None, *, return_probs: bool = False,
+                _trusted: bool = False):
         # ``_trusted`` is private (the policies pass it for inputs they built): skips the
         # finiteness checks of ``x`` and ``scheduler_input`` (a host sync each)
         check_rank("x", x, 3, "[B, N, C]")
@@ -235,7 +246,7 @@ class CommStack(torch.nn.Module):
         if self._first_learned is not None:
             z = self.schedulers[self._first_learned].encode(s, mask, _trusted=True)
 
-        graphs = []
+        graphs, probs = [], []
         pairs = edge_index = None
         if self.form == "sparse":
             # every alive (receiver, sender) pair is an edge, also where g = 0 (it has a gradient)
@@ -246,14 +257,18 @@ class CommStack(torch.nn.Module):
             if kind != "shared":
                 trusted = kind in ("learned", "complete")
             if kind == "shared":
-                adj = graphs[-1]
+                adj, p = graphs[-1], probs[-1] if return_probs else None
             elif kind == "learned":
-                adj = self.schedulers[str(l)].forward_from_encoding(z, mask, deterministic,
-                                                                    _trusted=True)
+                adj = self.schedulers[str(l)].forward_from_encoding(
+                    z, mask, deterministic, return_probs=return_probs, _trusted=True)
+                adj, p = adj if return_probs else (adj, None)
             else:
                 adj = self.schedulers[str(l)](s, mask)
+                p = adj.detach() if return_probs else None
             adj = adj.to(x.dtype)
             graphs.append(adj)
+            if return_probs:
+                probs.append(p.to(x.dtype))
             if self.form == "dense":
                 # private flag: skips only the conv's range check of adj (a host sync per call)
                 h = self.convs[l](h, adj, mask, _trusted=trusted)
@@ -264,9 +279,13 @@ class CommStack(torch.nn.Module):
                     h = h * mask.unsqueeze(-1).to(h.dtype)  # as dense: masked rows are zero
             if l < self.rounds - 1:
                 h = self._act(h)
+        if return_probs:
+            return h, torch.stack(graphs), torch.stack(probs)
         return h, torch.stack(graphs)
 
     def __repr__(self) -> str:
         return (f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, "
                 f"rounds={self.rounds}, heads={self.heads}, graphs={tuple(self.graph_kinds)}, "
-                f"form={self.form!r}" + (", attention='gatv2')" if self.attention == "gatv2" else ")"))
+                f"form={self.form!r}" + (", attention='gatv2'" if self.attention == "gatv2" else "")
+                + (f", adjacency_grad={self.adjacency_grad!r})" if self.adjacency_grad != "eq8"
+                   else ")"))

@@ -10,16 +10,24 @@ from torch import Tensor
 from ._validation import check_dense_graph, check_features, check_mask, check_rank
 from .diff_gat_conv import GATParameters, weighted_softmax
 from .masks import pair_mask
+from .reference_attention import reference_attention, with_reference_grad
 
 
-def weighted_softmax_dense(logits: Tensor, g: Tensor) -> Tensor:
+def weighted_softmax_dense(logits: Tensor, g: Tensor, adjacency_grad: str = "eq8") -> Tensor:
     r"""Row-wise weighted softmax :math:`g_{ij} e^{s_{ij}} / \sum_k g_{ik} e^{s_{ik}}` over ``j``.
 
     ``logits`` ``[B, N, N, H]``, ``g`` ``[B, N, N, 1]``. Shift and all-zero rows (zero rows out)
     as in :func:`~magicgnn.nn.diff_gat_conv.weighted_softmax`, the core both forms share.
+    ``adjacency_grad="reference"``: the same value, the original code's gradient
+    (:mod:`magicgnn.nn.reference_attention`).
     """
-    return weighted_softmax(logits, g, group_max=lambda t: t.amax(dim=2, keepdim=True),
-                            group_sum=lambda t: t.sum(dim=2, keepdim=True))  # [B, N, 1, H] each
+    group_sum = lambda t: t.sum(dim=2, keepdim=True)  # [B, N, 1, H]
+    alpha = weighted_softmax(logits, g, group_max=lambda t: t.amax(dim=2, keepdim=True),
+                             group_sum=group_sum)
+    if adjacency_grad == "eq8":
+        return alpha
+    ref = reference_attention(logits, g, lambda t: torch.softmax(t, dim=2), group_sum)
+    return with_reference_grad(alpha, ref)
 
 
 class DenseDiffGATConv(GATParameters, torch.nn.Module):
@@ -46,7 +54,8 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
     ``GATConv``), so state dicts are interchangeable.
 
     Args:
-        in_channels, out_channels, heads, concat, negative_slope, dropout, bias, attention: as
+        in_channels, out_channels, heads, concat, negative_slope, dropout, bias, attention,
+            adjacency_grad: as
             in :class:`~magicgnn.nn.DiffGATConv`, with the same defaults.
         self_loops (str, optional): ``"keep"`` uses ``adj`` as given, ``"add"`` sets the
             diagonal to 1, ``"remove"`` sets it to 0 (for alive agents). (default: :obj:`"keep"`)
@@ -59,10 +68,10 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, heads: int = 1, concat: bool = True,
                  negative_slope: float = 0.2, dropout: float = 0.0, bias: bool = True,
-                 self_loops: str = "keep", attention: str = "gat"):
+                 self_loops: str = "keep", attention: str = "gat", adjacency_grad: str = "eq8"):
         super().__init__()
         self._init_gat(in_channels, out_channels, heads, concat, negative_slope, dropout, bias,
-                       self_loops, attention)
+                       self_loops, attention, adjacency_grad)
         self.reset_parameters()
 
     def reset_parameters(self):
@@ -101,7 +110,8 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
             # g = 1 everywhere: g e^s / sum_k g e^s is softmax(s) (same value up to rounding)
             alpha = torch.softmax(logits, dim=2)  # [B, N, N, H]
         else:
-            alpha = weighted_softmax_dense(logits, g.unsqueeze(-1))  # [B, N, N, H]
+            alpha = weighted_softmax_dense(logits, g.unsqueeze(-1),
+                                           self.adjacency_grad)  # [B, N, N, H]
         alpha = F.dropout(alpha, p=self.dropout, training=self.training)
 
         if self.concat:

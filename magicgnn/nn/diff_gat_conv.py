@@ -11,9 +11,11 @@ from torch_geometric.nn import MessagePassing
 from torch_geometric.nn.dense.linear import Linear
 from torch_geometric.nn.inits import glorot, zeros
 from torch_geometric.utils import add_self_loops, remove_self_loops, scatter
+from torch_geometric.utils import softmax as group_softmax
 
-from ._validation import (check_attention, check_features, check_rank, check_self_loops, check_size,
-                          check_unit_interval)
+from ._validation import (check_adjacency_grad, check_attention, check_features, check_rank,
+                          check_self_loops, check_size, check_unit_interval)
+from .reference_attention import reference_attention, with_reference_grad
 
 # Exponents above this are clamped. They only occur on zero-weight edges whose logit exceeds every
 # weighted one by > 60 nats; their forward value is 0 either way, only their gradient is capped.
@@ -21,17 +23,25 @@ _MAX_EXPONENT = 60.0
 
 
 def weighted_softmax_sparse(logits: Tensor, weight: Tensor, index: Tensor,
-                            num_nodes: int) -> Tensor:
+                            num_nodes: int, adjacency_grad: str = "eq8") -> Tensor:
     r"""Per-receiver weighted softmax :math:`g_e e^{s_e} / \sum_{e' \to i} g_{e'} e^{s_{e'}}`.
 
     ``logits`` ``[E, H]``, ``weight`` ``[E]``, ``index`` ``[E]`` (receiver of each edge); the
-    shift and the empty receivers as in :func:`weighted_softmax`.
+    shift and the empty receivers as in :func:`weighted_softmax`. ``adjacency_grad="reference"``:
+    the same value, the original code's gradient (:mod:`magicgnn.nn.reference_attention`).
     """
-    return weighted_softmax(
-        logits, weight.unsqueeze(-1),  # [E, H], [E, 1]
+    g = weight.unsqueeze(-1)  # [E, 1]
+    group_sum = lambda t: scatter(t, index, dim=0, dim_size=num_nodes, reduce="sum")  # [N, H]
+    spread = lambda t: t[index]  # [E, H]
+    alpha = weighted_softmax(
+        logits, g,
         group_max=lambda t: scatter(t, index, dim=0, dim_size=num_nodes, reduce="max"),  # [N, H]
-        group_sum=lambda t: scatter(t, index, dim=0, dim_size=num_nodes, reduce="sum"),  # [N, H]
-        spread=lambda t: t[index])  # [E, H]
+        group_sum=group_sum, spread=spread)
+    if adjacency_grad == "eq8":
+        return alpha
+    ref = reference_attention(logits, g, lambda t: group_softmax(t, index, num_nodes=num_nodes),
+                              group_sum, spread)
+    return with_reference_grad(alpha, ref)
 
 
 def weighted_softmax(logits: Tensor, g: Tensor, group_max: Callable[[Tensor], Tensor],
@@ -76,7 +86,7 @@ class GATParameters:
 
     def _init_gat(self, in_channels: int, out_channels: int, heads: int, concat: bool,
                   negative_slope: float, dropout: float, bias: bool, self_loops: str,
-                  attention: str = "gat") -> None:
+                  attention: str = "gat", adjacency_grad: str = "eq8") -> None:
         in_channels = check_size("in_channels", in_channels)
         out_channels = check_size("out_channels", out_channels)
         heads = check_size("heads", heads)
@@ -88,6 +98,7 @@ class GATParameters:
         self.dropout = dropout
         self.self_loops = check_self_loops(self_loops)
         self.attention = check_attention(attention)
+        self.adjacency_grad = check_adjacency_grad(adjacency_grad)
         # (registration order = state-dict order, as in GATConv / GATv2Conv)
         self.lin = Linear(in_channels, heads * out_channels, bias=False,
                           weight_initializer="glorot")
@@ -122,6 +133,8 @@ class GATParameters:
 
     def __repr__(self) -> str:
         extra = ", attention='gatv2'" if self.attention == "gatv2" else ""
+        if self.adjacency_grad != "eq8":
+            extra += f", adjacency_grad={self.adjacency_grad!r}"
         return (f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, "
                 f"heads={self.heads}{extra})")
 
@@ -169,6 +182,11 @@ class DiffGATConv(GATParameters, MessagePassing):
             (default: :obj:`"keep"`)
         attention (str, optional): ``"gat"`` (the paper's scores) or ``"gatv2"`` (dynamic
             attention, above). (default: :obj:`"gat"`)
+        adjacency_grad (str, optional): ``"eq8"``, the exact derivative of eq. 8, or
+            ``"reference"``: the same forward value with the gradient of the original code's
+            formula ``g * renorm(softmax(e * g) * g)`` (:mod:`magicgnn.nn.reference_attention`),
+            which differs from eq. 8's in :math:`g` (labelled, for reproducing the original).
+            (default: :obj:`"eq8"`)
         **kwargs (optional): additional arguments of
             :class:`torch_geometric.nn.conv.MessagePassing`.
 
@@ -182,11 +200,12 @@ class DiffGATConv(GATParameters, MessagePassing):
 
     def __init__(self, in_channels: int, out_channels: int, heads: int = 1, concat: bool = True,
                  negative_slope: float = 0.2, dropout: float = 0.0, bias: bool = True,
-                 self_loops: str = "keep", attention: str = "gat", **kwargs):
+                 self_loops: str = "keep", attention: str = "gat", adjacency_grad: str = "eq8",
+                 **kwargs):
         kwargs.setdefault("aggr", "add")
         super().__init__(node_dim=0, **kwargs)
         self._init_gat(in_channels, out_channels, heads, concat, negative_slope, dropout, bias,
-                       self_loops, attention)
+                       self_loops, attention, adjacency_grad)
         self.reset_parameters()
 
     def reset_parameters(self):
@@ -196,6 +215,11 @@ class DiffGATConv(GATParameters, MessagePassing):
 
     def forward(self, x: Tensor, edge_index: Tensor,
                 edge_weight: Optional[Tensor] = None, *, _trusted: bool = False) -> Tensor:
+        """Messages over the edges ``edge_index`` ``[2, E]`` (row 0 = sender ``j``, row 1 =
+        receiver ``i``) of the node features ``x`` ``[N, F_in]``, each edge's attention scaled by
+        its weight ``edge_weight`` ``[E]`` in [0, 1] (``None``: all 1), as in the class
+        docstring. Returns ``[N, H * F_out]`` (``concat``) or ``[N, F_out]``. Gradients reach
+        ``edge_weight``, also where a weight is 0."""
         # ``_trusted`` is private (CommStack passes it for inputs it built): skips the value
         # checks (finite x, edge weights in [0, 1]), which cost a host sync each
         check_rank("x", x, 2, "[N, F]")
@@ -243,7 +267,8 @@ class DiffGATConv(GATParameters, MessagePassing):
         else:
             h_dst = self.lin_dst(x).view(-1, H, C)  # [N, H, C]
             logits = self._v2_scores(h[src], h_dst[dst])  # [E, H]
-        alpha = weighted_softmax_sparse(logits, edge_weight, dst, num_nodes)  # [E, H]
+        alpha = weighted_softmax_sparse(logits, edge_weight, dst, num_nodes,
+                                        self.adjacency_grad)  # [E, H]
         alpha = F.dropout(alpha, p=self.dropout, training=self.training)
 
         out = self.propagate(edge_index, x=h, alpha=alpha, size=(num_nodes, num_nodes))  # [N, H, C]

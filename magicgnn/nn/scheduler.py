@@ -179,8 +179,16 @@ class Scheduler(torch.nn.Module):
 
     def forward_from_encoding(self, z: Tensor, mask: Optional[Tensor] = None,
                               deterministic: Optional[bool] = None,
-                              noise: Optional[Tensor] = None, *, _trusted: bool = False) -> Tensor:
-        """Samples a graph from an encoding ``z`` ``[B, N, D]`` (e.g. a shared encoder's output)."""
+                              noise: Optional[Tensor] = None, *, return_probs: bool = False,
+                              _trusted: bool = False):
+        r"""Samples a graph from an encoding ``z`` ``[B, N, D]`` (e.g. a shared encoder's output).
+
+        With ``return_probs=True`` returns ``(adj, probs)``: ``probs`` ``[B, N, N]`` are the
+        edge probabilities :math:`p_{ij} = \mathrm{softmax}(\boldsymbol{\ell}_{ij})_1 =
+        P(g_{ij} = 1)` without noise, with gradient (so :math:`\mathrm{mean}\, p` is the
+        expected density, differentiable in the logits; a communication cost is put on it), the
+        self-loop option and the mask applied as to ``adj``.
+        """
         dim = self.encoder_channels if self.encoder is not None else self.in_channels
         z, mask = self._check_input(z, mask, dim, "the encoding size", name="z", trusted=_trusted)
         if deterministic is None:
@@ -199,8 +207,11 @@ class Scheduler(torch.nn.Module):
                 noise = torch.where(up, noise, noise.transpose(1, 2))
         adj = gumbel_edge(logits, tau=self.tau, hard=self.hard, noise=noise,
                           deterministic=deterministic)  # [B, N, N]
-        adj = apply_self_loops(adj, self.self_loops)
-        return apply_mask(adj, mask)
+        adj = apply_mask(apply_self_loops(adj, self.self_loops), mask)
+        if not return_probs:
+            return adj
+        probs = torch.sigmoid(logits[..., 1] - logits[..., 0])  # softmax over the 2 channels, 1
+        return adj, apply_mask(apply_self_loops(probs, self.self_loops), mask)
 
     @staticmethod
     def density(adj: Tensor, mask: Optional[Tensor] = None) -> Tensor:

@@ -18,6 +18,10 @@ environments (B) and agent slots (N), float32::
   ``aux_log_prob`` [B, N] and entropy ``aux_entropy`` [B, N], which the trainer adds to the
   policy-gradient loss, and the decision itself in ``aux_actions`` [B, N] (long). Passing
   ``aux_actions`` back into ``forward`` re-evaluates those decisions instead of sampling (PPO).
+* Policies whose graphs are sampled (MAGIC's Scheduler) may return ``edge_probs`` [R, B, N, N],
+  the probability of each edge before sampling, with gradient: its mean over alive pairs is the
+  expected density, which the trainer logs and, with ``comm_cost`` / ``target_density``,
+  penalises (:mod:`magicgnn.rl.comm_budget`).
 * ``policy.comm_blocked = True`` switches communication off (messages zeroed or graph empty)
   for the communication-efficiency analysis; ``policy.eval()`` makes the internal decisions
   deterministic (argmax / threshold instead of sampling).
@@ -44,6 +48,8 @@ class PolicyOutput:
     aux_log_prob: Optional[Tensor] = None  # [B, N]
     aux_entropy: Optional[Tensor] = None  # [B, N]
     aux_actions: Optional[Tensor] = None  # [B, N] long
+    # [R, B, N, N] P(graphs = 1) with gradient (learned schedulers; None: no such graph)
+    edge_probs: Optional[Tensor] = None
 
 
 class CommPolicy(nn.Module):

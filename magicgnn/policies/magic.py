@@ -99,11 +99,17 @@ class MAGIC(CommPolicy):
             (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper). The actions
             are the same function of the agent's own inputs either way. (default: :obj:`"agent"`)
         value_hidden (int, optional): the centralised critic's hidden size. (default: :obj:`128`)
+        adjacency_grad (str, optional): ``"eq8"`` (the exact gradient of the paper's eq. 8) or
+            ``"reference"``: the same forward pass with the original code's gradient in the
+            graph (:mod:`magicgnn.nn.reference_attention`; labelled, not the paper's equation).
+            (default: :obj:`"eq8"`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
           alive :math:`(B, N)` bool
-        - **output:** logits :math:`(B, N, A)`, value :math:`(B, N)`, graphs :math:`(L, B, N, N)`
+        - **output:** logits :math:`(B, N, A)`, value :math:`(B, N)`, graphs :math:`(L, B, N, N)`,
+          edge_probs :math:`(L, B, N, N)` (:math:`P(g_{ij} = 1)` with gradient; zeros when
+          ``comm_blocked``)
     """
 
     splits_readout = True  # the LSTM reads the observation only: recur + readout (CommPolicy)
@@ -116,7 +122,7 @@ class MAGIC(CommPolicy):
                  message_encoder: bool = False, message_decoder: bool = False,
                  scheduler_input: str = "message", attention: str = "gat",
                  head_hidden: Optional[int] = None, value_input: str = "agent",
-                 value_hidden: int = 128):
+                 value_hidden: int = 128, adjacency_grad: str = "eq8"):
         super().__init__(obs_dim, num_actions)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         positive_int(rounds, "rounds")
@@ -137,7 +143,7 @@ class MAGIC(CommPolicy):
                               scheduler_encoder_heads=scheduler_encoder_heads,
                               directed=check_bool(directed, "directed"), self_loops=self_loops,
                               tau=tau, activation="elu", dropout=0.0, form="dense",
-                              attention=attention)
+                              attention=attention, adjacency_grad=adjacency_grad)
         self.head_trunk = None
         if head_hidden is not None:
             self.head_trunk = nn.Sequential(
@@ -161,7 +167,7 @@ class MAGIC(CommPolicy):
         B, N, _ = h.shape
         if self.comm_blocked:
             m = torch.zeros_like(h)
-            graphs = h.new_zeros(self.rounds, B, N, N)
+            graphs = probs = h.new_zeros(self.rounds, B, N, N)
         else:
             m0 = h if self.message_encoder is None else self.message_encoder(h)
             # everyone alive (always in Predator-Prey): no mask, so the stack skips its masking
@@ -177,15 +183,17 @@ class MAGIC(CommPolicy):
             # their output rows, so no extra ``m * a`` multiply (and its backward) is needed
             # (_trusted: m0 and sched_in are this policy's own activations; the hot path skips
             # the layers' finiteness checks, a host sync each)
-            m, graphs = self.comm(m0, mask=mask, scheduler_input=sched_in,
-                                  deterministic=not self.training, _trusted=True)  # [B, N, H], [L, B, N, N]
+            m, graphs, probs = self.comm(m0, mask=mask, scheduler_input=sched_in,
+                                         deterministic=not self.training, return_probs=True,
+                                         _trusted=True)  # [B, N, H], [L, B, N, N] x 2
         if self.message_decoder is not None:
             m = self.message_decoder(m)
         z = torch.cat([h, m], dim=-1)  # [B, N, 2H]
         if self.head_trunk is not None:
             z = self.head_trunk(z)  # [B, N, head_hidden]
         logits, value = self.heads(z, alive)
-        return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs)
+        return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs,
+                            edge_probs=probs)
 
     def __repr__(self) -> str:
         kinds = tuple(self.comm.graph_kinds)
@@ -196,5 +204,7 @@ class MAGIC(CommPolicy):
                 f"scheduler_encoder={enc}, message_encoder={self.message_encoder is not None}, "
                 f"message_decoder={self.message_decoder is not None}"
                 + (", attention='gatv2'" if self.comm.attention == "gatv2" else "")
+                + (f", adjacency_grad={self.comm.adjacency_grad!r}"
+                   if self.comm.adjacency_grad != "eq8" else "")
                 + (f", head_hidden={self.head_trunk[0].out_features}" if self.head_trunk else "")
                 + self.heads.repr_options() + ")")

@@ -91,6 +91,18 @@ class TrainConfig:
     """Weight of the exploration-floor penalty (see ``min_action_prob``)."""
     min_action_prob_decay_steps: Optional[int] = None
     """Decay ``min_action_prob`` linearly to 0 over this many env steps (``None``: constant)."""
+    comm_cost: float = 0.0
+    """Communication budget (not in the paper): add ``comm_cost * mean p_ij`` to the loss, the
+    expected density of the learned graphs (``p_ij`` = P(edge) before the Gumbel noise, over alive
+    pairs, diagonal included, and rounds), differentiated through the probabilities
+    (:mod:`magicgnn.rl.comm_budget`). With ``target_density``: the starting value of lambda
+    (0: 1e-3). Needs a policy with a learned graph (``magic``)."""
+    target_density: Optional[float] = None
+    """Adapt the communication cost's lambda by dual ascent so that the expected density settles
+    at this value in (0, 1]: ``log lambda += comm_cost_lr * (density - target)`` after every update
+    (``None``: lambda stays ``comm_cost``). lambda is logged (``comm/lambda``) and checkpointed."""
+    comm_cost_lr: float = 0.05
+    """The dual step of ``target_density``, per update, in log lambda per unit of density."""
     bootstrap_rollout_end: bool = True
     """Episodes still running when a batch ends are bootstrapped with V of the next observation
     (they continue in the next batch). ``False`` treats the batch end as the episode end."""
@@ -189,7 +201,11 @@ class TrainConfig:
                 "value of the collection, which a single gradient step does not move)")
         if self.num_minibatches > self.num_envs:
             bad("num_minibatches", f"at most num_envs ({self.num_envs})")
-        for name in ("value_coef", "entropy_coef", "min_action_prob_coef"):
+        if self.target_density is not None and not 0.0 < self.target_density <= 1.0:
+            bad("target_density", "None or a float in (0, 1]")
+        if not self.comm_cost_lr > 0:
+            bad("comm_cost_lr", "a positive float")
+        for name in ("value_coef", "entropy_coef", "min_action_prob_coef", "comm_cost"):
             if getattr(self, name) < 0:
                 bad(name, "a float >= 0")
 

@@ -81,6 +81,7 @@ class StepResult:
     graphs: Tensor  # [R, B, N, N]
     aux_actions: Optional[Tensor]
     floor_penalty: Optional[Tensor] = None  # [B, N], with min_prob > 0
+    edge_probs: Optional[Tensor] = None  # [R, B, N, N] P(edge), with gradient (learned graphs)
 
 
 def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
@@ -120,7 +121,7 @@ def action_terms(out: PolicyOutput, generator: Optional[torch.Generator] = None,
     if min_prob > 0.0:
         floor = torch.relu(math.log(min_prob) - logp_all).square().sum(-1)
     return StepResult(actions, logp_all, log_prob, entropy, out.value, out.state, out.graphs,
-                      out.aux_actions, floor)
+                      out.aux_actions, floor, out.edge_probs)
 
 
 @dataclass
@@ -237,6 +238,20 @@ def graph_edges(graphs: Tensor, alive: Tensor, rows: Optional[Tensor] = None):
         return edges, pair.sum()
 
 
+def edge_prob_sums(edge_probs: Tensor, alive: Tensor):
+    """``(prob_sum [R], undecided [R])`` of one step: per round, the summed edge probabilities
+    ``edge_probs`` ``[R, B, N, N]`` over alive (receiver, sender) pairs, with gradient, and the
+    number of those pairs whose probability is undecided, ``0.05 < p < 0.95`` (no gradient).
+    Divided by :func:`graph_edges`' pairs, they are the expected density and the undecided
+    fraction."""
+    pair = pair_mask(alive).to(edge_probs.dtype)  # [B, N, N]
+    prob_sum = (edge_probs * pair).sum(dim=(1, 2, 3))
+    with torch.no_grad():
+        p = edge_probs.detach()
+        undecided = (((p > 0.05) & (p < 0.95)).to(p.dtype) * pair).sum(dim=(1, 2, 3))
+    return prob_sum, undecided
+
+
 @dataclass
 class Batch:
     """One update's data, time-major. Tensors of ``grad=True`` batches carry the autograd graph."""
@@ -253,6 +268,10 @@ class Batch:
     next_alive: Tensor  # [B, N]
     graph_edges: Tensor  # [R] edges among alive agents, summed over the batch
     graph_pairs: Tensor  # [] alive (receiver, sender) pairs, summed over the batch
+    # [R] edge probabilities over alive pairs, summed over the batch (with gradient in grad=True
+    # batches), and [R] the undecided ones (0.05 < p < 0.95); None: the policy gives no edge_probs
+    edge_prob_sum: Optional[Tensor] = None
+    edge_undecided: Optional[Tensor] = None
     episode_success: list = field(default_factory=list)
     episode_length: list = field(default_factory=list)
     episode_return: list = field(default_factory=list)
@@ -320,7 +339,7 @@ class Collector:
             raise RuntimeError("Collector.collect: call reset() first")
         cols = {k: [] for k in ("alive", "actions", "rewards", "dones", "arrived", "log_prob",
                                 "entropy", "value", "aux", "obs", "floor")}
-        edges = None
+        edges = prob_sum = undecided = None
         pairs = torch.zeros((), device=self.device)
         succ, lens, rets = [], [], []
         t_env = t_fwd = 0.0
@@ -345,6 +364,10 @@ class Collector:
             e, p = graph_edges(res.graphs, alive)
             edges = e if edges is None else edges + e
             pairs = pairs + p
+            if res.edge_probs is not None:
+                ps, und = edge_prob_sums(res.edge_probs, alive)
+                prob_sum = ps if prob_sum is None else prob_sum + ps
+                undecided = und if undecided is None else undecided + und
             for k, v in (("alive", alive), ("actions", res.actions),
                          ("dones", loop.to_torch(tr.done, torch.bool)),
                          ("arrived", loop.to_torch(tr.arrived, torch.bool)),
@@ -376,6 +399,7 @@ class Collector:
             log_prob=torch.stack(cols["log_prob"]), entropy=torch.stack(cols["entropy"]),
             value=torch.stack(cols["value"]), next_value=next_value, next_alive=loop.alive,
             graph_edges=edges if edges is not None else torch.zeros(0), graph_pairs=pairs,
+            edge_prob_sum=prob_sum, edge_undecided=undecided,
             episode_success=succ, episode_length=lens, episode_return=rets,
             aux_actions=torch.stack(cols["aux"]) if cols["aux"] else None,
             obs=torch.stack(cols["obs"]) if not grad else None,
@@ -385,10 +409,14 @@ class Collector:
         )
 
 
-def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] = None):
+def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] = None,
+           edge_probs: bool = False):
     """Re-evaluate a ``grad=False`` batch with gradient: returns (log_prob, entropy, value,
     floor_penalty), each [T, B, N] (the last ``None`` without an exploration floor), for the
-    same actions and internal decisions, replaying the policy's random draws.
+    same actions and internal decisions, replaying the policy's random draws. With
+    ``edge_probs=True`` a fifth entry: the edge probabilities summed over the alive pairs of
+    the replayed steps, per round ``[R]`` with gradient (:func:`edge_prob_sums`; ``None`` for a
+    policy without them), for a communication cost.
 
     ``envs`` (a long tensor of environment rows, optional) replays only those environments: a
     minibatch, [T, len(envs), N] outputs, from their recurrent state at the batch start, with
@@ -423,9 +451,11 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         # writes one weight gradient instead of T (same values per step)
         with input_sequence(policy, obs):
             if _readout_batches(policy, batch, aux_actions):
-                return _replay_split(policy, obs, state, alive, actions, restarts, any_restart,
-                                     tbptt, envs, batch)
+                out = _replay_split(policy, obs, state, alive, actions, restarts, any_restart,
+                                    tbptt, envs, batch)
+                return out if edge_probs else out[:4]
             lps, ents, vals, floors = [], [], [], []
+            prob_sum = None
             for t in range(obs.shape[0]):
                 aux = aux_actions[t] if aux_actions is not None else None
                 if envs is None:
@@ -440,12 +470,17 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
                 lps.append(res.log_prob)
                 ents.append(res.entropy)
                 vals.append(res.value)
+                if edge_probs and res.edge_probs is not None:
+                    ps = edge_prob_sums(res.edge_probs, alive[t])[0]
+                    prob_sum = ps if prob_sum is None else prob_sum + ps
                 state = _next_state(policy, res.state, restarts[t], any_restart[t], t, tbptt)
     finally:
         torch.set_rng_state(saved)
         if batch.cuda_rng_state is not None:
             torch.cuda.set_rng_state(saved_cuda, device)
-    return torch.stack(lps), torch.stack(ents), torch.stack(vals), (torch.stack(floors) if floors else None)
+    out = (torch.stack(lps), torch.stack(ents), torch.stack(vals),
+           torch.stack(floors) if floors else None)
+    return (*out, prob_sum) if edge_probs else out
 
 
 def _rows_of_obs(batch: Batch, envs: Optional[Tensor]) -> Tensor:
@@ -505,4 +540,7 @@ def _replay_split(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor, 
         out = policy.readout(torch.stack(hs).flatten(0, 1), alive.flatten(0, 1))  # [T b, N, ...]
     res = action_terms(out, actions=actions.flatten(0, 1), min_prob=batch.min_prob)
     per_step = lambda x: None if x is None else x.view(T, b, N)
-    return per_step(res.log_prob), per_step(res.entropy), per_step(res.value), per_step(res.floor_penalty)
+    prob_sum = (None if out.edge_probs is None
+                else edge_prob_sums(out.edge_probs, alive.flatten(0, 1))[0])
+    return (per_step(res.log_prob), per_step(res.entropy), per_step(res.value),
+            per_step(res.floor_penalty), prob_sum)

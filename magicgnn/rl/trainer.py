@@ -34,6 +34,7 @@ import torch
 
 from ..policies.base import CommPolicy
 from . import losses as L
+from .comm_budget import CommBudget, alive_pairs
 from .checkpoint import (from_safe, load_checkpoint, rng_states, save_checkpoint, set_rng_states,
                          to_safe, write_atomic)
 from .config import TrainConfig
@@ -85,6 +86,7 @@ class Trainer:
         self.seed = rank_seed(config.seed, self.ctx.rank)
         self.optimizer = self._make_optimizer()
         self.value_norm = ValueNormalizer(config.value_norm_beta) if config.value_norm else None
+        self.budget = CommBudget(config.comm_cost, config.target_density, config.comm_cost_lr)
         self.collector = Collector(env, policy, action_seed=self.seed + 17, device=self.device)
         self.update = 0
         self.global_step = 0
@@ -142,6 +144,7 @@ class Trainer:
                 "run_spec": json.loads(json.dumps(self.run_spec)),
                 "model": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "value_norm": self.value_norm.state_dict() if self.value_norm is not None else None,
+                "comm_budget": self.budget.state_dict(),
                 "ranks": ranks,
                 # the metrics logged so far: a lost or torn metrics.csv is rebuilt on resume
                 "log_csv": self._logger.csv_text() if self._logger is not None else self._resumed_log,
@@ -161,6 +164,8 @@ class Trainer:
                 raise ValueError("resume: the checkpoint has no value_norm statistics, the config "
                                  "asks for value_norm")
             self.value_norm.load_state_dict(ck["value_norm"])
+        if ck.get("comm_budget") is not None:
+            self.budget.load_state_dict(ck["comm_budget"])
         self.update, self.global_step = int(ck["update"]), int(ck["global_step"])
         self.wall_time, self.episodes = float(ck["wall_time"]), int(ck["episodes"])
         self._resumed_log = ck.get("log_csv")
@@ -225,6 +230,14 @@ class Trainer:
         perm = torch.randperm(num_envs, generator=g)
         return [rows.to(self.device) for rows in torch.tensor_split(perm, M)]
 
+    def _comm_cost(self, prob_sum, alive):
+        """The communication budget's loss term (``None`` without a budget): lambda times the
+        expected density of this (mini)batch over all processes (:mod:`.comm_budget`)."""
+        if not self.budget.active:
+            return None
+        pairs = self.ctx.all_reduce_sum(alive_pairs(alive).reshape(1).cpu())
+        return self.budget.cost(prob_sum, float(pairs.item()), type(self.policy).__name__)
+
     def _step_optimizer(self, loss) -> tuple[float, float, float]:
         """Backward, all-reduce, clip, step. Returns (backward s, optimizer s, grad norm)."""
         t0 = time.perf_counter()
@@ -252,7 +265,8 @@ class Trainer:
             for rows in self._minibatches(batch.alive.shape[1], epoch):
                 pick = (lambda x: x) if rows is None else (lambda x: x.index_select(1, rows))
                 t0 = time.perf_counter()
-                lp, ent, val, floor = replay(self.policy, batch, c.tbptt, envs=rows)
+                lp, ent, val, floor, prob_sum = replay(self.policy, batch, c.tbptt, envs=rows,
+                                                       edge_probs=True)
                 alive = pick(batch.alive)
                 norm = self._normalizer(alive, alive.shape[0] * alive.shape[1])
                 terms = L.policy_gradient_loss(
@@ -261,11 +275,12 @@ class Trainer:
                     floor_penalty=floor, floor_coef=c.min_action_prob_coef,
                     old_value=pick(old_v) if c.value_clip is not None else None,
                     value_clip=c.value_clip)
+                cost = self._comm_cost(prob_sum, alive)
                 t_fwd += time.perf_counter() - t0
-                b, o, gnorm = self._step_optimizer(terms.loss)
+                b, o, gnorm = self._step_optimizer(terms.loss if cost is None else terms.loss + cost)
                 t_bwd += b
                 t_opt += o
-        return terms, gnorm, (t_fwd, t_bwd, t_opt)
+        return terms, cost, gnorm, (t_fwd, t_bwd, t_opt)
 
     def train_one_update(self) -> dict:
         """One update: collect, advantages, gradient step(s); returns the metrics row."""
@@ -288,30 +303,38 @@ class Trainer:
                                            batch.alive, norm, c.value_coef, entropy_coef,
                                            floor_penalty=batch.floor_penalty,
                                            floor_coef=c.min_action_prob_coef)
-            t_bwd, t_opt, gnorm = self._step_optimizer(terms.loss)
+            cost = self._comm_cost(batch.edge_prob_sum, batch.alive)
+            t_bwd, t_opt, gnorm = self._step_optimizer(terms.loss if cost is None else terms.loss + cost)
             t_fwd_extra = 0.0
         else:
-            terms, gnorm, (t_fwd_extra, t_bwd, t_opt) = self._ppo_epochs(batch, adv, returns,
-                                                                         entropy_coef)
+            terms, cost, gnorm, (t_fwd_extra, t_bwd, t_opt) = self._ppo_epochs(batch, adv, returns,
+                                                                               entropy_coef)
+        if batch.edge_prob_sum is not None:
+            batch.edge_prob_sum = batch.edge_prob_sum.detach()
         del batch.log_prob, batch.value, batch.entropy, batch.floor_penalty  # free the graph now
         batch.noise = None
         dt = time.perf_counter() - t_start
         self.update += 1
         self.global_step += c.steps_per_update
         self.wall_time += dt
+        lam = self.budget.lam  # the lambda this update used (logged), before its dual step
         self.last_metrics = self._metrics(batch, terms, gnorm, entropy_coef, dt,
-                                          (t_fwd_extra, t_bwd, t_opt))
+                                          (t_fwd_extra, t_bwd, t_opt), cost, lam)
+        self.budget.update(self.last_metrics.get("comm/expected_density", math.nan))
         return self.last_metrics
 
-    def _metrics(self, batch, terms, gnorm, entropy_coef, dt, times) -> dict:
+    def _metrics(self, batch, terms, gnorm, entropy_coef, dt, times, cost=None, lam=0.0) -> dict:
         """The metrics row of an update; episode and graph statistics summed over processes."""
         c = self.cfg
         t_fwd_extra, t_bwd, t_opt = times
         ep = torch.tensor([len(batch.episode_success), sum(batch.episode_success),
                            sum(batch.episode_length), sum(batch.episode_return)], dtype=torch.float64)
         R = batch.graph_edges.numel()
-        comm = torch.cat([batch.graph_edges.cpu().double(), batch.graph_pairs.cpu().double().reshape(1)])
-        stats = torch.cat([ep, comm])
+        has_probs = batch.edge_prob_sum is not None
+        comm = [batch.graph_edges.cpu().double(), batch.graph_pairs.cpu().double().reshape(1)]
+        if has_probs:
+            comm += [batch.edge_prob_sum.detach().cpu().double(), batch.edge_undecided.cpu().double()]
+        stats = torch.cat([ep, *comm])
         self.ctx.all_reduce_sum(stats)
         n_ep = int(stats[0].item())
         self.episodes += n_ep
@@ -344,6 +367,15 @@ class Trainer:
         pairs = stats[4 + R].item() if R else 0.0
         for r in range(R):
             m[f"comm/density_round{r}"] = stats[4 + r].item() / pairs if pairs else nan
+        if has_probs and R:
+            probs, undecided = stats[5 + R:5 + 2 * R], stats[5 + 2 * R:5 + 3 * R]
+            for r in range(R):  # the mean edge probability (expected density) and how undecided
+                m[f"comm/edge_prob_round{r}"] = probs[r].item() / pairs if pairs else nan
+                m[f"comm/undecided_round{r}"] = undecided[r].item() / pairs if pairs else nan
+            m["comm/expected_density"] = probs.sum().item() / (R * pairs) if pairs else nan
+        if self.budget.active:
+            m["comm/lambda"] = lam
+            m["losses/comm_cost"] = float(cost.detach()) if cost is not None else nan
         return m
 
     # ------------------------------------------------------------------ the loop
