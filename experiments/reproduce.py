@@ -139,6 +139,7 @@ VARIANTS: Dict[str, List[str]] = {
 class Method:
     policy: str
     policy_opts: Dict[str, object] = field(default_factory=dict)  # on top of the preset's
+    settings: Dict[str, object] = field(default_factory=dict)  # TrainConfig fields (--set), after the variant's
 
 
 @dataclass(frozen=True)
@@ -166,8 +167,15 @@ _BASELINES = {
     "gacomm": Method("gacomm"),
 }
 # Table 4: one round of communication for every method (the paper's §6.4).
-_MAGIC_1ROUND = Method("magic", dict(rounds=1, heads=[1], graphs=["learned"], scheduler_encoder=True,
-                                     scheduler_encoder_heads=8, directed=True, self_loops="keep"))
+def _magic_1round(settings: Optional[Dict[str, object]] = None, **policy_opts) -> Method:
+    """Table 4's MAGIC (one round, one head, a learned graph) with extra policy options and
+    TrainConfig settings."""
+    return Method("magic", dict(rounds=1, heads=[1], graphs=["learned"], scheduler_encoder=True,
+                                scheduler_encoder_heads=8, directed=True, self_loops="keep", **policy_opts),
+                  settings=settings or {})
+
+
+_MAGIC_1ROUND = _magic_1round()
 
 
 def _table4(budget_s: float, methods: Dict[str, Method], seeds: Tuple[int, ...], note: str) -> Experiment:
@@ -224,6 +232,22 @@ EXPERIMENTS: Dict[str, Experiment] = {
     # MAGIC's env steps per minute: 90 minutes (our runs continued the 40-minute folders)
     "table4_90min": _table4(5400, {"gacomm": _BASELINES["gacomm"]}, (0, 1, 2),
                             "Table 4's GA-Comm for 90 minutes"),
+    # Table 4's MAGIC with the original's adjacency gradient or a communication budget (issue 42,
+    # not in the paper): the two candidate explanations of the paper's density 0.644
+    "table4_budget": _table4(900, {
+        "magic_td025": _magic_1round(settings=dict(target_density=0.25)),
+        "magic_td050": _magic_1round(settings=dict(target_density=0.5)),
+        "magic_refgrad": _magic_1round(adjacency_grad="reference"),
+        "magic_cc1e-3": _magic_1round(settings=dict(comm_cost=1e-3)),
+        "magic_cc5e-3": _magic_1round(settings=dict(comm_cost=5e-3)),
+        "magic_cc1e-4": _magic_1round(settings=dict(comm_cost=1e-4)),
+        # the density held by the schedulers' edge offset instead of lambda (dual ascent on
+        # lambda swung the density between 0 and 1 on this task, docs/results.md)
+        "magic_off025": _magic_1round(settings=dict(target_density=0.25, density_control="offset",
+                                                    comm_cost_lr=0.5)),
+        "magic_off050": _magic_1round(settings=dict(target_density=0.5, density_control="offset",
+                                                    comm_cost_lr=0.5))}, (0, 1, 2),
+        "Table 4's MAGIC with the reference adjacency gradient, comm_cost or target_density"),
 }
 
 
@@ -287,6 +311,8 @@ def train_command(e: Experiment, method: str, variant: str, seed: int, path: str
         cmd += ["--env-opt"] + _kv(e.env_opts)
     if m.policy_opts:
         cmd += ["--policy-opt"] + _kv(m.policy_opts)
+    if m.settings:
+        cmd += ["--set"] + _kv(m.settings)
     return cmd
 
 

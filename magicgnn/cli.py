@@ -348,6 +348,10 @@ def cmd_eval(args) -> int:
     for mode, r in rows:
         dens = " ".join(f"{d:.3f}" for d in r.density) or "-"
         print(f"{mode:<15}{r.episodes:>9}{r.success:>9.3f}{r.steps_taken:>9.2f}{r.episodic_return:>10.3f}  {dens}")
+        if r.event and r.density_before:  # Fig. 4: before / from the first task event
+            fmt = lambda xs: " ".join(f"{d:.3f}" for d in xs)
+            print(f"{'':<15}density per round before the {r.event} {fmt(r.density_before)}, "
+                  f"from it {fmt(r.density_after)} ({r.event_episodes} episodes with one)")
         if r.events:  # per-episode counters the env reports (e.g. cars through a junction)
             print(f"{'':<15}per episode: " + ", ".join(f"{k} {v:.2f}" for k, v in r.events.items()))
     for mode in ("stochastic", "deterministic"):

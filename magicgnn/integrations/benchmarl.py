@@ -65,7 +65,8 @@ YAML_PATH = os.path.join(CONF_DIR, "model", "layers", "magic.yaml")
 
 _FIELDS = ("hidden_size", "recurrent", "rounds", "gat_hidden_size", "heads", "graphs",
            "scheduler_encoder", "scheduler_encoder_channels", "scheduler_encoder_heads",
-           "directed", "self_loops", "tau", "attention")
+           "directed", "self_loops", "tau", "attention", "comm_cost", "target_density",
+           "comm_cost_lr", "density_control")
 
 
 class Magic(Model):
@@ -188,7 +189,14 @@ class MagicConfig(ModelConfig):
     ``"shared"`` / ``"complete"``, ``None`` = all learned), ``scheduler_encoder`` (True),
     ``scheduler_encoder_channels`` (32), ``scheduler_encoder_heads`` (8), ``directed`` (True),
     ``self_loops`` (``"keep"``), ``tau`` (Gumbel temperature, 1.0), ``attention``
-    (``"gat"`` or ``"gatv2"``); see :class:`magicgnn.nn.CommStack`.
+    (``"gat"`` or ``"gatv2"``); see :class:`magicgnn.nn.CommStack`. A communication budget
+    (not in the paper; :mod:`magicgnn.nn.comm_budget`): ``comm_cost`` (λ, 0 = none),
+    ``target_density`` (adapt λ by dual ascent to this mean edge probability, ``None`` = fixed
+    λ), ``comm_cost_lr`` (the controller's step, 0.05), ``density_control`` (``"lambda"``: dual
+    ascent on λ; ``"offset"``: the schedulers' edge offset, no loss term); the cost's gradient is added to every backward
+    pass through the model's output, so it works with any BenchMARL algorithm, and λ is a
+    buffer of the model (in BenchMARL's checkpoints). :class:`MagicGraphLogger` logs λ and the
+    mean edge probability.
     """
 
     hidden_size: int = 128
@@ -204,6 +212,10 @@ class MagicConfig(ModelConfig):
     self_loops: str = "keep"
     tau: float = 1.0
     attention: str = "gat"
+    comm_cost: float = 0.0
+    target_density: Optional[float] = None
+    comm_cost_lr: float = 0.05
+    density_control: str = "lambda"
 
     @staticmethod
     def associated_class():
@@ -230,11 +242,30 @@ class MagicGraphLogger(Callback):
     """Logs the density of each round's communication graph of every collected batch:
     ``collection/<group>/comm_graph_density_round<l>`` (mean of ``G[i, j]`` over steps,
     receivers and senders) with the experiment's loggers; the last values are kept in
-    ``self.last`` (``{name: float}``)."""
+    ``self.last`` (``{name: float}``). With a communication budget, after each training phase
+    also ``train/<group>/comm_lambda`` and ``train/<group>/comm_edge_prob`` (the mean edge
+    probability of the last loss pass; ``critic_`` before the names for a critic's), kept in
+    ``self.last_train``."""
 
     def __init__(self):
         super().__init__()
         self.last = {}
+        self.last_train = {}
+
+    def on_train_end(self, training_td: TensorDictBase, group: str):
+        logged = {}
+        # the actor is found in the group's policy, a critic in the loss
+        found = {id(m): m for where in (self.experiment.group_policies[group],
+                                        self.experiment.losses[group])
+                 for m in where.modules() if isinstance(m, Magic)}
+        for m in found.values():
+            if m.net.budget.active:
+                who = f"train/{group}/" + ("critic_" if m.critic else "")
+                logged[who + "comm_lambda"] = float(m.net.comm_lambda)
+                logged[who + "comm_edge_prob"] = m.net.last_edge_prob
+        if logged:
+            self.last_train = logged
+            self.experiment.logger.log(logged, step=self.experiment.n_iters_performed)
 
     def on_batch_collected(self, batch: TensorDictBase):
         logged = {}

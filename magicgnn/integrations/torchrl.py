@@ -38,6 +38,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
 from ..nn import CommStack
+from ..nn.comm_budget import CommBudget, add_loss_gradient
 from ..nn.comm_stack import round_defaults
 
 State = Tuple[Tensor, Tensor]
@@ -105,6 +106,18 @@ class MagicComm(nn.Module):
             fixed ``[N, N]`` tensor; ``None``: every round learned.
         scheduler_encoder, scheduler_encoder_channels, scheduler_encoder_heads, directed,
             self_loops, tau, attention: as :class:`~magicgnn.nn.CommStack`.
+        comm_cost (float): λ of a communication budget, :math:`\lambda \bar p` with
+            :math:`\bar p` the mean edge probability of the learned rounds
+            (:mod:`magicgnn.nn.comm_budget`), added to the gradient of every backward pass
+            through the output (the forward value is unchanged). (default: 0, none)
+        target_density (float, optional): adapt λ by dual ascent so that :math:`\bar p` settles
+            here; one dual step per forward pass with gradient (a loss pass), on that pass's
+            :math:`\bar p` over every round and pair; λ in the buffer ``comm_lambda`` (so in
+            the state dict and checkpoints).
+        density_control (str): ``"lambda"`` (dual ascent on λ) or ``"offset"`` (the
+            schedulers' ``edge_offset``, no loss term), as the trainer's option of that name.
+            (default: ``"lambda"``)
+        comm_cost_lr (float): the controller's step. (default: 0.05)
         share_params (bool): one set of encoder / LSTM / head weights for all agents.
             (default: True)
         centralised (bool): mean-pool :math:`[h \| m]` over agents before the head; the output
@@ -128,7 +141,9 @@ class MagicComm(nn.Module):
                  graphs: Optional[Sequence] = None, scheduler_encoder: bool = True,
                  scheduler_encoder_channels: int = 32, scheduler_encoder_heads: int = 8,
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
-                 attention: str = "gat", share_params: bool = True, centralised: bool = False):
+                 attention: str = "gat", comm_cost: float = 0.0,
+                 target_density: Optional[float] = None, comm_cost_lr: float = 0.05,
+                 density_control: str = "lambda", share_params: bool = True, centralised: bool = False):
         super().__init__()
         self.in_features = _positive_int("in_features", in_features)
         self.out_features = _positive_int("out_features", out_features)
@@ -156,6 +171,14 @@ class MagicComm(nn.Module):
                               self_loops=self_loops, tau=tau, activation="elu", form="dense",
                               attention=attention)
         self._register_shared_encoder_once()
+        self.budget = CommBudget(comm_cost, target_density, comm_cost_lr, density_control)
+        self.budget.attach(self.comm)
+        if self.budget.active and self.comm._first_learned is None:
+            raise ValueError("comm_cost / target_density: no round has a learned graph "
+                             "(graphs=...), so there are no edge probabilities to budget")
+        if self.budget.active:  # (no buffer without a budget: the state dict stays as it was)
+            self.register_buffer("comm_lambda", torch.tensor(self.budget.lam, dtype=torch.float64))
+        self.last_edge_prob = math.nan  # mean p_ij of the last pass with gradient (for logging)
         # The schedulers draw Gumbel noise: TorchRL's value estimators vmap the value network
         # with randomness="error" unless they find a dropout module in it, so a p=0 dropout
         # (an identity) marks this module as random for them.
@@ -199,9 +222,10 @@ class MagicComm(nn.Module):
 
     def _communicate(self, h: Tensor, deterministic: Optional[bool]) -> Tuple[Tensor, Tensor]:
         *batch, N, H = h.shape
-        m, graphs = self.comm(h.reshape(-1, N, H), deterministic=deterministic,
-                              _trusted=True)  # [B', N, H], [L, B', N, N]
+        m, graphs, probs = self.comm(h.reshape(-1, N, H), deterministic=deterministic,
+                                     _trusted=True, return_probs=True)  # [B', N, H], [L, B', N, N] x2
         z = torch.cat([h, m.view(*batch, N, H)], dim=-1)  # [*, N, 2H]
+        z = self._budget(z, probs)
         graphs = graphs.movedim(0, 1).reshape(*batch, self.rounds, N, N)
         if self.centralised:
             pooled = z.mean(dim=-2)  # [*, 2H]
@@ -209,6 +233,20 @@ class MagicComm(nn.Module):
                 return self.head(pooled), graphs
             return self.head(pooled.unsqueeze(-2).expand(*batch, N, 2 * H)), graphs
         return self.head(z), graphs
+
+    def _budget(self, z: Tensor, probs: Tensor) -> Tensor:
+        """``z`` carrying the communication cost's gradient (see ``comm_cost``), and the dual
+        step of ``target_density`` in a pass with gradient."""
+        # every round and pair, as the trainer's expected density (all agents of a group live)
+        mean_p = probs.mean()
+        if not self.budget.active or not torch.is_grad_enabled():
+            return z
+        self.last_edge_prob = float(mean_p.detach())
+        self.budget.lam = float(self.comm_lambda)  # a loaded state dict sets the buffer
+        z = add_loss_gradient(z, self.budget.cost(mean_p.reshape(1), 1.0))
+        self.budget.update(self.last_edge_prob, self.comm)
+        self.comm_lambda.fill_(self.budget.lam)
+        return z
 
     def _check(self, obs: Tensor):
         if obs.dim() < 2 or obs.size(-1) != self.in_features:

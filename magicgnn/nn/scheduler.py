@@ -57,6 +57,16 @@ class Scheduler(torch.nn.Module):
     between layers. Its first layer is applied as :math:`W_a \mathbf{z}_i + W_b \mathbf{z}_j`
     (identical to a linear layer on the concatenation) so no :math:`[B, N, N, 2D]` tensor is built.
 
+    The buffer ``edge_offset`` :math:`b` (a scalar, 0 unless a density controller sets it, see
+    :class:`magicgnn.nn.comm_budget.CommBudget`) is subtracted from every edge score,
+    :math:`\ell_{ij,1} - b`: it moves all edge probabilities together, leaving the pairs' order
+    to the learned scores. It is a buffer, not a parameter: the optimiser never moves it. With
+    ``hold_common_mode = True`` (set by that controller) the gradient of the edge scores loses
+    its mean over the batch's alive pairs, :math:`\partial \ell_{ij} \mapsto \partial
+    \ell_{ij} - \overline{\partial \ell}`: the forward pass is unchanged, but the loss can no
+    longer raise or lower every edge together, which is the offset's job; else both would drift
+    up together without end (a task gain that rewards every edge).
+
     A second scheduler may share this one's encoder (paper: the second-round graph reads the same
     encoder output through its own head): pass ``encoder=first.encoder``, and feed it
     ``first.encode(x, mask)`` through :meth:`forward_from_encoding` to avoid recomputing it.
@@ -126,7 +136,14 @@ class Scheduler(torch.nn.Module):
         sizes = (2 * dim,) + hidden + (2,)
         self.mlp = torch.nn.ModuleList(
             torch.nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+        self.register_buffer("edge_offset", torch.zeros(()))
+        self.hold_common_mode = False  # set by an offset density controller (see above)
         self.reset_parameters()
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # weights saved before edge_offset existed load with the offset at 0 (no change)
+        state_dict.setdefault(prefix + "edge_offset", torch.zeros(()))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def reset_parameters(self):
         """Xavier weights, zero biases; also the encoder's, unless it was passed in (shared)."""
@@ -194,6 +211,17 @@ class Scheduler(torch.nn.Module):
         if deterministic is None:
             deterministic = not self.training
         logits = self.pair_logits(z)  # [B, N, N, 2]
+        # the density controller's offset on the edge channel (exactly unchanged while it is 0)
+        logits = logits - F.pad(self.edge_offset.to(logits.dtype).reshape(1), (1, 0))
+        if self.hold_common_mode and torch.is_grad_enabled() and logits.requires_grad:
+            score = logits[..., 1] - logits[..., 0]  # [B, N, N]
+            if mask is None:
+                mean = score.mean()
+            else:
+                pairs = pair_mask(mask.to(score.dtype))
+                mean = (score * pairs).sum() / pairs.sum().clamp_min(1.0)
+            # exactly zero in value; its gradient removes the common mode of the scores'
+            logits = logits - F.pad((mean - mean.detach()).reshape(1), (1, 0))
         if not deterministic:
             if noise is None:
                 noise = sample_gumbel(logits.shape, logits)

@@ -12,6 +12,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping, Optional
 
+from ..nn.comm_budget import CommBudget
+
 ALGOS = ("paper", "a2c", "ppo", "mappo")
 
 
@@ -95,14 +97,22 @@ class TrainConfig:
     """Communication budget (not in the paper): add ``comm_cost * mean p_ij`` to the loss, the
     expected density of the learned graphs (``p_ij`` = P(edge) before the Gumbel noise, over alive
     pairs, diagonal included, and rounds), differentiated through the probabilities
-    (:mod:`magicgnn.rl.comm_budget`). With ``target_density``: the starting value of lambda
-    (0: 1e-3). Needs a policy with a learned graph (``magic``)."""
+    (:mod:`magicgnn.nn.comm_budget`). With ``target_density`` and ``density_control="lambda"``:
+    the starting value of lambda (0: 1e-3). Needs a policy with a learned graph (``magic``)."""
     target_density: Optional[float] = None
-    """Adapt the communication cost's lambda by dual ascent so that the expected density settles
-    at this value in (0, 1]: ``log lambda += comm_cost_lr * (density - target)`` after every update
-    (``None``: lambda stays ``comm_cost``). lambda is logged (``comm/lambda``) and checkpointed."""
+    """Hold the expected density at this value in (0, 1] (``None``: no target), by
+    ``density_control``. Logged: ``comm/expected_density`` and ``comm/lambda`` or
+    ``comm/edge_offset``; both are checkpointed (lambda with the trainer, the offset in the
+    weights)."""
+    density_control: str = "lambda"
+    """How ``target_density`` is held: ``"lambda"``, dual ascent on the cost's lambda,
+    ``log lambda += comm_cost_lr * (density - target)`` after every update; ``"offset"``, every
+    learned scheduler's edge offset, ``b += comm_cost_lr * (logit density - logit target)``, no
+    loss term (lambda stays ``comm_cost``). Dual ascent can oscillate where the task's gain is
+    about linear in the density (:mod:`magicgnn.nn.comm_budget`)."""
     comm_cost_lr: float = 0.05
-    """The dual step of ``target_density``, per update, in log lambda per unit of density."""
+    """The step of ``density_control`` per update: in log lambda per unit of density, or in
+    offset per unit of logit density."""
     bootstrap_rollout_end: bool = True
     """Episodes still running when a batch ends are bootstrapped with V of the next observation
     (they continue in the next batch). ``False`` treats the batch end as the episode end."""
@@ -201,11 +211,9 @@ class TrainConfig:
                 "value of the collection, which a single gradient step does not move)")
         if self.num_minibatches > self.num_envs:
             bad("num_minibatches", f"at most num_envs ({self.num_envs})")
-        if self.target_density is not None and not 0.0 < self.target_density <= 1.0:
-            bad("target_density", "None or a float in (0, 1]")
-        if not self.comm_cost_lr > 0:
-            bad("comm_cost_lr", "a positive float")
-        for name in ("value_coef", "entropy_coef", "min_action_prob_coef", "comm_cost"):
+        # names a bad one
+        CommBudget(self.comm_cost, self.target_density, self.comm_cost_lr, self.density_control)
+        for name in ("value_coef", "entropy_coef", "min_action_prob_coef"):
             if getattr(self, name) < 0:
                 bad(name, "a float >= 0")
 

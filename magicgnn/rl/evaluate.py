@@ -16,6 +16,12 @@ efficiency (Table 4), heatmaps of the communication graphs over an episode (Fig.
 * Event counts: where the env reports per-step counters in ``info`` (:data:`EVENT_COUNTERS`:
   ``collisions``, ``timeouts``, ``exits``, each [B] or [B, N]), ``EvalResult.events`` holds their sum
   per episode, averaged over the counted episodes (e.g. cars through the highway junction).
+* Density around a task event (the paper's Fig. 4 protocol): where the env flags a task event
+  per step in ``info`` (:data:`TASK_EVENTS`: Predator-Prey's ``reached``, a predator on the prey),
+  ``EvalResult.density_before`` / ``density_after`` hold the density per round over the steps
+  before the episode's first event and from it on (the step that first reaches the prey counts
+  as before: its graphs were drawn with nobody on the prey), over the episodes with an event
+  (``event_episodes`` of them; episodes without one count in neither).
 """
 from __future__ import annotations
 
@@ -29,9 +35,12 @@ import torch
 
 from .checkpoint import write_atomic
 from .plotting import save_figure
+from ..nn.masks import pair_mask
 from .rollout import EnvLoop, finished_episodes, graph_edges
 
 EVENT_COUNTERS = ("collisions", "timeouts", "exits")  # per-step [B] counts some envs report
+#: per-step [B] or [B, N] flags of a task event, and its name: density before / after the first
+TASK_EVENTS = {"reached": "first capture"}
 
 
 @dataclass
@@ -43,6 +52,10 @@ class EvalResult:
     density: List[float] = field(default_factory=list)  # per round
     steps_taken_stderr: float = math.nan
     events: dict = field(default_factory=dict)  # counter -> mean per episode (EVENT_COUNTERS)
+    event: Optional[str] = None  # the task event of density_before / _after (TASK_EVENTS)
+    density_before: List[float] = field(default_factory=list)  # per round, before the first event
+    density_after: List[float] = field(default_factory=list)  # per round, from the first event on
+    event_episodes: int = 0  # counted episodes with the event (those of density_before / _after)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -96,6 +109,7 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
     edges, pairs = None, 0.0
     counts, per_episode = np.zeros((B, len(EVENT_COUNTERS))), []  # running sums, finished rows
     seen = set()  # the counters this env reports
+    split = _EventSplit(B)
     with policy_mode(policy, deterministic, comm_blocked, seed):
         for _ in range(max_steps):
             if (done_count >= quota).all():
@@ -105,6 +119,7 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
             e, p = graph_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device))
             edges = e if edges is None else edges + e
             pairs += float(p)
+            split.step(tr.result.graphs, tr.alive, tr.info, counting)
             s_, l_, r_ = finished_episodes(tr.info, rows=counting)
             succ += s_
             lens += l_
@@ -127,7 +142,50 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
         steps_taken_stderr=float(np.std(lens, ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
         events={key: float(mean) for key, mean in zip(EVENT_COUNTERS, np.mean(per_episode, axis=0))
                 if key in seen} if per_episode else {},
+        **split.result(),
     )
+
+
+class _EventSplit:
+    """Per-round edge and pair counts before / from the first task event of each running episode
+    (:data:`TASK_EVENTS`), added to the totals when an episode with an event ends."""
+
+    def __init__(self, B: int):
+        self.key = None  # the event flag this env reports (found on the first step)
+        self.happened = np.zeros(B, dtype=bool)  # the running episode has had its first event
+        self.run = None  # [2, B, R + 1]: edges per round, then pairs; before / after
+        self.total = None  # [2, R + 1]
+        self.episodes = 0
+
+    def step(self, graphs, alive, info: dict, counting: np.ndarray) -> None:
+        if self.key is None:
+            self.key = next((k for k in TASK_EVENTS if k in info), False)
+        if not self.key or graphs.shape[0] == 0:
+            return
+        g = graphs.detach().to(torch.float64)
+        pair = pair_mask(alive).to(g.dtype)  # [B, N, N]
+        counts = torch.cat([(g * pair).sum(dim=(2, 3)).T, pair.sum(dim=(1, 2))[:, None]], 1).cpu().numpy()
+        if self.run is None:
+            self.run = np.zeros((2, *counts.shape))
+            self.total = np.zeros((2, counts.shape[1]))
+        after = self.happened  # the state at the start of the step: its graphs were drawn then
+        self.run[0][~after] += counts[~after]
+        self.run[1][after] += counts[after]
+        B = len(self.happened)
+        self.happened = self.happened | np.asarray(info[self.key], dtype=bool).reshape(B, -1).any(1)
+        done = np.asarray(info["episode_done"], dtype=bool)
+        finish = done & counting & self.happened
+        self.total += self.run[:, finish].sum(1)
+        self.episodes += int(finish.sum())
+        self.run[:, done] = 0.0
+        self.happened = self.happened & ~done
+
+    def result(self) -> dict:
+        if not self.key or self.total is None:
+            return {}
+        dens = lambda t: [float(x / t[-1]) if t[-1] else math.nan for x in t[:-1]]
+        return dict(event=TASK_EVENTS[self.key], density_before=dens(self.total[0]),
+                    density_after=dens(self.total[1]), event_episodes=self.episodes)
 
 
 def communication_efficiency(policy, env, episodes: int = 100, deterministic: bool = False,

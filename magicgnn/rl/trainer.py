@@ -34,7 +34,7 @@ import torch
 
 from ..policies.base import CommPolicy
 from . import losses as L
-from .comm_budget import CommBudget, alive_pairs
+from ..nn.comm_budget import CommBudget, alive_pairs
 from .checkpoint import (from_safe, load_checkpoint, rng_states, save_checkpoint, set_rng_states,
                          to_safe, write_atomic)
 from .config import TrainConfig
@@ -86,7 +86,9 @@ class Trainer:
         self.seed = rank_seed(config.seed, self.ctx.rank)
         self.optimizer = self._make_optimizer()
         self.value_norm = ValueNormalizer(config.value_norm_beta) if config.value_norm else None
-        self.budget = CommBudget(config.comm_cost, config.target_density, config.comm_cost_lr)
+        self.budget = CommBudget(config.comm_cost, config.target_density, config.comm_cost_lr,
+                                 config.density_control)
+        self.budget.attach(self.policy)
         self.collector = Collector(env, policy, action_seed=self.seed + 17, device=self.device)
         self.update = 0
         self.global_step = 0
@@ -320,7 +322,7 @@ class Trainer:
         lam = self.budget.lam  # the lambda this update used (logged), before its dual step
         self.last_metrics = self._metrics(batch, terms, gnorm, entropy_coef, dt,
                                           (t_fwd_extra, t_bwd, t_opt), cost, lam)
-        self.budget.update(self.last_metrics.get("comm/expected_density", math.nan))
+        self.budget.update(self.last_metrics.get("comm/expected_density", math.nan), self.policy)
         return self.last_metrics
 
     def _metrics(self, batch, terms, gnorm, entropy_coef, dt, times, cost=None, lam=0.0) -> dict:
@@ -376,6 +378,8 @@ class Trainer:
         if self.budget.active:
             m["comm/lambda"] = lam
             m["losses/comm_cost"] = float(cost.detach()) if cost is not None else nan
+        if self.budget.control == "offset" and self.budget.target_density is not None:
+            m["comm/edge_offset"] = self.budget.offset(self.policy)  # the offset this update used
         return m
 
     # ------------------------------------------------------------------ the loop

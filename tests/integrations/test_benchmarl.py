@@ -92,6 +92,24 @@ def test_mappo_two_iterations_on_balance_log_the_graph(tmp_path):
         assert len(list(csv.reader(f))) == 2  # one row per iteration
 
 
+def test_a_budgeted_actor_logs_and_keeps_lambda(tmp_path):
+    logger = MagicGraphLogger()
+    actor = small(MagicConfig.get_from_yaml())
+    actor.target_density, actor.comm_cost_lr = 0.1, 1.0
+    exp = experiment(tmp_path, MappoConfig.get_from_yaml(), actor,
+                     small(MagicConfig.get_from_yaml()), iters=2, callbacks=[logger])
+    exp.run()
+    nets = [m.net for m in exp.group_policies["agents"].modules() if isinstance(m, Magic)]
+    assert nets and all(n.budget.active for n in nets)
+    lam = logger.last_train["train/agents/comm_lambda"]
+    assert lam > 1e-3  # the density (~0.5) was above the target: lambda grew
+    assert 0 < logger.last_train["train/agents/comm_edge_prob"] < 1
+    assert "train/agents/critic_comm_lambda" not in logger.last_train  # the critic has none
+    # the buffer is in the actor's state dict, which BenchMARL checkpoints
+    state = exp.group_policies["agents"].state_dict()
+    assert any(k.endswith("comm_lambda") and float(v) == pytest.approx(lam) for k, v in state.items())
+
+
 @pytest.mark.parametrize("algo,share,recurrent", [
     ("mappo", False, True),   # centralised critic, own parameters per agent, LSTM actor
     ("ippo", True, True),     # decentralised critic

@@ -44,10 +44,11 @@ def test_gradients_reach_every_scheduler_parameter_through_the_edges():
 
 
 def test_shared_encoder_is_one_set_of_parameters():
-    """TorchRL losses list parameters with TensorDict.from_module: each must appear once."""
+    """TorchRL losses list parameters (and buffers) with TensorDict.from_module: each must
+    appear once."""
     net = MagicComm(D, O, N, hidden_size=H)
     listed = list(TensorDict.from_module(net).flatten_keys().values())
-    assert len(listed) == len(list(net.parameters()))
+    assert len(listed) == len(list(net.parameters())) + len(list(net.buffers()))
     assert net.comm.schedulers["1"].encoder is net.comm.schedulers["0"].encoder
 
 
@@ -133,3 +134,54 @@ def test_bad_input_names_the_argument():
         MagicComm(D, O, share_params=False)
     with pytest.raises(ValueError, match="hidden_size must be a positive int"):
         MagicComm(D, O, hidden_size=0)
+
+
+def test_comm_cost_adds_its_gradient_and_leaves_the_output_alone():
+    """With a budget the output is the same and the gradient is the task's plus lambda times that
+    of the mean edge probability (the same Gumbel draws: the noise is replayed by seed)."""
+    obs = torch.randn(B, N, D)
+
+    def run(**budget):
+        torch.manual_seed(0)
+        net = MagicComm(D, O, N, hidden_size=H, scheduler_encoder_heads=2, **budget).train()
+        torch.manual_seed(1)
+        out, _, _ = net(obs)
+        return net, out
+
+    plain, out0 = run()
+    costly, out1 = run(comm_cost=0.7)
+    assert torch.equal(out0, out1)
+    params0, params1 = list(plain.parameters()), list(costly.parameters())
+    g_task = torch.autograd.grad(out0.square().sum(), params0, allow_unused=True)
+    g_both = torch.autograd.grad(out1.square().sum(), params1, allow_unused=True)
+    # the cost's own gradient, from the probabilities of the same forward pass
+    torch.manual_seed(1)
+    h, _ = plain._core(obs, None)
+    _, _, probs = plain.comm(h, return_probs=True)
+    g_cost = torch.autograd.grad(0.7 * probs.mean(), params0, allow_unused=True)
+    for a, b, c in zip(g_task, g_both, g_cost):
+        want = (a if a is not None else 0) + (c if c is not None else 0)
+        if b is None:
+            assert a is None and c is None
+        else:
+            torch.testing.assert_close(b, torch.as_tensor(want).expand_as(b), atol=1e-6, rtol=1e-5)
+    assert any(c is not None and c.abs().sum() > 0 for c in g_cost)
+
+
+def test_target_density_steps_lambda_in_passes_with_gradient_only():
+    torch.manual_seed(0)
+    net = MagicComm(D, O, N, hidden_size=H, target_density=0.1, comm_cost_lr=1.0).train()
+    lam0 = float(net.comm_lambda)
+    with torch.no_grad():
+        net(torch.randn(B, N, D))  # collection: no dual step
+    assert float(net.comm_lambda) == lam0
+    net(torch.randn(B, N, D))  # a loss pass, density ~0.5 > 0.1: lambda grows
+    assert float(net.comm_lambda) > lam0 and 0 < net.last_edge_prob < 1
+    # lambda is in the state dict: a fresh module continues from it
+    fresh = MagicComm(D, O, N, hidden_size=H, target_density=0.1, comm_cost_lr=1.0)
+    fresh.load_state_dict(net.state_dict())
+    assert float(fresh.comm_lambda) == float(net.comm_lambda)
+    with pytest.raises(ValueError, match="target_density"):
+        MagicComm(D, O, N, target_density=2.0)
+    with pytest.raises(ValueError, match="no round has a learned graph"):
+        MagicComm(D, O, N, graphs=["complete", "complete"], comm_cost=0.1)

@@ -9,7 +9,7 @@ import torch
 from magicgnn.nn import CommStack, Scheduler
 from magicgnn.policies import make
 from magicgnn.rl.checkpoint import load_checkpoint
-from magicgnn.rl.comm_budget import CommBudget, alive_pairs
+from magicgnn.nn.comm_budget import CommBudget, alive_pairs
 from magicgnn.rl.config import TrainConfig
 from magicgnn.rl.rollout import edge_prob_sums
 from magicgnn.rl.trainer import train_run
@@ -169,3 +169,76 @@ def test_no_budget_no_lambda_column(tmp_path):
     header = rows(tmp_path)[0].keys()
     assert "comm/edge_prob_round0" in header and "comm/lambda" not in header
     assert math.isfinite(float(rows(tmp_path)[0]["comm/undecided_round0"]))
+
+
+def test_offset_control_holds_a_toy_scheduler_at_its_target():
+    # the scheduler's own scores stay as they are; only the offset moves, and the density of the
+    # same inputs settles at the target within a few steps (the step is Newton's for equal scores)
+    torch.manual_seed(3)
+    sched = Scheduler(6, encoder_heads=2).train()
+    x = torch.randn(8, 4, 6)
+    budget = CommBudget(target_density=0.2, lr=1.0, control="offset")
+    assert budget.lam == 0.0  # no loss term with the offset control
+    for _ in range(8):
+        with torch.no_grad():
+            _, probs = sched.forward_from_encoding(sched.encode(x), return_probs=True)
+        budget.update(float(probs.mean()), sched)
+    with torch.no_grad():
+        _, probs = sched.forward_from_encoding(sched.encode(x), return_probs=True)
+    assert float(probs.mean()) == pytest.approx(0.2, abs=0.01)
+    assert float(sched.edge_offset) > 0 and budget.offset(sched) == float(sched.edge_offset)
+    # the order of the pairs is the scores', untouched by the offset
+    logits = sched.pair_logits(sched.encode(x)).detach()
+    torch.testing.assert_close(torch.argsort(probs.flatten()),
+                               torch.argsort((logits[..., 1] - logits[..., 0]).flatten()))
+
+
+def test_weights_saved_without_an_offset_load_with_zero():
+    sched = Scheduler(6, encoder_heads=2)
+    state = {k: v for k, v in sched.state_dict().items() if k != "edge_offset"}
+    sched.edge_offset.fill_(3.0)
+    sched.load_state_dict(state)  # strict: no missing key
+    assert float(sched.edge_offset) == 0.0
+
+
+def test_offset_control_in_training_is_logged_and_kept_in_the_weights(tmp_path):
+    train_run(**PP, policy="magic", policy_options=MAGIC_1ROUND,
+              config=cfg("a2c", target_density=0.2, density_control="offset", comm_cost_lr=1.0,
+                         total_steps=4 * 5 * 6, checkpoint_every=6), run_dir=str(tmp_path))
+    r = rows(tmp_path)
+    offsets = [float(x["comm/edge_offset"]) for x in r]
+    assert offsets[0] == 0.0 and offsets[-1] > 0.5
+    assert float(r[-1]["comm/expected_density"]) < float(r[0]["comm/expected_density"]) - 0.15
+    assert float(r[-1]["comm/lambda"]) == 0.0 and float(r[-1]["losses/comm_cost"]) == 0.0
+    ck = load_checkpoint(tmp_path / "checkpoint.pt")
+    key = next(k for k in ck["model"] if k.endswith("edge_offset"))
+    assert float(ck["model"][key]) != 0.0
+    with pytest.raises(ValueError, match="density_control"):
+        TrainConfig(target_density=0.2, density_control="pid")
+
+
+def test_holding_the_common_mode_removes_only_the_mean_of_the_score_gradient():
+    torch.manual_seed(4)
+    sched = Scheduler(6, encoder_heads=2).train()
+    x = torch.randn(5, 4, 6)
+    mask = torch.ones(5, 4, dtype=torch.bool)
+    mask[0, 3] = False
+    z = sched.encode(x, mask).detach().requires_grad_()
+    noise = -torch.log(-torch.log(torch.rand(5, 4, 4, 2)))
+    w = torch.randn(5, 4, 4)
+
+    def run(hold):
+        sched.hold_common_mode = hold
+        adj, probs = sched.forward_from_encoding(z, mask, noise=noise, return_probs=True)
+        return adj, probs
+
+    adj0, p0 = run(False)
+    adj1, p1 = run(True)
+    assert torch.equal(adj0, adj1) and torch.equal(p0, p1)  # the forward pass is unchanged
+    # a loss rewarding every edge: without the hold its gradient raises the mean score
+    g0 = torch.autograd.grad((p0 * w).sum() + p0.sum(), list(sched.mlp.parameters()))
+    g1 = torch.autograd.grad((p1 * w).sum() + p1.sum(), list(sched.mlp.parameters()))
+    assert not torch.allclose(g0[-1], g1[-1])
+    # the edge channel's last bias moves every score together: with the hold, no gradient
+    bias_edge = lambda g: float(g[-1][1] - g[-1][0])
+    assert abs(bias_edge(g1)) < 1e-6 < abs(bias_edge(g0))

@@ -1,3 +1,4 @@
+import dataclasses
 import csv
 import math
 import os
@@ -127,3 +128,41 @@ def test_save_figure_writes_atomically_and_closes_the_figure(tmp_path):
     save_gif([np.zeros((8, 8, 3), np.uint8)] * 2, str(gif))
     assert gif.read_bytes()[:6] == b"GIF89a" and sorted(p.name for p in tmp_path.iterdir()) == [
         "e.gif", "no_extension", "sub"]
+
+
+class CaptureEnv(FakeEnv):
+    """FakeEnv with Predator-Prey's task-event flag: ``info["reached"]`` [B, N] turns on for
+    agent 0 after the second step of every episode whose length is even, never otherwise."""
+
+    def step(self, actions):
+        t, limit = self.t.copy(), self.limit.copy()  # the running episode, before a reset
+        out = super().step(actions)
+        reached = np.zeros((self.num_envs, 3), bool)
+        reached[:, 0] = (t + 1 >= 2) & (limit % 2 == 0)
+        out[4]["reached"] = reached
+        return out
+
+
+class StepGraphPolicy(TinyPolicy):
+    """Every edge on while the episode's step counter (observation 0 = t / 7) is below 2, none
+    from then on: density 1 before a capture at the second step and 0 after it."""
+
+    def forward(self, obs, state, alive=None, aux_actions=None):
+        out = super().forward(obs, state, alive, aux_actions)
+        a = self.check_inputs(obs, alive).float()
+        early = (obs[:, :1, 0] < 2 / 7 - 1e-6).float()  # [B, 1]
+        g = early.unsqueeze(-1) * a.unsqueeze(-1) * a.unsqueeze(-2)
+        return dataclasses.replace(out, graphs=g.unsqueeze(0))
+
+
+def test_density_before_and_after_the_first_capture():
+    torch.manual_seed(0)
+    r = evaluate(StepGraphPolicy(4, 2), CaptureEnv(4, seed=0), episodes=40, seed=3)
+    assert r.event == "first capture"
+    # only the episodes with a capture count: were the odd-length ones (no capture, no edges from
+    # step 2 on) counted as "before", the density before would fall below 1
+    assert r.density_before == [1.0] and r.density_after == [0.0]
+    assert 0 < r.event_episodes < r.episodes  # some episodes have no capture
+    # an env without the flag reports no split
+    plain = evaluate(StepGraphPolicy(4, 2), FakeEnv(4, seed=0), episodes=8, seed=3)
+    assert plain.event is None and plain.density_before == [] and plain.event_episodes == 0

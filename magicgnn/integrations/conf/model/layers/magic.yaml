@@ -16,3 +16,9 @@ directed: True
 self_loops: keep
 tau: 1.0
 attention: gat
+# a communication budget (not in the paper): lambda times the mean edge probability; with a
+# target_density, lambda adapts by dual ascent (null: a fixed comm_cost, 0 = no budget)
+comm_cost: 0.0
+target_density: null
+comm_cost_lr: 0.05
+density_control: lambda  # or offset: the schedulers' edge offset holds the target, no loss term
