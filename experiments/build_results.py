@@ -121,6 +121,9 @@ def collect(exp: str) -> list:
                 row[f"{mode}_episodes"] = r.get("episodes", 0)
                 d = r.get("density") or []
                 row[f"{mode}_density"] = float(np.mean(d)) if d else math.nan
+                for key in ("density_offdiag", "density_before", "density_after"):
+                    d = r.get(key) or []
+                    row[f"{mode}_{key}"] = float(np.mean(d)) if d else math.nan
                 e = ev.get(f"efficiency_{mode}") or {}
                 row[f"{mode}_blocked_steps"] = e.get("blocked_steps", math.nan)
                 row[f"{mode}_blocked_success"] = e.get("blocked_success", math.nan)
@@ -382,6 +385,25 @@ def table4(rows: list, mode: str = "stochastic") -> str:
     return "\n".join(lines) + "\n"
 
 
+def sparsity(rows: list, mode: str = "stochastic") -> str:
+    """Table 4's MAGIC variants (issue 42): densities in the paper's convention (all N^2 pairs)
+    and off the diagonal, before / from the first capture, steps, blocked steps, improvement and
+    efficiency, mean ± SE over seeds per method."""
+    lines = ["| method | seeds | env steps | density | off-diagonal | before / from 1st capture | "
+             "steps w/ comm | steps blocked | improvement | efficiency |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    groups = defaultdict(list)
+    for r in rows:
+        groups[r["method"]].append(r)
+    for m in sorted(groups, key=lambda k: -_mean(r.get(mode + "_efficiency") for r in groups[k])):
+        rs = groups[m]
+        col = lambda key: mean_se(r.get(f"{mode}_{key}") for r in rs)
+        lines.append(f"| {m} | {len(rs)} | {mean_se(r['env_steps'] / 1e6 for r in rs)}M | {col('density')} | "
+                     f"{col('density_offdiag')} | {col('density_before')} / {col('density_after')} | "
+                     f"{col('steps')} | {col('blocked_steps')} | {col('improvement')} | {col('efficiency')} |")
+    return "\n".join(lines) + "\n"
+
+
 def _paper_key(method: str, paper: dict):
     """The paper's entry for a method or a named variant of it (``magic_hidden_head`` ->
     ``magic``): the longest key the method name starts with."""
@@ -449,7 +471,8 @@ def blocked(rows: list) -> str:
 PAGE = os.path.join(DOCS, "results.md")
 NOTES = os.path.join(DOCS, "results", "notes.md")  # holds the tables moved off the page
 PAGES = (PAGE, NOTES)
-PAGE_KINDS = ("headline", "blocked", "table4", "table4_deterministic", "runs")
+PAGE_KINDS = ("headline", "blocked", "table4", "table4_deterministic", "sparsity",
+              "sparsity_deterministic", "runs")
 # <!-- build_results KIND FILE.csv --> ... <!-- /build_results -->; the table in between is generated
 BLOCK = re.compile(r"(?P<head><!-- build_results (?P<kind>\S+) (?P<csv>\S+) -->\n)(?P<body>.*?)"
                    r"(?P<tail><!-- /build_results -->)", re.S)
@@ -467,6 +490,8 @@ def render(kind: str, rows: list) -> str:
         return blocked(rows)
     if kind in ("table4", "table4_deterministic"):
         return table4(rows, "deterministic" if kind.endswith("deterministic") else "stochastic")
+    if kind in ("sparsity", "sparsity_deterministic"):
+        return sparsity(rows, "deterministic" if kind.endswith("deterministic") else "stochastic")
     if kind == "runs":  # the per-run table of tables(), without its heading and the method summary
         return "\n".join(tables("", rows).split("\n\n")[1].splitlines()) + "\n"
     raise ValueError(f"unknown page block kind {kind!r}; expected one of {PAGE_KINDS}")
@@ -549,6 +574,9 @@ def main(argv=None) -> int:
         if exp == "table4":
             print(table4(rows, "stochastic"))
             print(table4(rows, "deterministic"))
+        elif exp == "table4_budget":
+            print(sparsity(rows, "stochastic"))
+            print(sparsity(rows, "deterministic"))
         elif exp == "pp5":
             print(headline(rows, PAPER_PP5, "steps"))
         elif exp == "tj_easy":

@@ -189,12 +189,17 @@ _MAGIC_GATV2 = Method("magic", dict(attention="gatv2"))
 # MAGIC with a tanh layer of 128 before its heads (not in the paper): the action can depend on
 # products of the agent's own state and its message, as the baselines' LSTM gives them
 _MAGIC_HIDDEN_HEAD = Method("magic", dict(head_hidden=128))
+# MAGIC with its expected density held at 0.45 by the schedulers' edge offset (issue 42, not in
+# the paper): what sparse graphs cost in steps on PP-5
+_MAGIC_SPARSE = Method("magic", settings=dict(target_density=0.45, density_control="offset",
+                                              comm_cost_lr=1.0))
 # the long runs (TJ medium, PP-10, soccer): MAGIC and the two baselines the paper ranks it against
 _WITH_BASELINES = {"magic": Method("magic"), **{k: _BASELINES[k] for k in ("commnet", "ic3net")}}
 
 EXPERIMENTS: Dict[str, Experiment] = {
     "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2,
-                                                "magic_hidden_head": _MAGIC_HIDDEN_HEAD, **{
+                                                "magic_hidden_head": _MAGIC_HIDDEN_HEAD,
+                                                "magic_sparse": _MAGIC_SPARSE, **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
         preset="pp5", variant="paper",
         note="Table 1, 10x10, 5 predators; target <= 13.0 steps in 30 min"),
@@ -242,11 +247,13 @@ EXPERIMENTS: Dict[str, Experiment] = {
         "magic_cc5e-3": _magic_1round(settings=dict(comm_cost=5e-3)),
         "magic_cc1e-4": _magic_1round(settings=dict(comm_cost=1e-4)),
         # the density held by the schedulers' edge offset instead of lambda (dual ascent on
-        # lambda swung the density between 0 and 1 on this task, docs/results.md)
+        # lambda swung the density between 0 and 1 on this task, docs/results.md), solved on
+        # each batch's edge scores (the first two seeds of magic_off025step ran with the code
+        # of c5f5430, whose logit-space step lagged behind the scores' spread)
         "magic_off025": _magic_1round(settings=dict(target_density=0.25, density_control="offset",
-                                                    comm_cost_lr=0.5)),
+                                                    comm_cost_lr=1.0)),
         "magic_off050": _magic_1round(settings=dict(target_density=0.5, density_control="offset",
-                                                    comm_cost_lr=0.5))}, (0, 1, 2),
+                                                    comm_cost_lr=1.0))}, (0, 1, 2),
         "Table 4's MAGIC with the reference adjacency gradient, comm_cost or target_density"),
 }
 

@@ -36,9 +36,15 @@ from the edge scores, :class:`~magicgnn.nn.Scheduler`) takes, after every update
 logit space,
 
 .. math::
-    b_{k+1} = b_k + \eta\, \left(\mathrm{logit}\, \bar p_k - \mathrm{logit}\, \rho\right),
+    b_{k+1} = b_k + \eta\, \delta_k, \qquad
+    \frac{1}{|S_k|} \sum_{s \in S_k} \sigma(s - \delta_k) = \rho,
 
-exact for :math:`\eta = 1` when all scores are equal. The offset moves the whole graph's
+where :math:`S_k` are the edge scores :math:`\mathrm{logit}\, p_{ij}` of update :math:`k`'s
+batch (all alive pairs, steps and rounds, as a histogram, :func:`solve_offset`): the shift that
+would have given that batch the target density exactly. Without the scores (a model outside the
+trainer) the step is :math:`\delta_k = \mathrm{logit}\, \bar p_k - \mathrm{logit}\, \rho`,
+exact only when all scores are equal: with scores spread over tens of logits (a decisive
+scheduler) it undershoots, and the density lags behind the scheduler's own drift. The offset moves the whole graph's
 density directly (no optimiser in between), and the schedulers' gradient loses the common mode
 of their scores (:meth:`CommBudget.attach`), so the policy gradient is left to decide only
 *which* pairs and steps get the edges. :math:`b` is a buffer of the model: in the weights and
@@ -64,6 +70,23 @@ DEFAULT_INITIAL_LAMBDA = 1e-3
 LAMBDA_RANGE = (1e-8, 1e4)
 OFFSET_RANGE = (-30.0, 30.0)  # |b| <= 30: a sigmoid saturated in float32 either way
 CONTROLS = ("lambda", "offset")
+
+
+def solve_offset(counts: Tensor, centers: Tensor, target: float, iters: int = 60) -> float:
+    """The shift :math:`\delta` with :math:`\sum_k c_k \sigma(x_k - \delta) / \sum_k c_k =`
+    ``target`` for scores at ``centers`` :math:`x_k` with ``counts`` :math:`c_k` (bisection: the
+    mean falls as :math:`\delta` grows)."""
+    c = counts.detach().to(torch.float64).cpu()
+    x = centers.detach().to(torch.float64).cpu()
+    c = c / c.sum()
+    lo, hi = float(x.min()) - 40.0, float(x.max()) + 40.0
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if float((c * torch.sigmoid(x - mid)).sum()) > target:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 def edge_offsets(model: Optional[torch.nn.Module]) -> list:
@@ -127,10 +150,13 @@ class CommBudget:
         R = max(prob_sum.numel(), 1)
         return self.lam * prob_sum.sum() / (R * max(float(pairs), 1.0))
 
-    def update(self, density: float, model: Optional[torch.nn.Module] = None) -> None:
+    def update(self, density: float, model: Optional[torch.nn.Module] = None,
+               score_hist: Optional[Tensor] = None, score_centers: Optional[Tensor] = None) -> None:
         """One controller step after an update whose expected density was ``density``: λ's dual
-        step, or the edge offset of every learned scheduler in ``model`` (no-op without a
-        target, or when the density is not a number: a batch without alive pairs)."""
+        step, or the edge offset of every learned scheduler in ``model``, solved on the batch's
+        edge scores when their histogram ``score_hist`` (counts at ``score_centers``) is given
+        (no-op without a target, or when the density is not a number: a batch without alive
+        pairs)."""
         if self.target_density is None or not math.isfinite(density):
             return
         if self.control == "lambda":
@@ -140,7 +166,11 @@ class CommBudget:
             return
         logit = lambda p: math.log(p / (1 - p))
         eps = 1e-6  # a density of exactly 0 or 1 gives a finite step
-        step = self.lr * (logit(min(max(density, eps), 1 - eps)) - logit(min(self.target_density, 1 - eps)))
+        if score_hist is not None and float(score_hist.sum()) > 0:
+            step = self.lr * solve_offset(score_hist, score_centers, self.target_density)
+        else:
+            step = self.lr * (logit(min(max(density, eps), 1 - eps))
+                              - logit(min(self.target_density, 1 - eps)))
         with torch.no_grad():
             for off in edge_offsets(model):
                 off.add_(step).clamp_(*OFFSET_RANGE)

@@ -50,6 +50,7 @@ class EvalResult:
     steps_taken: float  # mean episode length
     episodic_return: float  # mean return (summed over agents)
     density: List[float] = field(default_factory=list)  # per round
+    density_offdiag: List[float] = field(default_factory=list)  # per round, self-pairs left out
     steps_taken_stderr: float = math.nan
     events: dict = field(default_factory=dict)  # counter -> mean per episode (EVENT_COUNTERS)
     event: Optional[str] = None  # the task event of density_before / _after (TASK_EVENTS)
@@ -107,6 +108,7 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
     done_count = np.zeros(B, dtype=np.int64)
     succ, lens, rets = [], [], []
     edges, pairs = None, 0.0
+    diag_edges, diag_pairs = None, 0.0  # the self-pairs' share of edges and pairs
     counts, per_episode = np.zeros((B, len(EVENT_COUNTERS))), []  # running sums, finished rows
     seen = set()  # the counters this env reports
     split = _EventSplit(B)
@@ -119,6 +121,9 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
             e, p = graph_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device))
             edges = e if edges is None else edges + e
             pairs += float(p)
+            d, dp = self_pair_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device))
+            diag_edges = d if diag_edges is None else diag_edges + d
+            diag_pairs += float(dp)
             split.step(tr.result.graphs, tr.alive, tr.info, counting)
             s_, l_, r_ = finished_episodes(tr.info, rows=counting)
             succ += s_
@@ -135,15 +140,28 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
             done_count += done
     n = len(lens)
     density = [float(x) / pairs if pairs else math.nan for x in (edges.tolist() if edges is not None else [])]
+    off = pairs - diag_pairs
+    density_offdiag = [float(x - y) / off if off else math.nan for x, y in
+                       zip(edges.tolist() if edges is not None else [],
+                           diag_edges.tolist() if diag_edges is not None else [])]
     return EvalResult(
         episodes=n, success=float(np.mean(succ)) if n else math.nan,
         steps_taken=float(np.mean(lens)) if n else math.nan,
         episodic_return=float(np.mean(rets)) if n else math.nan, density=density,
+        density_offdiag=density_offdiag,
         steps_taken_stderr=float(np.std(lens, ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
         events={key: float(mean) for key, mean in zip(EVENT_COUNTERS, np.mean(per_episode, axis=0))
                 if key in seen} if per_episode else {},
         **split.result(),
     )
+
+
+def self_pair_edges(graphs, alive, rows):
+    """``(edges [R], pairs [])`` of the self-pairs ``(i, i)`` alone, as :func:`graph_edges`."""
+    with torch.no_grad():
+        diag = graphs.detach().diagonal(dim1=-2, dim2=-1)  # [R, B, N]
+        on = (alive & rows.view(-1, 1)).to(diag.dtype)  # [B, N]
+        return (diag * on).sum(dim=(1, 2)) if graphs.shape[0] else diag.new_zeros(0), on.sum()
 
 
 class _EventSplit:

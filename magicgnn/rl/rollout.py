@@ -252,6 +252,27 @@ def edge_prob_sums(edge_probs: Tensor, alive: Tensor):
     return prob_sum, undecided
 
 
+SCORE_BINS = 512  # histogram of the edge scores logit(p_ij) for the offset density control
+SCORE_RANGE = 16.0  # |logit p| <= 16: float32 probabilities saturate beyond
+
+
+def edge_score_histogram(edge_probs: Tensor, alive: Tensor) -> Tensor:
+    """``[SCORE_BINS]`` counts of the edge scores ``logit p_ij`` (after the schedulers' offset)
+    of one step over alive pairs and rounds, in ``[-SCORE_RANGE, SCORE_RANGE]`` (clipped): what
+    :meth:`magicgnn.nn.comm_budget.CommBudget.update` solves the offset on. No gradient."""
+    with torch.no_grad():
+        p = edge_probs.detach().to(torch.float32).clamp(1e-7, 1 - 1e-7)
+        score = torch.logit(p).clamp(-SCORE_RANGE, SCORE_RANGE)  # [R, B, N, N]
+        pair = pair_mask(alive).expand_as(score)
+        return torch.histc(score[pair], bins=SCORE_BINS, min=-SCORE_RANGE, max=SCORE_RANGE)
+
+
+def score_bin_centers() -> Tensor:
+    """The centres of :func:`edge_score_histogram`'s bins."""
+    w = 2 * SCORE_RANGE / SCORE_BINS
+    return torch.arange(SCORE_BINS, dtype=torch.float64) * w - SCORE_RANGE + w / 2
+
+
 @dataclass
 class Batch:
     """One update's data, time-major. Tensors of ``grad=True`` batches carry the autograd graph."""
@@ -272,6 +293,7 @@ class Batch:
     # batches), and [R] the undecided ones (0.05 < p < 0.95); None: the policy gives no edge_probs
     edge_prob_sum: Optional[Tensor] = None
     edge_undecided: Optional[Tensor] = None
+    edge_score_hist: Optional[Tensor] = None  # [SCORE_BINS] (Collector.score_histogram only)
     episode_success: list = field(default_factory=list)
     episode_length: list = field(default_factory=list)
     episode_return: list = field(default_factory=list)
@@ -309,6 +331,7 @@ class Collector:
         self.loop = EnvLoop(env, policy, action_seed=action_seed, device=device)
         self.device = self.loop.device
         self.min_prob = 0.0  # exploration floor of the next batches (the trainer sets it)
+        self.score_histogram = False  # Batch.edge_score_hist (the offset density control)
 
     @property
     def generator(self) -> torch.Generator:
@@ -339,7 +362,7 @@ class Collector:
             raise RuntimeError("Collector.collect: call reset() first")
         cols = {k: [] for k in ("alive", "actions", "rewards", "dones", "arrived", "log_prob",
                                 "entropy", "value", "aux", "obs", "floor")}
-        edges = prob_sum = undecided = None
+        edges = prob_sum = undecided = hist = None
         pairs = torch.zeros((), device=self.device)
         succ, lens, rets = [], [], []
         t_env = t_fwd = 0.0
@@ -368,6 +391,9 @@ class Collector:
                 ps, und = edge_prob_sums(res.edge_probs, alive)
                 prob_sum = ps if prob_sum is None else prob_sum + ps
                 undecided = und if undecided is None else undecided + und
+                if self.score_histogram:
+                    h = edge_score_histogram(res.edge_probs, alive)
+                    hist = h if hist is None else hist + h
             for k, v in (("alive", alive), ("actions", res.actions),
                          ("dones", loop.to_torch(tr.done, torch.bool)),
                          ("arrived", loop.to_torch(tr.arrived, torch.bool)),
@@ -399,7 +425,7 @@ class Collector:
             log_prob=torch.stack(cols["log_prob"]), entropy=torch.stack(cols["entropy"]),
             value=torch.stack(cols["value"]), next_value=next_value, next_alive=loop.alive,
             graph_edges=edges if edges is not None else torch.zeros(0), graph_pairs=pairs,
-            edge_prob_sum=prob_sum, edge_undecided=undecided,
+            edge_prob_sum=prob_sum, edge_undecided=undecided, edge_score_hist=hist,
             episode_success=succ, episode_length=lens, episode_return=rets,
             aux_actions=torch.stack(cols["aux"]) if cols["aux"] else None,
             obs=torch.stack(cols["obs"]) if not grad else None,

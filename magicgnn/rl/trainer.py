@@ -40,7 +40,7 @@ from .checkpoint import (from_safe, load_checkpoint, rng_states, save_checkpoint
 from .config import TrainConfig
 from .distributed import DistContext
 from .logger import Logger
-from .rollout import Collector, replay, replay_needs_noise
+from .rollout import Collector, replay, replay_needs_noise, score_bin_centers
 from .value_norm import ValueNormalizer
 from .run_dir import (CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train,  # noqa: F401 (re-exported)
                       training_lock)
@@ -90,6 +90,9 @@ class Trainer:
                                  config.density_control)
         self.budget.attach(self.policy)
         self.collector = Collector(env, policy, action_seed=self.seed + 17, device=self.device)
+        # the offset control solves its step on the batch's edge scores
+        self.collector.score_histogram = (self.budget.control == "offset"
+                                          and self.budget.target_density is not None)
         self.update = 0
         self.global_step = 0
         self.wall_time = 0.0
@@ -322,7 +325,11 @@ class Trainer:
         lam = self.budget.lam  # the lambda this update used (logged), before its dual step
         self.last_metrics = self._metrics(batch, terms, gnorm, entropy_coef, dt,
                                           (t_fwd_extra, t_bwd, t_opt), cost, lam)
-        self.budget.update(self.last_metrics.get("comm/expected_density", math.nan), self.policy)
+        hist = batch.edge_score_hist
+        if hist is not None:  # all processes' scores: every process takes the same step
+            hist = self.ctx.all_reduce_sum(hist.reshape(-1).cpu())
+        self.budget.update(self.last_metrics.get("comm/expected_density", math.nan), self.policy,
+                           hist, score_bin_centers())
         return self.last_metrics
 
     def _metrics(self, batch, terms, gnorm, entropy_coef, dt, times, cost=None, lam=0.0) -> dict:

@@ -242,3 +242,21 @@ def test_holding_the_common_mode_removes_only_the_mean_of_the_score_gradient():
     # the edge channel's last bias moves every score together: with the hold, no gradient
     bias_edge = lambda g: float(g[-1][1] - g[-1][0])
     assert abs(bias_edge(g1)) < 1e-6 < abs(bias_edge(g0))
+
+
+def test_solve_offset_gives_the_target_on_spread_scores():
+    from magicgnn.nn.comm_budget import solve_offset
+    from magicgnn.rl.rollout import edge_score_histogram, score_bin_centers
+
+    # scores spread over +-12 logits: the logit-space step is far off, the solved one exact
+    torch.manual_seed(5)
+    scores = torch.randn(1, 64, 4, 4) * 6.0
+    alive = torch.ones(64, 4, dtype=torch.bool)
+    hist = edge_score_histogram(torch.sigmoid(scores), alive)
+    assert float(hist.sum()) == 64 * 16
+    delta = solve_offset(hist, score_bin_centers(), 0.2)
+    torch.testing.assert_close(torch.sigmoid(scores - delta).mean().item(), 0.2, atol=0.005, rtol=0)
+    budget = CommBudget(target_density=0.2, lr=1.0, control="offset")
+    sched = Scheduler(6, encoder_heads=2)
+    budget.update(float(torch.sigmoid(scores).mean()), sched, hist, score_bin_centers())
+    assert float(sched.edge_offset) == pytest.approx(delta, abs=1e-5)

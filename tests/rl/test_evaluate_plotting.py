@@ -166,3 +166,23 @@ def test_density_before_and_after_the_first_capture():
     # an env without the flag reports no split
     plain = evaluate(StepGraphPolicy(4, 2), FakeEnv(4, seed=0), episodes=8, seed=3)
     assert plain.event is None and plain.density_before == [] and plain.event_episodes == 0
+
+
+class SelfOnlyPolicy(TinyPolicy):
+    """Each alive agent hears only itself: density 1/n per step, none off the diagonal."""
+
+    def forward(self, obs, state, alive=None, aux_actions=None):
+        out = super().forward(obs, state, alive, aux_actions)
+        a = self.check_inputs(obs, alive).float()
+        g = torch.diag_embed(a)  # [B, N, N]
+        return dataclasses.replace(out, graphs=g.unsqueeze(0))
+
+
+def test_off_diagonal_density_leaves_the_self_pairs_out():
+    torch.manual_seed(0)
+    r = evaluate(SelfOnlyPolicy(4, 2), FakeEnv(4, seed=0), episodes=8, seed=1)
+    assert r.density_offdiag == [0.0]
+    # FakeEnv has 3 agents on even steps and 2 on odd ones: 3 of 9 or 2 of 4 pairs are self-pairs
+    assert 1 / 3 < r.density[0] < 1 / 2
+    full = evaluate(StepGraphPolicy(4, 2), CaptureEnv(4, seed=0), episodes=8, seed=1)
+    assert 0 < full.density_offdiag[0] < 1
