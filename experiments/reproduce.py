@@ -58,6 +58,7 @@ Defaults: ``paper`` for PP-5 and Table 4, ``paper_floor`` for TJ easy, ``a2c`` e
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import csv
 import datetime as dt
 import json
@@ -94,6 +95,9 @@ VARIANTS: Dict[str, List[str]] = {
     # coordination (a follower's braking) is no longer taxed by the floor's random actions
     "paper_floordecay": ["--set", "min_action_prob=0.05", "min_action_prob_decay_steps=10000000"],
     "paper_ent": ["--set", "entropy_coef=0.01"],
+    # fine-tuning trained weights: the paper's algorithm at lr 3e-4, decayed linearly to 0 over
+    # 6M env steps (about a 15-minute run on PP-5), no entropy bonus
+    "paper_finetune": ["--lr", "3e-4", "--set", "lr_decay_steps=6000000"],
     "paper_entdecay": ["--set", "entropy_coef=0.01", "entropy_coef_decay_steps=6000000"],
     # the same plus a low exploration floor (1 % per action, 19 % of the probability on soccer's
     # 19 actions): on soccer, once the bonus had decayed, paper_entdecay's entropy fell from 2.6 to
@@ -157,6 +161,7 @@ class Experiment:
     # this (earlier-stage) experiment, trained with that experiment's own variant and budget
     # (``magicgnn train --init-from``); ``reproduce.py`` runs that stage first where unfinished
     init_from: Optional[str] = None
+    init_model: Optional[str] = None  # or a model folder of the repository (magicgnn export)
     note: str = ""
 
 
@@ -203,6 +208,11 @@ EXPERIMENTS: Dict[str, Experiment] = {
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
         preset="pp5", variant="paper",
         note="Table 1, 10x10, 5 predators; target <= 13.0 steps in 30 min"),
+    # the shipped PP-5 MAGIC (models/pp5_magic, complete graphs) fine-tuned for 15 minutes with
+    # its expected density held at 0.45 by the edge offset (issue 42)
+    "pp5_sparse": Experiment("predator_prey_5", 900, {"magic_sparse": _MAGIC_SPARSE}, preset="pp5",
+                             variant="paper_finetune", init_model="models/pp5_magic",
+                             note="PP-5's MAGIC pruned to density 0.45 from models/pp5_magic; 15 min"),
     "tj_easy": Experiment("traffic_junction_easy", 1800, {"magic": Method("magic"),
                                                           "magic_gatv2": _MAGIC_GATV2,
                                                           "magic_hidden_head": _MAGIC_HIDDEN_HEAD, **{
@@ -239,6 +249,14 @@ EXPERIMENTS: Dict[str, Experiment] = {
                             "Table 4's GA-Comm for 90 minutes"),
     # Table 4's MAGIC with the original's adjacency gradient or a communication budget (issue 42,
     # not in the paper): the two candidate explanations of the paper's density 0.644
+    # pruning (issue 42): complete MAGIC for 15 minutes (stage 1), then 15 more with the density
+    # held at 0.25 by the edge offset, from those weights (stage 2)
+    "table4_prune_stage1": _table4(900, {"magic_prune025": _MAGIC_1ROUND}, (0, 1, 2),
+                                   "stage 1 of table4_prune: Table 4's complete MAGIC, 15 min"),
+    "table4_prune": dataclasses.replace(_table4(900, {"magic_prune025": _magic_1round(settings=dict(
+        target_density=0.25, density_control="offset", comm_cost_lr=1.0))}, (0, 1, 2),
+        "Table 4's MAGIC pruned to density 0.25 (edge offset) from 15 minutes of complete MAGIC; "
+        "15 + 15 min"), init_from="table4_prune_stage1"),
     "table4_budget": _table4(900, {
         "magic_td025": _magic_1round(settings=dict(target_density=0.25)),
         "magic_td050": _magic_1round(settings=dict(target_density=0.5)),
@@ -314,6 +332,8 @@ def train_command(e: Experiment, method: str, variant: str, seed: int, path: str
     cmd += VARIANTS[variant]
     if e.init_from:
         cmd += ["--init-from", earlier_stage_dir(e, method, seed)]
+    elif e.init_model:
+        cmd += ["--init-from", os.path.join(REPO, e.init_model)]
     if e.env_opts:
         cmd += ["--env-opt"] + _kv(e.env_opts)
     if m.policy_opts:
@@ -483,6 +503,10 @@ def stage_jobs(exp: str, method: str, seed: int, variant: Optional[str] = None,
     return chain + [last]
 
 
+def _network(m: Optional[Method]):
+    return None if m is None else (m.policy, m.policy_opts)
+
+
 def check_stages(exp: str, methods: List[str]) -> None:
     """SystemExit naming the experiment unless every stage of ``exp``'s curriculum exists, has
     ``methods`` with the same policies and options, and the chain ends."""
@@ -494,7 +518,8 @@ def check_stages(exp: str, methods: List[str]) -> None:
                              + ("a cycle" if e.init_from in seen else "not an experiment"))
         earlier = EXPERIMENTS[e.init_from]
         for m in methods:
-            if earlier.methods.get(m) != e.methods[m]:
+            # the same network (policy and options); training settings may differ by stage
+            if _network(earlier.methods.get(m)) != _network(e.methods[m]):
                 raise SystemExit(f"{seen[-1]}: method {m!r} is not the same in its earlier stage "
                                  f"{e.init_from} ({earlier.methods.get(m)} there, {e.methods[m]} here)")
         seen.append(e.init_from)
