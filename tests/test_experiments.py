@@ -410,7 +410,9 @@ def test_every_curriculum_stage_starts_from_an_experiment_with_its_methods_and_o
         reproduce.check_stages(name, list(e.methods))  # the chain ends; same methods and options
         while e.init_from:
             earlier = reproduce.EXPERIMENTS[e.init_from]
-            assert all(earlier.methods[m] == e.methods[m] for m in e.methods) and e.env == earlier.env
+            # the same networks (training settings may differ by stage) on the same task
+            assert all(reproduce._network(earlier.methods[m]) == reproduce._network(e.methods[m])
+                       for m in e.methods) and e.env == earlier.env
             # the weights carry over only where the observation size does not change
             assert observation(e) == observation(earlier)
             e = earlier

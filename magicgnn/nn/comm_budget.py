@@ -68,12 +68,12 @@ DEFAULT_INITIAL_LAMBDA = 1e-3
 # log lambda stays in [log 1e-8, log 1e4]: a controller that ran into a bound recovers in a
 # bounded number of updates instead of having to undo an unbounded excursion
 LAMBDA_RANGE = (1e-8, 1e4)
-OFFSET_RANGE = (-30.0, 30.0)  # |b| <= 30: a sigmoid saturated in float32 either way
+OFFSET_RANGE = (-100.0, 100.0)  # a safety bound: the solved step follows scores of any spread
 CONTROLS = ("lambda", "offset")
 
 
 def solve_offset(counts: Tensor, centers: Tensor, target: float, iters: int = 60) -> float:
-    """The shift :math:`\delta` with :math:`\sum_k c_k \sigma(x_k - \delta) / \sum_k c_k =`
+    r"""The shift :math:`\delta` with :math:`\sum_k c_k \sigma(x_k - \delta) / \sum_k c_k =`
     ``target`` for scores at ``centers`` :math:`x_k` with ``counts`` :math:`c_k` (bisection: the
     mean falls as :math:`\delta` grows)."""
     c = counts.detach().to(torch.float64).cpu()
