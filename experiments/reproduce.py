@@ -204,7 +204,8 @@ _WITH_BASELINES = {"magic": Method("magic"), **{k: _BASELINES[k] for k in ("comm
 EXPERIMENTS: Dict[str, Experiment] = {
     "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2,
                                                 "magic_hidden_head": _MAGIC_HIDDEN_HEAD,
-                                                "magic_sparse": _MAGIC_SPARSE, **{
+                                                "magic_sparse": _MAGIC_SPARSE,
+                                                "magic_refgrad": Method("magic", dict(adjacency_grad="reference")), **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
         preset="pp5", variant="paper",
         note="Table 1, 10x10, 5 predators; target <= 13.0 steps in 30 min"),
