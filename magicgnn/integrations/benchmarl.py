@@ -65,7 +65,7 @@ YAML_PATH = os.path.join(CONF_DIR, "model", "layers", "magic.yaml")
 
 _FIELDS = ("hidden_size", "recurrent", "rounds", "gat_hidden_size", "heads", "graphs",
            "scheduler_encoder", "scheduler_encoder_channels", "scheduler_encoder_heads",
-           "directed", "self_loops", "tau", "attention", "comm_cost", "target_density",
+           "directed", "self_loops", "tau", "attention", "adjacency_grad", "comm_cost", "target_density",
            "comm_cost_lr", "density_control")
 
 
@@ -189,7 +189,8 @@ class MagicConfig(ModelConfig):
     ``"shared"`` / ``"complete"``, ``None`` = all learned), ``scheduler_encoder`` (True),
     ``scheduler_encoder_channels`` (32), ``scheduler_encoder_heads`` (8), ``directed`` (True),
     ``self_loops`` (``"keep"``), ``tau`` (Gumbel temperature, 1.0), ``attention``
-    (``"gat"`` or ``"gatv2"``); see :class:`magicgnn.nn.CommStack`. A communication budget
+    (``"gat"`` or ``"gatv2"``), ``adjacency_grad`` (``"eq8"``, or ``"reference"``: the original
+    code's gradient of the adjacency); see :class:`magicgnn.nn.CommStack`. A communication budget
     (not in the paper; :mod:`magicgnn.nn.comm_budget`): ``comm_cost`` (λ, 0 = none),
     ``target_density`` (adapt λ by dual ascent to this mean edge probability, ``None`` = fixed
     λ), ``comm_cost_lr`` (the controller's step, 0.05), ``density_control`` (``"lambda"``: dual
@@ -212,6 +213,7 @@ class MagicConfig(ModelConfig):
     self_loops: str = "keep"
     tau: float = 1.0
     attention: str = "gat"
+    adjacency_grad: str = "eq8"
     comm_cost: float = 0.0
     target_density: Optional[float] = None
     comm_cost_lr: float = 0.05

@@ -105,7 +105,8 @@ class MagicComm(nn.Module):
         graphs (Sequence, optional): per round ``"learned"``, ``"shared"``, ``"complete"`` or a
             fixed ``[N, N]`` tensor; ``None``: every round learned.
         scheduler_encoder, scheduler_encoder_channels, scheduler_encoder_heads, directed,
-            self_loops, tau, attention: as :class:`~magicgnn.nn.CommStack`.
+            self_loops, tau, attention, adjacency_grad: as :class:`~magicgnn.nn.CommStack`
+            (``adjacency_grad="reference"``: the original code's gradient of the adjacency).
         comm_cost (float): λ of a communication budget, :math:`\lambda \bar p` with
             :math:`\bar p` the mean edge probability of the learned rounds
             (:mod:`magicgnn.nn.comm_budget`), added to the gradient of every backward pass
@@ -141,7 +142,7 @@ class MagicComm(nn.Module):
                  graphs: Optional[Sequence] = None, scheduler_encoder: bool = True,
                  scheduler_encoder_channels: int = 32, scheduler_encoder_heads: int = 8,
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
-                 attention: str = "gat", comm_cost: float = 0.0,
+                 attention: str = "gat", adjacency_grad: str = "eq8", comm_cost: float = 0.0,
                  target_density: Optional[float] = None, comm_cost_lr: float = 0.05,
                  density_control: str = "lambda", share_params: bool = True, centralised: bool = False):
         super().__init__()
@@ -169,7 +170,7 @@ class MagicComm(nn.Module):
                               scheduler_encoder_channels=scheduler_encoder_channels,
                               scheduler_encoder_heads=scheduler_encoder_heads, directed=directed,
                               self_loops=self_loops, tau=tau, activation="elu", form="dense",
-                              attention=attention)
+                              attention=attention, adjacency_grad=adjacency_grad)
         self._register_shared_encoder_once()
         self.budget = CommBudget(comm_cost, target_density, comm_cost_lr, density_control)
         self.budget.attach(self.comm)

@@ -185,3 +185,19 @@ def test_target_density_steps_lambda_in_passes_with_gradient_only():
         MagicComm(D, O, N, target_density=2.0)
     with pytest.raises(ValueError, match="no round has a learned graph"):
         MagicComm(D, O, N, graphs=["complete", "complete"], comm_cost=0.1)
+
+
+def test_reference_adjacency_gradient_is_passed_to_the_stack():
+    torch.manual_seed(0)
+    ref = MagicComm(D, O, N, hidden_size=H, adjacency_grad="reference")
+    assert all(conv.adjacency_grad == "reference" for conv in ref.comm.convs)
+    torch.manual_seed(0)
+    eq8 = MagicComm(D, O, N, hidden_size=H)
+    obs = torch.randn(B, N, D)
+    torch.manual_seed(1)
+    out_ref, _, _ = ref(obs, deterministic=True)
+    torch.manual_seed(1)
+    out_eq8, _, _ = eq8(obs, deterministic=True)
+    torch.testing.assert_close(out_ref, out_eq8)  # same forward pass, other gradient
+    with pytest.raises(ValueError, match="adjacency_grad"):
+        MagicComm(D, O, N, adjacency_grad="original")

@@ -16,6 +16,7 @@ directed: True
 self_loops: keep
 tau: 1.0
 attention: gat
+adjacency_grad: eq8  # or reference: the original code's gradient of the adjacency
 # a communication budget (not in the paper): lambda times the mean edge probability; with a
 # target_density, lambda adapts by dual ascent (null: a fixed comm_cost, 0 = no budget)
 comm_cost: 0.0
