@@ -205,7 +205,9 @@ EXPERIMENTS: Dict[str, Experiment] = {
     "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2,
                                                 "magic_hidden_head": _MAGIC_HIDDEN_HEAD,
                                                 "magic_sparse": _MAGIC_SPARSE,
-                                                "magic_refgrad": Method("magic", dict(adjacency_grad="reference")), **{
+                                                "magic_refgrad": Method("magic", dict(adjacency_grad="reference")),
+                                                "magic_refgrad_off045": Method("magic", dict(adjacency_grad="reference"),
+                                                                               settings=_MAGIC_SPARSE.settings), **{
         k: _BASELINES[k] for k in ("commnet", "ic3net", "tarmac_ic3net", "gacomm")}},
         preset="pp5", variant="paper",
         note="Table 1, 10x10, 5 predators; target <= 13.0 steps in 30 min"),
@@ -262,6 +264,9 @@ EXPERIMENTS: Dict[str, Experiment] = {
         "magic_td025": _magic_1round(settings=dict(target_density=0.25)),
         "magic_td050": _magic_1round(settings=dict(target_density=0.5)),
         "magic_refgrad": _magic_1round(adjacency_grad="reference"),
+        # the original's gradient (which schedules by itself) with the density held at 0.3
+        "magic_refgrad_off030": _magic_1round(adjacency_grad="reference", settings=dict(
+            target_density=0.3, density_control="offset", comm_cost_lr=1.0)),
         "magic_cc1e-3": _magic_1round(settings=dict(comm_cost=1e-3)),
         "magic_cc5e-3": _magic_1round(settings=dict(comm_cost=5e-3)),
         "magic_cc1e-4": _magic_1round(settings=dict(comm_cost=1e-4)),
