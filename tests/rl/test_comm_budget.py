@@ -133,16 +133,21 @@ def test_a_larger_cost_gives_sparser_graphs():
     assert density(50.0) < density(0.0) - 0.05
 
 
-def test_resume_is_exact_with_lambda(tmp_path):
+@pytest.mark.parametrize("control", ["lambda", "offset"])
+def test_resume_is_exact_with_lambda(tmp_path, control):
     common = dict(**PP, policy="magic", policy_options=MAGIC_1ROUND)
     c = lambda n: cfg(target_density=0.2, comm_cost_lr=0.5, total_steps=4 * 5 * n,
-                      checkpoint_every=2)
+                      checkpoint_every=2, density_control=control)
     train_run(**common, config=c(4), run_dir=str(tmp_path / "a"))
     train_run(**common, config=c(2), run_dir=str(tmp_path / "b"))
     train_run(**common, config=c(4), run_dir=str(tmp_path / "b"), resume=True)
     pa = load_checkpoint(tmp_path / "a" / "checkpoint.pt")
     pb = load_checkpoint(tmp_path / "b" / "checkpoint.pt")
-    assert pa["comm_budget"] == pb["comm_budget"] and pa["comm_budget"]["lam"] != 1e-3
+    assert pa["comm_budget"] == pb["comm_budget"]
+    if control == "lambda":
+        assert pa["comm_budget"]["lam"] != 1e-3
+    else:  # the offset is in the weights (compared below), and moved
+        assert float(pa["model"]["comm.schedulers.0.edge_offset"]) != 0.0
     for k in pa["model"]:
         assert torch.equal(pa["model"][k], pb["model"][k]), k
     strip = lambda rs: [{k: v for k, v in x.items() if not k.startswith("perf/") and k != "wall_time"}
