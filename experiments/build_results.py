@@ -156,6 +156,8 @@ def init_columns(path: str, init_from: str) -> dict:
     elif metrics and len(metrics["global_step"]):
         out["init_env_steps"] = int(metrics["global_step"][-1])
         out["init_train_wall_s"] = float(metrics["wall_time"][-1])
+    elif os.path.isfile(os.path.join(source, "model.pt")):  # a model folder: its training is elsewhere
+        out["init_from"] = os.path.relpath(source, REPO)
     else:
         print(f"warning: {path}: started from {init_from}, which is gone and no {INIT_RECORD} says "
               "how far it had trained: its env steps and wall time are left out", file=sys.stderr)
