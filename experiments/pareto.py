@@ -60,7 +60,7 @@ def plot(pts: dict, out: str, title: str) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    fig, ax = plt.subplots(figsize=(9.5, 5.2))
     for eff in (5, 10, 20):
         ax.plot([0, 1.05], [0, 1.05 * eff], color="0.85", lw=0.8, zorder=0)
         ax.text(min(1.0, 8.5 / eff), min(1.0, 8.5 / eff) * eff, f" efficiency {eff}", color="0.6",
@@ -80,7 +80,8 @@ def plot(pts: dict, out: str, title: str) -> str:
     ax.set_xlabel("graph density (all N² pairs, self-pairs included)")
     ax.set_ylabel("improvement: blocked steps - steps")
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7, loc="upper left", ncol=2)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
     ax.grid(alpha=0.3)
     return save_figure(fig, out)
 

@@ -491,3 +491,19 @@ def test_a_curriculum_stage_starts_from_its_finished_first_stage_or_not_at_all(
         assert order == [first] and first_done_before_second == []
         out = capsys.readouterr().out
         assert "skip  pp10_curriculum/magic_mappo_seed0: not started" in out and "(rc 1, see" in out
+
+
+def test_pareto_points_are_mean_and_standard_error_per_method(tmp_path):
+    from experiments import pareto
+
+    path = tmp_path / "runs.csv"
+    path.write_text("run,method,stochastic_density,stochastic_improvement\n"
+                    "a0,a,0.2,1.0\na1,a,0.4,3.0\nb0,b,1.0,4.0\nc0,c,,2.0\n")
+    pts = pareto.points([str(path)])
+    assert set(pts) == {"a", "b"}  # c has no density
+    d, dse, imp, ise, n = pts["a"]
+    assert (d, imp, n) == (pytest.approx(0.3), pytest.approx(2.0), 2)
+    assert dse == pytest.approx(0.1) and ise == pytest.approx(1.0)  # std / sqrt(2)
+    assert math.isnan(pts["b"][1])
+    out = pareto.plot(pts, str(tmp_path / "p.png"), "t")
+    assert os.path.getsize(out) > 0
