@@ -280,6 +280,14 @@ EXPERIMENTS: Dict[str, Experiment] = {
                                                     comm_cost_lr=1.0))}, (0, 1, 2),
         "Table 4's MAGIC with the reference adjacency gradient, comm_cost or target_density"),
 }
+# pruning a graph that schedules (issue 42): table4_budget's magic_refgrad (the original's
+# adjacency gradient, 15 min; its graphs already thin after the first capture) as stage 1, then
+# 15 more minutes with the density held at 0.3 by the edge offset, from those weights
+EXPERIMENTS["table4_refgrad_prune"] = dataclasses.replace(_table4(900, {
+    "magic_refgrad": _magic_1round(adjacency_grad="reference", settings=dict(
+        target_density=0.3, density_control="offset", comm_cost_lr=1.0))}, (0, 1, 2),
+    "Table 4's MAGIC with the original's gradient pruned to density 0.3 (edge offset) from "
+    "table4_budget's magic_refgrad; 15 + 15 min"), init_from="table4_budget")
 
 
 # ---------------------------------------------------------------------------- run folders
