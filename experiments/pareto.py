@@ -2,7 +2,8 @@
 per method with its standard error over seeds in both directions (issue 42).
 
     python experiments/pareto.py docs/figures/table4_pareto.png \
-        docs/results/table4_runs.csv docs/results/table4_budget_runs.csv
+        docs/results/table4_runs.csv docs/results/table4_budget_runs.csv \
+        docs/results/table4_refgrad_prune_runs.csv
 
 Reads the run CSVs that ``build_results.py`` writes (one row per run; the stochastic eval's
 ``stochastic_density`` and ``stochastic_improvement``), groups them by ``method`` and draws each
@@ -37,20 +38,24 @@ def _float(v: str) -> float:
 
 
 def points(paths: list, mode: str = "stochastic") -> dict:
-    """``{method: (density mean, density SE, improvement mean, improvement SE, n)}`` over the
-    rows of the CSVs at ``paths`` with both numbers finite."""
+    """``{label: (density mean, density SE, improvement mean, improvement SE, n)}`` over the
+    rows of the CSVs at ``paths`` with both numbers finite. The label is the ``method``; a method
+    found in more than one CSV (a curriculum stage keeps its first stage's method name) is told
+    apart by its experiment: ``magic_refgrad [table4_refgrad_prune]``."""
     groups = {}
     for path in paths:
+        exp = os.path.basename(path).rsplit(".", 1)[0].removesuffix("_runs")
         with open(path, newline="") as f:
             for row in csv.DictReader(f):
                 d, imp = _float(row.get(f"{mode}_density")), _float(row.get(f"{mode}_improvement"))
                 if math.isfinite(d) and math.isfinite(imp):
-                    groups.setdefault(row["method"], []).append((d, imp))
+                    groups.setdefault((row["method"], exp), []).append((d, imp))
+    shared = {m for m, _ in groups if sum(k[0] == m for k in groups) > 1}
     out = {}
-    for method, xs in groups.items():
+    for (method, exp), xs in groups.items():
         a = np.array(xs)
         se = a.std(axis=0, ddof=1) / math.sqrt(len(a)) if len(a) > 1 else np.full(2, np.nan)
-        out[method] = (a[0:, 0].mean(), se[0], a[:, 1].mean(), se[1], len(a))
+        out[f"{method} [{exp}]" if method in shared else method] = (a[:, 0].mean(), se[0], a[:, 1].mean(), se[1], len(a))
     return out
 
 
@@ -99,7 +104,7 @@ def main(argv=None) -> int:
     if not pts:
         ap.error("csv: no row has both a density and an improvement")
     for method, (d, dse, imp, ise, n) in sorted(pts.items(), key=lambda kv: -kv[1][2] / max(kv[1][0], 1e-9)):
-        print(f"{method:<18} n={n}  density {d:.3f} ± {dse:.3f}  improvement {imp:.2f} ± {ise:.2f}  "
+        print(f"{method:<40} n={n}  density {d:.3f} ± {dse:.3f}  improvement {imp:.2f} ± {ise:.2f}  "
               f"improvement / density {imp / d if d else math.nan:.2f} (ratio of the means)")
     print(f"wrote {plot(pts, args.out, f'Table 4 (PP 5x5, 3 predators, one round): {args.mode} eval, mean ± SE over seeds')}")
     return 0

@@ -507,3 +507,9 @@ def test_pareto_points_are_mean_and_standard_error_per_method(tmp_path):
     assert math.isnan(pts["b"][1])
     out = pareto.plot(pts, str(tmp_path / "p.png"), "t")
     assert os.path.getsize(out) > 0
+    # the same method in a second experiment's CSV is a point of its own, named by that experiment
+    later = tmp_path / "later_runs.csv"
+    later.write_text("run,method,stochastic_density,stochastic_improvement\na0,a,0.1,2.5\n")
+    both = pareto.points([str(path), str(later)])
+    assert set(both) == {"a [runs]", "a [later]", "b"}
+    assert both["a [later]"][0] == pytest.approx(0.1) and both["a [runs]"][4] == 2
