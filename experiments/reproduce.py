@@ -267,6 +267,11 @@ EXPERIMENTS: Dict[str, Experiment] = {
         # the original's gradient (which schedules by itself) with the density held at 0.3
         "magic_refgrad_off030": _magic_1round(adjacency_grad="reference", settings=dict(
             target_density=0.3, density_control="offset", comm_cost_lr=1.0)),
+        # the edges trained by REINFORCE (each credited with its receiver's advantage) instead
+        # of the straight-through Gumbel-softmax, alone and with the density held at 0.3
+        "magic_reinforce": _magic_1round(edge_gradient="reinforce"),
+        "magic_reinforce_off030": _magic_1round(edge_gradient="reinforce", settings=dict(
+            target_density=0.3, density_control="offset", comm_cost_lr=1.0)),
         "magic_cc1e-3": _magic_1round(settings=dict(comm_cost=1e-3)),
         "magic_cc5e-3": _magic_1round(settings=dict(comm_cost=5e-3)),
         "magic_cc1e-4": _magic_1round(settings=dict(comm_cost=1e-4)),

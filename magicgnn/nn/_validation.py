@@ -31,6 +31,15 @@ def check_attention(attention: str) -> str:
     return attention
 
 
+EDGE_GRADIENTS = ("straight_through", "reinforce")
+
+
+def check_edge_gradient(edge_gradient: str) -> str:
+    if edge_gradient not in EDGE_GRADIENTS:
+        raise ValueError(f"edge_gradient must be one of {EDGE_GRADIENTS}, got {edge_gradient!r}")
+    return edge_gradient
+
+
 def check_adjacency_grad(adjacency_grad: str) -> str:
     if adjacency_grad not in ADJACENCY_GRADS:
         raise ValueError(f"adjacency_grad must be one of {ADJACENCY_GRADS}, got {adjacency_grad!r}")

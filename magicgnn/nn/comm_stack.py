@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ._validation import (check_adjacency_grad, check_attention, check_features, check_mask, check_per_round, check_rank,
+from ._validation import (check_adjacency_grad, check_attention, check_edge_gradient, check_features, check_mask, check_per_round, check_rank,
                           check_self_loops, check_size)
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .diff_gat_conv import DiffGATConv
@@ -112,6 +112,11 @@ class CommStack(torch.nn.Module):
         adjacency_grad (str, optional): gradient of the processor layers in the graph:
             ``"eq8"`` (exact) or ``"reference"`` (the original code's formula, same forward
             value; see :class:`DiffGATConv`). (default: :obj:`"eq8"`)
+        edge_gradient (str, optional): how the learned schedulers' scores are trained,
+            ``"straight_through"`` (the paper) or ``"reinforce"`` (graphs returned without
+            gradient; the caller adds :func:`~magicgnn.nn.gumbel.edge_log_prob` of ``graphs``
+            and ``probs`` to its policy-gradient loss; see :class:`Scheduler`).
+            (default: :obj:`"straight_through"`)
 
     ``forward(..., return_probs=True)`` also returns the edge probabilities ``probs``
     :math:`(L, B, N, N)`: a learned round's :math:`p_{ij} = P(g_{ij} = 1)` with gradient
@@ -132,7 +137,8 @@ class CommStack(torch.nn.Module):
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
                  activation: Union[str, Callable, None] = "elu", dropout: float = 0.0,
                  form: str = "dense", scheduler_in_channels: Optional[int] = None,
-                 attention: str = "gat", adjacency_grad: str = "eq8"):
+                 attention: str = "gat", adjacency_grad: str = "eq8",
+                 edge_gradient: str = "straight_through"):
         super().__init__()
         in_channels = check_size("in_channels", in_channels)
         out_channels = check_size("out_channels", out_channels)
@@ -150,6 +156,7 @@ class CommStack(torch.nn.Module):
         check_self_loops(self_loops)
         self.attention = check_attention(attention)
         self.adjacency_grad = check_adjacency_grad(adjacency_grad)
+        self.edge_gradient = check_edge_gradient(edge_gradient)
         if activation is None:
             activation = "none"
         if isinstance(activation, str):
@@ -192,7 +199,8 @@ class CommStack(torch.nn.Module):
                 sched = Scheduler(self.scheduler_in_channels, use_encoder=scheduler_encoder,
                                   encoder_channels=scheduler_encoder_channels,
                                   encoder_heads=scheduler_encoder_heads, directed=directed,
-                                  self_loops=self_loops, tau=tau, encoder=shared_enc)
+                                  self_loops=self_loops, tau=tau, encoder=shared_enc,
+                                  edge_gradient=edge_gradient)
                 self.schedulers[str(l)] = sched
                 if first_learned is None:
                     first_learned, self._first_learned = sched, str(l)
@@ -287,5 +295,6 @@ class CommStack(torch.nn.Module):
         return (f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, "
                 f"rounds={self.rounds}, heads={self.heads}, graphs={tuple(self.graph_kinds)}, "
                 f"form={self.form!r}" + (", attention='gatv2'" if self.attention == "gatv2" else "")
-                + (f", adjacency_grad={self.adjacency_grad!r})" if self.adjacency_grad != "eq8"
+                + (f", adjacency_grad={self.adjacency_grad!r}" if self.adjacency_grad != "eq8" else "")
+                + (f", edge_gradient={self.edge_gradient!r})" if self.edge_gradient != "straight_through"
                    else ")"))

@@ -66,3 +66,29 @@ def gumbel_edge(logits: Tensor, tau: float = 1.0, hard: bool = True,
     # h + (s - s.detach()) is exactly h in the forward pass (unlike h - s.detach() + s, which can
     # round to 0.99999994) and has the soft gradient in the backward pass.
     return hard_val + (soft - soft.detach())
+
+
+def edge_log_prob(adj: Tensor, probs: Tensor, eps: float = 1e-6) -> Tensor:
+    r"""Log-probability of each sampled edge under its Bernoulli, elementwise:
+
+    .. math::
+        \log p(g_{ij}) = g_{ij} \log p_{ij} + (1 - g_{ij}) \log (1 - p_{ij}),
+
+    with :math:`p_{ij} = P(g_{ij} = 1)` (the Gumbel-max sample of two channels is a Bernoulli
+    draw with :math:`p = \mathrm{softmax}(\boldsymbol{\ell})_1`). ``adj`` (the hard 0/1 graph,
+    no gradient needed) and ``probs`` have the same shape; the gradient flows into ``probs``.
+    Entries forced to 0 or 1 (masked agents, a fixed diagonal) have :math:`p = g` and add 0.
+    Probabilities are clamped to :math:`[\epsilon, 1 - \epsilon]` so a saturated edge stays finite.
+    """
+    if adj.shape != probs.shape:
+        raise ValueError(f"adj and probs must have the same shape, got {tuple(adj.shape)} "
+                         f"and {tuple(probs.shape)}")
+    p = probs.clamp(eps, 1.0 - eps)
+    g = adj.detach()
+    return g * p.log() + (1.0 - g) * (1.0 - p).log()
+
+
+def edge_entropy(probs: Tensor, eps: float = 1e-6) -> Tensor:
+    r"""Entropy of each edge's Bernoulli, :math:`-p \log p - (1 - p) \log (1 - p)`, elementwise."""
+    p = probs.clamp(eps, 1.0 - eps)
+    return -(p * p.log() + (1.0 - p) * (1.0 - p).log())

@@ -7,7 +7,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ._validation import check_features, check_mask, check_rank, check_self_loops, check_size
+from ._validation import (check_edge_gradient, check_features, check_mask, check_rank,
+                          check_self_loops, check_size)
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .gumbel import gumbel_edge, sample_gumbel
 from .masks import pair_mask
@@ -89,6 +90,15 @@ class Scheduler(torch.nn.Module):
         encoder (torch.nn.Module, optional): an existing encoder to share (its parameters are
             then common to both schedulers); must map ``(x, adj, mask)`` to
             ``[B, N, encoder_channels]``. Implies ``use_encoder=True``. (default: :obj:`None`)
+        edge_gradient (str, optional): how a loss on the graph trains the scores.
+            ``"straight_through"`` (the paper): the backward pass of the Gumbel-softmax above.
+            ``"reinforce"`` (not in the paper): ``adj`` is returned without gradient, and the
+            scores learn only through the score-function (REINFORCE) term
+            :math:`\log p(g_{ij})` of :func:`~magicgnn.nn.gumbel.edge_log_prob`, which the
+            caller puts into its policy-gradient loss (as :class:`~magicgnn.policies.MAGIC` does),
+            and through any loss on the probabilities (a communication cost). Each edge is then
+            credited with the return it led to, not with the local slope of the loss in
+            :math:`g_{ij}`. (default: :obj:`"straight_through"`)
 
     Shapes:
         - **input:** ``x`` :math:`(B, N, C)`, ``mask`` :math:`(B, N)` bool or ``None``
@@ -98,7 +108,8 @@ class Scheduler(torch.nn.Module):
     def __init__(self, in_channels: int, hidden_channels: Union[int, Sequence[int], None] = None,
                  use_encoder: bool = True, encoder_channels: int = 32, encoder_heads: int = 8,
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
-                 hard: bool = True, encoder: Optional[torch.nn.Module] = None):
+                 hard: bool = True, encoder: Optional[torch.nn.Module] = None,
+                 edge_gradient: str = "straight_through"):
         super().__init__()
         in_channels = check_size("in_channels", in_channels)
         if not tau > 0:
@@ -108,6 +119,7 @@ class Scheduler(torch.nn.Module):
         self.self_loops = check_self_loops(self_loops)
         self.tau = float(tau)
         self.hard = hard
+        self.edge_gradient = check_edge_gradient(edge_gradient)
         # a shared encoder belongs to its first owner: reset_parameters() here leaves it alone
         self._owns_encoder = encoder is None
         if encoder is not None:
@@ -236,6 +248,8 @@ class Scheduler(torch.nn.Module):
         adj = gumbel_edge(logits, tau=self.tau, hard=self.hard, noise=noise,
                           deterministic=deterministic)  # [B, N, N]
         adj = apply_mask(apply_self_loops(adj, self.self_loops), mask)
+        if self.edge_gradient == "reinforce":
+            adj = adj.detach()  # the scores learn from log p(g) instead (see the class docstring)
         if not return_probs:
             return adj
         probs = torch.sigmoid(logits[..., 1] - logits[..., 0])  # softmax over the 2 channels, 1

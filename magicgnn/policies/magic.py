@@ -15,6 +15,7 @@ from torch import Tensor, nn
 
 from ..nn import CommStack
 from ..nn.comm_stack import round_defaults
+from ..nn.gumbel import edge_entropy, edge_log_prob
 from . import register
 from .base import CommPolicy, PolicyOutput, State
 from .encoders import ActorCriticHeads, RecurrentEncoder, check_bool, positive_int
@@ -103,6 +104,15 @@ class MAGIC(CommPolicy):
             ``"reference"``: the same forward pass with the original code's gradient in the
             graph (:mod:`magicgnn.nn.reference_attention`; labelled, not the paper's equation).
             (default: :obj:`"eq8"`)
+        edge_gradient (str, optional): how the learned graphs are trained:
+            ``"straight_through"`` (the paper: the Gumbel-softmax's backward pass, through the
+            processors) or ``"reinforce"`` (not in the paper): the graphs carry no gradient, and
+            each agent's ``aux_log_prob`` is the log-probability of the edges it *receives* on,
+            :math:`\sum_{l,j} \log p(g^{(l)}_{ij})` over the learned rounds, so the trainer's
+            policy-gradient loss credits an edge with the receiver's advantage (the one whose
+            return a message changes; in Predator-Prey a sender on the prey gains nothing from
+            being heard). ``aux_entropy`` is those edges' Bernoulli entropy.
+            (default: :obj:`"straight_through"`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
@@ -122,7 +132,8 @@ class MAGIC(CommPolicy):
                  message_encoder: bool = False, message_decoder: bool = False,
                  scheduler_input: str = "message", attention: str = "gat",
                  head_hidden: Optional[int] = None, value_input: str = "agent",
-                 value_hidden: int = 128, adjacency_grad: str = "eq8"):
+                 value_hidden: int = 128, adjacency_grad: str = "eq8",
+                 edge_gradient: str = "straight_through"):
         super().__init__(obs_dim, num_actions)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         positive_int(rounds, "rounds")
@@ -143,7 +154,8 @@ class MAGIC(CommPolicy):
                               scheduler_encoder_heads=scheduler_encoder_heads,
                               directed=check_bool(directed, "directed"), self_loops=self_loops,
                               tau=tau, activation="elu", dropout=0.0, form="dense",
-                              attention=attention, adjacency_grad=adjacency_grad)
+                              attention=attention, adjacency_grad=adjacency_grad,
+                              edge_gradient=edge_gradient)
         self.head_trunk = None
         if head_hidden is not None:
             self.head_trunk = nn.Sequential(
@@ -192,8 +204,15 @@ class MAGIC(CommPolicy):
         if self.head_trunk is not None:
             z = self.head_trunk(z)  # [B, N, head_hidden]
         logits, value = self.heads(z, alive)
+        aux_log_prob = aux_entropy = None
+        if self.comm.edge_gradient == "reinforce" and not self.comm_blocked:
+            # the learned rounds only: a shared round reuses its graph, a fixed one has p = g
+            learned = [l for l, k in enumerate(self.comm.graph_kinds) if k == "learned"]
+            g, p = graphs[learned], probs[learned]  # [L', B, N, N]
+            aux_log_prob = edge_log_prob(g, p).sum(dim=(0, 3))  # [B, N]: row i = receiver
+            aux_entropy = edge_entropy(p).sum(dim=(0, 3))
         return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs,
-                            edge_probs=probs)
+                            edge_probs=probs, aux_log_prob=aux_log_prob, aux_entropy=aux_entropy)
 
     def __repr__(self) -> str:
         kinds = tuple(self.comm.graph_kinds)
@@ -206,5 +225,7 @@ class MAGIC(CommPolicy):
                 + (", attention='gatv2'" if self.comm.attention == "gatv2" else "")
                 + (f", adjacency_grad={self.comm.adjacency_grad!r}"
                    if self.comm.adjacency_grad != "eq8" else "")
+                + (f", edge_gradient={self.comm.edge_gradient!r}"
+                   if self.comm.edge_gradient != "straight_through" else "")
                 + (f", head_hidden={self.head_trunk[0].out_features}" if self.head_trunk else "")
                 + self.heads.repr_options() + ")")

@@ -87,6 +87,7 @@ def test_options_are_wired():
     (dict(head_hidden=0), "head_hidden"),
     (dict(value_input="global"), "value_input"),
     (dict(value_input="mean", value_hidden=0), "value_hidden"),
+    (dict(edge_gradient="gumbel"), "edge_gradient"),
 ])
 def test_bad_options(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -135,6 +136,54 @@ def test_policy_gradient_reaches_every_scheduler_parameter(variant):
     assert not missing, f"no gradient reached {missing}"
     # and the graph itself carries the gradient: d loss / d edges is non-zero
     assert out.graphs.requires_grad
+
+
+def test_reinforce_edges_train_the_scheduler_only_through_their_log_prob():
+    """``edge_gradient="reinforce"``: the graphs carry no gradient (an action loss alone leaves
+    the scheduler's pair MLP untouched), and ``aux_log_prob`` is, per receiver, the sum over the
+    learned rounds and senders of log p(g_ij), written out here from the sampled graph and
+    the edge probabilities; its policy-gradient term reaches every scheduler parameter."""
+    p = build("magic", **VARIANTS["grf"], edge_gradient="reinforce")  # learned + shared rounds
+    p.train()
+    torch.manual_seed(4)
+    B, N = 6, 4
+    alive = torch.ones(B, N, dtype=torch.bool)
+    alive[1, 2] = False
+    out = p(torch.randn(B, N, OBS), p.initial_state(B, N), alive)
+    assert not out.graphs.requires_grad
+    g, q = out.graphs[0], out.edge_probs[0]  # round 1 is "shared": counted once
+    pair = alive[:, :, None] & alive[:, None, :]
+    by_hand = torch.where(pair, torch.where(g > 0.5, q, 1 - q).clamp_min(1e-6).log(),
+                          torch.zeros(())).sum(-1)
+    torch.testing.assert_close(out.aux_log_prob, by_hand)
+    assert out.aux_entropy.shape == (B, N) and bool((out.aux_entropy >= 0).all())
+    mlp = [q for n, q in p.named_parameters() if n.startswith("comm.schedulers.0.mlp")]
+    logp = torch.log_softmax(out.logits, -1).max(-1).values
+    grads = torch.autograd.grad(logp.sum(), mlp, allow_unused=True)
+    assert all(gr is None or not torch.any(gr != 0) for gr in grads)  # no path through the graph
+    (-(out.aux_log_prob * torch.randn(B, N)).sum()).backward()
+    sched = [(n, q) for n, q in p.named_parameters() if n.startswith("comm.schedulers.")]
+    missing = [n for n, q in sched if q.grad is None or not torch.any(q.grad != 0)]
+    assert not missing, f"no gradient reached {missing}"
+
+
+def test_reinforce_leaves_the_forward_pass_and_blocked_output_alone():
+    """The estimator changes gradients only: same weights and noise give the same actions'
+    logits and graphs as the straight-through policy; blocked messages give no aux term."""
+    a = build("magic", **VARIANTS["pp"])
+    b = build("magic", **VARIANTS["pp"], edge_gradient="reinforce")
+    b.load_state_dict(a.state_dict())
+    B, N = 3, 4
+    obs = torch.randn(B, N, OBS)
+    outs = []
+    for p in (a, b):
+        torch.manual_seed(5)
+        outs.append(p(obs, p.initial_state(B, N)))
+    torch.testing.assert_close(outs[0].logits, outs[1].logits)
+    torch.testing.assert_close(outs[0].graphs, outs[1].graphs)
+    assert outs[0].aux_log_prob is None
+    b.comm_blocked = True
+    assert b(obs, b.initial_state(B, N)).aux_log_prob is None
 
 
 def test_graph_edges_change_the_output():
