@@ -70,10 +70,17 @@ def plot(pts: dict, out: str, title: str) -> str:
         ax.plot([0, 1.05], [0, 1.05 * eff], color="0.85", lw=0.8, zorder=0)
         ax.text(min(1.0, 8.5 / eff), min(1.0, 8.5 / eff) * eff, f" efficiency {eff}", color="0.6",
                 fontsize=7, va="bottom")
-    for method, (d, dse, imp, ise, n) in sorted(pts.items()):
+    if "magic" in pts:  # issue 42's target: density <= 0.35 keeping 90 % of complete MAGIC's gain
+        goal = 0.9 * pts["magic"][2]
+        ax.axhspan(goal, 100, xmax=0.35 / 1.05, color="tab:green", alpha=0.08, lw=0)
+        ax.text(0.01, goal, " target: density <= 0.35, >= 90 % of magic's improvement", fontsize=7,
+                color="tab:green", va="bottom")
+    colors = plt.get_cmap("tab20").colors  # more methods than tab10 has colours
+    for i, (method, (d, dse, imp, ise, n)) in enumerate(sorted(pts.items())):
         ours = method.startswith("magic")
         ax.errorbar(d, imp, xerr=0 if math.isnan(dse) else dse, yerr=0 if math.isnan(ise) else ise,
-                    fmt="o" if ours else "s", ms=6, capsize=3, label=f"{method} (n={n})")
+                    fmt="o" if ours else "s", ms=6, capsize=3, color=colors[(2 * i) % 20 + (2 * i) // 20 % 2],
+                    label=f"{method} (n={n})")
     for method, (d, imp) in PAPER.items():
         ax.scatter([d], [imp], marker="x", color="0.4", zorder=3)
         ax.annotate(f"paper {method}", (d, imp), fontsize=7, color="0.4", xytext=(4, 2),
