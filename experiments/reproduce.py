@@ -293,6 +293,13 @@ EXPERIMENTS["table4_refgrad_prune"] = dataclasses.replace(_table4(900, {
         target_density=0.3, density_control="offset", comm_cost_lr=1.0))}, (0, 1, 2),
     "Table 4's MAGIC with the original's gradient pruned to density 0.3 (edge offset) from "
     "table4_budget's magic_refgrad; 15 + 15 min"), init_from="table4_budget")
+# the same pruning with the edges trained by REINFORCE in stage 2 (each credited with its
+# receiver's advantage: which edges the return needs, not the straight-through slope)
+EXPERIMENTS["table4_reinforce_prune"] = dataclasses.replace(_table4(900, {
+    "magic_refgrad": _magic_1round(adjacency_grad="reference", edge_gradient="reinforce", settings=dict(
+        target_density=0.3, density_control="offset", comm_cost_lr=1.0))}, (0, 1, 2),
+    "Table 4's MAGIC with the original's gradient pruned to density 0.3 (edge offset) by "
+    "REINFORCE-trained edges from table4_budget's magic_refgrad; 15 + 15 min"), init_from="table4_budget")
 
 
 # ---------------------------------------------------------------------------- run folders
@@ -522,8 +529,15 @@ def stage_jobs(exp: str, method: str, seed: int, variant: Optional[str] = None,
     return chain + [last]
 
 
+# policy options that choose a gradient estimator, not the network's parameters: a later stage
+# may change them (the same weights load)
+_ESTIMATOR_OPTS = ("edge_gradient",)
+
+
 def _network(m: Optional[Method]):
-    return None if m is None else (m.policy, m.policy_opts)
+    if m is None:
+        return None
+    return m.policy, {k: v for k, v in m.policy_opts.items() if k not in _ESTIMATOR_OPTS}
 
 
 def check_stages(exp: str, methods: List[str]) -> None:
