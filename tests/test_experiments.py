@@ -422,6 +422,10 @@ def test_every_curriculum_stage_starts_from_an_experiment_with_its_methods_and_o
         "predator_prey_10", 60, {"magic": reproduce.Method("magic", {"rounds": 1})}, init_from="a"))
     with pytest.raises(SystemExit, match="a: method 'magic' is not the same in its earlier stage b"):
         reproduce.check_stages("a", ["magic"])
+    # a gradient estimator is not part of the network: a later stage may switch it
+    monkeypatch.setitem(reproduce.EXPERIMENTS, "b", reproduce.Experiment(
+        "predator_prey_10", 60, {"magic": reproduce.Method("magic", {"edge_gradient": "reinforce"})}))
+    reproduce.check_stages("a", ["magic"])
     monkeypatch.setitem(reproduce.EXPERIMENTS, "b", reproduce.Experiment(
         "predator_prey_10", 60, {"magic": reproduce.Method("magic")}, init_from="a"))
     with pytest.raises(SystemExit, match="b: init_from 'a' is a cycle"):
