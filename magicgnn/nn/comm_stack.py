@@ -7,8 +7,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ._validation import (check_adjacency_grad, check_attention, check_edge_gradient, check_features, check_mask, check_per_round, check_rank,
-                          check_self_loops, check_size)
+from ._validation import (check_adjacency_grad, check_attention, check_edge_gradient, check_features,
+                          check_mask, check_per_round, check_rank, check_self_loops, check_size)
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .diff_gat_conv import DiffGATConv
 from .graph_schedulers import CompleteScheduler, FixedScheduler

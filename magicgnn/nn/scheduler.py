@@ -95,7 +95,7 @@ class Scheduler(torch.nn.Module):
             ``"reinforce"`` (not in the paper): ``adj`` is returned without gradient, and the
             scores learn only through the score-function (REINFORCE) term
             :math:`\log p(g_{ij})` of :func:`~magicgnn.nn.gumbel.edge_log_prob`, which the
-            caller puts into its policy-gradient loss (as :class:`~magicgnn.policies.MAGIC` does),
+            caller puts into its policy-gradient loss (as :class:`~magicgnn.policies.magic.MAGIC` does),
             and through any loss on the probabilities (a communication cost). Each edge is then
             credited with the return it led to, not with the local slope of the loss in
             :math:`g_{ij}`. (default: :obj:`"straight_through"`)

@@ -195,3 +195,20 @@ def test_bad_input():
         s(torch.randn(2, 3, 8), torch.ones(2, 4, dtype=torch.bool))
     with pytest.raises(ValueError, match="noise"):
         s.train()(torch.randn(2, 3, 8), noise=torch.zeros(2, 3, 3))
+
+
+def test_reinforce_scheduler_returns_the_same_graph_without_its_gradient():
+    """``edge_gradient="reinforce"``: the sample is the straight-through one (same weights, same
+    noise), but ``adj`` has no autograd path; the probabilities keep theirs (for log p(g))."""
+    torch.manual_seed(0)
+    straight = Scheduler(6)
+    rf = Scheduler(6, edge_gradient="reinforce")
+    rf.load_state_dict(straight.state_dict())
+    x = torch.randn(2, 4, 6)
+    noise = -torch.log(-torch.log(torch.rand(2, 4, 4, 2)))
+    a, _ = straight.forward_from_encoding(straight.encode(x), noise=noise, return_probs=True)
+    b, p = rf.forward_from_encoding(rf.encode(x), noise=noise, return_probs=True)
+    assert torch.equal(a.detach(), b) and a.requires_grad and not b.requires_grad
+    assert p.requires_grad
+    with pytest.raises(ValueError, match="edge_gradient"):
+        Scheduler(6, edge_gradient="score")
