@@ -261,6 +261,8 @@ EXPERIMENTS: Dict[str, Experiment] = {
         "Table 4's MAGIC pruned to density 0.25 (edge offset) from 15 minutes of complete MAGIC; "
         "15 + 15 min"), init_from="table4_prune_stage1"),
     "table4_budget": _table4(900, {
+        # complete MAGIC (no budget) again: the reference for rows trained on a slower machine
+        "magic_complete": _MAGIC_1ROUND,
         "magic_td025": _magic_1round(settings=dict(target_density=0.25)),
         "magic_td050": _magic_1round(settings=dict(target_density=0.5)),
         "magic_refgrad": _magic_1round(adjacency_grad="reference"),
