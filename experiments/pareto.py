@@ -21,9 +21,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from magicgnn.rl.plotting import save_figure  # noqa: E402
+from magicgnn.rl.plotting import save_figure  # the installed package (pip install -e .)
 
 # the paper's Table 4 (density, improvement): MAGIC, GA-Comm, IC3Net, CommNet, TarMAC-IC3Net
 PAPER = {"magic": (0.644, 7.562), "gacomm": (0.514, 5.868), "ic3net": (0.638, 6.421),

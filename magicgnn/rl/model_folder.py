@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from typing import Optional
 
 import torch
@@ -44,6 +43,19 @@ def weights_path(run_dir: str, checkpoint: Optional[str] = None) -> str:
                             f"{WEIGHTS} (a model folder)")
 
 
+def portable_paths(value, root: str):
+    """``value`` (parsed JSON) with every absolute path under ``root`` made relative to it, so a
+    shipped file names ``pp5/magic_seed0/graphs.png`` instead of this machine's folders."""
+    if isinstance(value, dict):
+        return {k: portable_paths(v, root) for k, v in value.items()}
+    if isinstance(value, list):
+        return [portable_paths(v, root) for v in value]
+    if isinstance(value, str) and os.path.isabs(value) and \
+            os.path.commonpath([os.path.abspath(value), root]) == root:
+        return os.path.relpath(value, root)
+    return value
+
+
 def export_model(run_dir: str, out_dir: str, force: bool = False) -> str:
     """Write the model folder of the run in ``run_dir`` to ``out_dir`` (see the module
     docstring) and return the path of its ``model.pt``.
@@ -64,13 +76,16 @@ def export_model(run_dir: str, out_dir: str, force: bool = False) -> str:
     payload = {"format": FORMAT, "model": weights,
                **{k: ck[k] for k in ("update", "global_step", "wall_time", "episodes") if k in ck}}
     save_checkpoint(target, payload)
-    write_atomic(os.path.join(out_dir, RUN_SPEC), (json.dumps(spec, indent=2) + "\n").encode())
+    # the folder holding the run's experiment folder: paths under it are written relative to it
+    root = os.path.dirname(os.path.dirname(os.path.abspath(run_dir)))
+    write_atomic(os.path.join(out_dir, RUN_SPEC),
+                 (json.dumps(portable_paths(spec, root), indent=2) + "\n").encode())
     for name in _COPIED:
         src = os.path.join(run_dir, name)
         if os.path.isfile(src):
-            tmp = os.path.join(out_dir, f".{name}.tmp{os.getpid()}")
-            shutil.copyfile(src, tmp)
-            os.replace(tmp, os.path.join(out_dir, name))
+            with open(src) as f:
+                figures = portable_paths(json.load(f), root)
+            write_atomic(os.path.join(out_dir, name), (json.dumps(figures, indent=2) + "\n").encode())
     return target
 
 

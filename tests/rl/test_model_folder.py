@@ -56,3 +56,19 @@ def test_export_refuses_an_existing_model_and_resume_refuses_a_model_folder(run,
     assert cli.main(["train", "--run-dir", model, "--resume", "--no-progress"]) == 2
     assert "checkpoint" in capsys.readouterr().err
     assert cli.main(["export", str(tmp_path / "nothing"), model]) == 2
+
+
+def test_exported_files_name_no_folder_of_this_machine(run, tmp_path):
+    """A model folder travels to other machines: its JSON files give the run's paths relative
+    to the runs folder (``tj_magic_seed0/graphs.png``), never this machine's absolute ones."""
+    from magicgnn.rl.model_folder import portable_paths
+    assert cli.main(["eval", run, *EVAL]) == 0
+    model = str(tmp_path / "portable")
+    assert cli.main(["export", run, model]) == 0
+    root = os.path.dirname(os.path.dirname(run))
+    for name in ("eval.json", "run.json"):
+        with open(os.path.join(model, name)) as f:
+            assert root not in f.read()
+    with open(os.path.join(model, "eval.json")) as f:
+        assert json.load(f)["run_dir"] == os.path.relpath(run, root)
+    assert portable_paths({"a": ["/elsewhere/x", root + "/e/r"]}, root) == {"a": ["/elsewhere/x", "e/r"]}
