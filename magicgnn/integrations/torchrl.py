@@ -239,9 +239,9 @@ class MagicComm(nn.Module):
         """``z`` carrying the communication cost's gradient (see ``comm_cost``), and the dual
         step of ``target_density`` in a pass with gradient."""
         # every round and pair, as the trainer's expected density (all agents of a group live)
-        mean_p = probs.mean()
         if not self.budget.active or not torch.is_grad_enabled():
             return z
+        mean_p = probs.mean()
         self.last_edge_prob = float(mean_p.detach())
         self.budget.lam = float(self.comm_lambda)  # a loaded state dict sets the buffer
         z = add_loss_gradient(z, self.budget.cost(mean_p.reshape(1), 1.0))

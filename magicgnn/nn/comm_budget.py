@@ -139,6 +139,11 @@ class CommBudget:
         """Whether there is a budget at all (λ > 0 or a target)."""
         return self.lam > 0 or self.target_density is not None
 
+    @property
+    def holds_offset(self) -> bool:
+        """Whether the schedulers' edge offset holds a target density (the offset control)."""
+        return self.control == "offset" and self.target_density is not None
+
     def cost(self, prob_sum: Optional[Tensor], pairs: float, policy_name: str = "the policy") -> Tensor:
         """:math:`\\lambda \\bar p` from the summed edge probabilities ``prob_sum`` ``[R]`` (with
         gradient) over ``pairs`` alive pairs (over all processes: each process passes its own
@@ -179,7 +184,7 @@ class CommBudget:
         """Before training ``model`` with the offset control: its learned schedulers' gradient
         loses the common mode of their scores (``Scheduler.hold_common_mode``), which the
         offset holds instead. No-op for the λ control."""
-        if self.control == "offset" and self.target_density is not None and model is not None:
+        if self.holds_offset and model is not None:
             for m in model.modules():
                 if isinstance(m, Scheduler):
                     m.hold_common_mode = True

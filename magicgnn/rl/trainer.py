@@ -91,8 +91,7 @@ class Trainer:
         self.budget.attach(self.policy)
         self.collector = Collector(env, policy, action_seed=self.seed + 17, device=self.device)
         # the offset control solves its step on the batch's edge scores
-        self.collector.score_histogram = (self.budget.control == "offset"
-                                          and self.budget.target_density is not None)
+        self.collector.score_histogram = self.budget.holds_offset
         self.update = 0
         self.global_step = 0
         self.wall_time = 0.0
@@ -385,7 +384,7 @@ class Trainer:
         if self.budget.active:
             m["comm/lambda"] = lam
             m["losses/comm_cost"] = float(cost.detach()) if cost is not None else nan
-        if self.budget.control == "offset" and self.budget.target_density is not None:
+        if self.budget.holds_offset:
             m["comm/edge_offset"] = self.budget.offset(self.policy)  # the offset this update used
         return m
 
