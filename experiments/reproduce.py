@@ -205,6 +205,7 @@ EXPERIMENTS: Dict[str, Experiment] = {
     "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2,
                                                 "magic_hidden_head": _MAGIC_HIDDEN_HEAD,
                                                 "magic_sparse": _MAGIC_SPARSE,
+                                                "magic_gate": Method("magic", dict(send_gate=True)),
                                                 "magic_refgrad": Method("magic", dict(adjacency_grad="reference")),
                                                 "magic_refgrad_off045": Method("magic", dict(adjacency_grad="reference"),
                                                                                settings=_MAGIC_SPARSE.settings), **{
@@ -274,6 +275,9 @@ EXPERIMENTS: Dict[str, Experiment] = {
         "magic_reinforce": _magic_1round(edge_gradient="reinforce"),
         "magic_reinforce_off030": _magic_1round(edge_gradient="reinforce", settings=dict(
             target_density=0.3, density_control="offset", comm_cost_lr=1.0)),
+        # a per-agent send gate before the scheduler (IC3Net's gate, decided in the same step,
+        # trained by REINFORCE with the sender's advantage): one decision per agent, not per pair
+        "magic_gate": _magic_1round(send_gate=True),
         "magic_cc1e-3": _magic_1round(settings=dict(comm_cost=1e-3)),
         "magic_cc5e-3": _magic_1round(settings=dict(comm_cost=5e-3)),
         "magic_cc1e-4": _magic_1round(settings=dict(comm_cost=1e-4)),

@@ -123,6 +123,12 @@ class CommStack(torch.nn.Module):
     (:meth:`Scheduler.forward_from_encoding`), a shared round's those of the round it shares, a
     complete or fixed round's graph itself (constant).
 
+    ``forward(..., sender_gate=gamma)`` (``gamma`` :math:`(B, N)`, values in [0, 1], a per-agent
+    send decision, for example :class:`~magicgnn.policies.comm_ops.BinaryGate`'s) keeps sender
+    :math:`j`'s column of every learned and complete round's graph only where it is open,
+    :math:`G_{ij} \gamma_j` (a shared round reuses the gated graph; a fixed graph is left as
+    given). ``probs`` are returned before the gate.
+
     Shapes:
         - **input:** ``x`` :math:`(B, N, C_{in})`, ``mask`` :math:`(B, N)` bool or ``None``,
           ``scheduler_input`` :math:`(B, N, C_s)` or ``None``
@@ -230,7 +236,7 @@ class CommStack(torch.nn.Module):
     def forward(self, x: Tensor, mask: Optional[Tensor] = None,
                 scheduler_input: Optional[Tensor] = None,
                 deterministic: Optional[bool] = None, *, return_probs: bool = False,
-                _trusted: bool = False):
+                sender_gate: Optional[Tensor] = None, _trusted: bool = False):
         # ``_trusted`` is private (the policies pass it for inputs they built): skips the
         # finiteness checks of ``x`` and ``scheduler_input`` (a host sync each)
         check_rank("x", x, 3, "[B, N, C]")
@@ -248,6 +254,11 @@ class CommStack(torch.nn.Module):
                              f"got {tuple(s.shape)}")
         if scheduler_input is not None:
             check_features("scheduler_input", s, self, trusted=_trusted)
+        if sender_gate is not None:
+            if tuple(sender_gate.shape) != (B, N):
+                raise ValueError(f"sender_gate must have shape [B, N] = {(B, N)} (from x), "
+                                 f"got {tuple(sender_gate.shape)}")
+            sender_gate = sender_gate.to(x.dtype).unsqueeze(1)  # [B, 1(i), N(j)]
 
         # the shared encoder output, computed once for all learned heads (inputs checked above)
         z = None
@@ -274,6 +285,8 @@ class CommStack(torch.nn.Module):
                 adj = self.schedulers[str(l)](s, mask)
                 p = adj.detach() if return_probs else None
             adj = adj.to(x.dtype)
+            if sender_gate is not None and kind in ("learned", "complete"):
+                adj = adj * sender_gate  # closed senders' columns zeroed (values stay in [0, 1])
             graphs.append(adj)
             if return_probs:
                 probs.append(p.to(x.dtype))

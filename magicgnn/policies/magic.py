@@ -8,6 +8,7 @@ the scheduler end to end (paper eq. 8).
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Optional, Sequence, Union
 
 import torch
@@ -18,7 +19,8 @@ from ..nn.comm_stack import round_defaults
 from ..nn.gumbel import edge_entropy, edge_log_prob
 from . import register
 from .base import CommPolicy, PolicyOutput, State
-from .encoders import ActorCriticHeads, RecurrentEncoder, check_bool, positive_int
+from .comm_ops import BinaryGate
+from .encoders import ActorCriticHeads, RecurrentEncoder, check_bool, check_state, positive_int
 
 _SCHEDULER_INPUTS = ("message", "hidden")
 
@@ -113,6 +115,19 @@ class MAGIC(CommPolicy):
             return a message changes; in Predator-Prey a sender on the prey gains nothing from
             being heard). ``aux_entropy`` is those edges' Bernoulli entropy.
             (default: :obj:`"straight_through"`)
+        send_gate (bool, optional): a per-agent send gate before the schedulers (not in the
+            paper; IC3Net's gate, decided in the same step): each alive agent draws
+            :math:`\gamma_j \sim \mathrm{softmax}(W_\gamma h_j^t + b_\gamma)` and every
+            learned or complete round's graph keeps sender :math:`j`'s column only if
+            :math:`\gamma_j = 1`, :math:`G_{ij} \gamma_j` (the diagonal included; a fixed
+            graph is left as given). The gate is an action: its log-probability and entropy go
+            to the sender's ``aux_log_prob`` / ``aux_entropy`` (so the policy-gradient loss
+            credits it with the sender's advantage, as IC3Net's trainer does), the decision to
+            ``aux_actions``; argmax in ``eval()``. ``edge_probs`` becomes
+            :math:`p_{ij} P(\gamma_j = 1)`, the probability that the message is sent, so a
+            communication budget acts on the gate too. The scheduler still decides *to whom*;
+            the gate decides *when* with one decision per agent instead of one per pair.
+            (default: :obj:`False`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
@@ -133,7 +148,7 @@ class MAGIC(CommPolicy):
                  scheduler_input: str = "message", attention: str = "gat",
                  head_hidden: Optional[int] = None, value_input: str = "agent",
                  value_hidden: int = 128, adjacency_grad: str = "eq8",
-                 edge_gradient: str = "straight_through"):
+                 edge_gradient: str = "straight_through", send_gate: bool = False):
         super().__init__(obs_dim, num_actions)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         positive_int(rounds, "rounds")
@@ -156,6 +171,11 @@ class MAGIC(CommPolicy):
                               tau=tau, activation="elu", dropout=0.0, form="dense",
                               attention=attention, adjacency_grad=adjacency_grad,
                               edge_gradient=edge_gradient)
+        self.send_gate = BinaryGate(hidden_size) if check_bool(send_gate, "send_gate") else None
+        if self.send_gate is not None and self.comm.edge_gradient == "reinforce":
+            # the edges' REINFORCE term would need the graphs before the gate: not offered
+            raise ValueError("send_gate: not available with edge_gradient='reinforce' "
+                             "(use the straight-through edges)")
         self.head_trunk = None
         if head_hidden is not None:
             self.head_trunk = nn.Sequential(
@@ -175,8 +195,25 @@ class MAGIC(CommPolicy):
         h, c = self.core.encode_step(obs, state[0], state[1])  # [B, N, H]
         return h, (h, c)
 
-    def readout(self, h: Tensor, alive: Tensor) -> PolicyOutput:
+    def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
+                aux_actions: Optional[Tensor] = None) -> PolicyOutput:
+        """One step; ``aux_actions`` re-evaluates given send-gate decisions (PPO's replay)."""
+        if aux_actions is None:
+            return super().forward(obs, state, alive)
+        if self.send_gate is None:
+            raise ValueError("aux_actions: this MAGIC has no send gate (send_gate=False)")
+        alive = self.check_inputs(obs, alive)
+        check_state(state, obs.shape[0], obs.shape[1], self.state_shapes())
+        h, state = self.recur(obs, state, alive)
+        return replace(self.readout(h, alive, aux_actions=aux_actions), state=state)
+
+    def readout(self, h: Tensor, alive: Tensor, aux_actions: Optional[Tensor] = None) -> PolicyOutput:
         B, N, _ = h.shape
+        gate = gate_actions = gate_log_prob = gate_entropy = None
+        if self.send_gate is not None and not self.comm_blocked:
+            gate, gate_actions, gate_log_prob, gate_entropy = self.send_gate(
+                h, deterministic=not self.training, actions=aux_actions)
+            gate = gate * alive.to(h.dtype)  # [B, N]: 1 = agent j sends this step
         if self.comm_blocked:
             m = torch.zeros_like(h)
             graphs = probs = h.new_zeros(self.rounds, B, N, N)
@@ -197,7 +234,14 @@ class MAGIC(CommPolicy):
             # the layers' finiteness checks, a host sync each)
             m, graphs, probs = self.comm(m0, mask=mask, scheduler_input=sched_in,
                                          deterministic=not self.training, return_probs=True,
-                                         _trusted=True)  # [B, N, H], [L, B, N, N] x 2
+                                         sender_gate=gate, _trusted=True)  # [B, N, H], [L, B, N, N] x 2
+            if gate is not None:
+                # P(message sent) = P(edge) P(gate open), with gradient into both
+                p_send = torch.softmax(self.send_gate.head(h), dim=-1)[..., 1] * alive.to(h.dtype)
+                gated = [l for l, k in enumerate(self.comm.graph_kinds) if k != "fixed"]
+                scale = h.new_ones(self.rounds, B, 1, N)
+                scale[gated] = p_send.unsqueeze(1)
+                probs = probs * scale
         if self.message_decoder is not None:
             m = self.message_decoder(m)
         z = torch.cat([h, m], dim=-1)  # [B, N, 2H]
@@ -211,8 +255,14 @@ class MAGIC(CommPolicy):
             g, p = graphs[learned], probs[learned]  # [L', B, N, N]
             aux_log_prob = edge_log_prob(g, p).sum(dim=(0, 3))  # [B, N]: row i = receiver
             aux_entropy = edge_entropy(p).sum(dim=(0, 3))
+        if gate_log_prob is not None:
+            # the gate is the sender's action: credited with the sender's own advantage
+            live = alive.to(h.dtype)
+            aux_log_prob = gate_log_prob * live + (0.0 if aux_log_prob is None else aux_log_prob)
+            aux_entropy = gate_entropy * live + (0.0 if aux_entropy is None else aux_entropy)
         return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs,
-                            edge_probs=probs, aux_log_prob=aux_log_prob, aux_entropy=aux_entropy)
+                            edge_probs=probs, aux_log_prob=aux_log_prob, aux_entropy=aux_entropy,
+                            aux_actions=gate_actions)
 
     def __repr__(self) -> str:
         kinds = tuple(self.comm.graph_kinds)
@@ -227,5 +277,6 @@ class MAGIC(CommPolicy):
                    if self.comm.adjacency_grad != "eq8" else "")
                 + (f", edge_gradient={self.comm.edge_gradient!r}"
                    if self.comm.edge_gradient != "straight_through" else "")
+                + (", send_gate=True" if self.send_gate is not None else "")
                 + (f", head_hidden={self.head_trunk[0].out_features}" if self.head_trunk else "")
                 + self.heads.repr_options() + ")")

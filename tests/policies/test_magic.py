@@ -88,6 +88,8 @@ def test_options_are_wired():
     (dict(value_input="global"), "value_input"),
     (dict(value_input="mean", value_hidden=0), "value_hidden"),
     (dict(edge_gradient="gumbel"), "edge_gradient"),
+    (dict(send_gate="yes"), "send_gate"),
+    (dict(send_gate=True, edge_gradient="reinforce"), "send_gate"),
 ])
 def test_bad_options(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -246,3 +248,57 @@ def test_central_value_reads_the_agents_present_and_leaves_the_actions_alone():
     assert p.heads.critic_trunk[0].weight.grad.abs().sum() > 0
     assert p.core.lstm_cell.weight_ih.grad.abs().sum() > 0
     assert "value_input='mean'" in repr(p) and "value_input" not in repr(build("magic"))
+
+
+def test_send_gate_closes_the_columns_of_the_senders_it_silences():
+    """``send_gate=True``: a closed gate zeroes its sender's column (diagonal included) in every
+    learned round, an open one leaves the scheduler's graph as it is; the gate is the sender's
+    action (its log-prob and entropy in ``aux_log_prob`` / ``aux_entropy``, zero for an absent
+    agent); ``edge_probs`` = P(edge) P(gate open)."""
+    p = build("magic", send_gate=True)  # two learned rounds
+    p.train()
+    B, N = 4, 3
+    obs = torch.randn(B, N, OBS)
+    alive = torch.ones(B, N, dtype=torch.bool)
+    alive[2, 1] = False
+    state = p.initial_state(B, N)
+    open_ = torch.ones(B, N, dtype=torch.long)
+    some = open_.clone()
+    some[0, 0] = some[1, 2] = some[3, 1] = 0
+    torch.manual_seed(7)
+    full = p(obs, state, alive, aux_actions=open_)
+    torch.manual_seed(7)  # the same Gumbel noise: only the gate differs
+    gated = p(obs, state, alive, aux_actions=some)
+    keep = (some * alive).to(full.graphs.dtype)[None, :, None, :]  # [1, B, 1(i), N(j)]
+    torch.testing.assert_close(gated.graphs, full.graphs * keep)
+    assert gated.graphs[:, 0, :, 0].sum() == 0 and full.graphs.sum() > gated.graphs.sum()
+    log_p = torch.log_softmax(p.send_gate.head(p.core.encode_step(obs, *state)[0]), -1)
+    by_hand = torch.where(alive, log_p.gather(-1, some.unsqueeze(-1)).squeeze(-1), 0.0)
+    torch.testing.assert_close(gated.aux_log_prob, by_hand)
+    assert gated.aux_entropy[2, 1] == 0 and bool((gated.aux_entropy > 0)[alive].all())
+    assert torch.equal(gated.aux_actions, some)
+    # P(sent) = P(edge) P(gate): below the scheduler's own probability, with gradient in the gate
+    p_open = log_p.exp()[..., 1]
+    assert bool((gated.edge_probs <= full.edge_probs / p_open.detach()[None, :, None, :] + 1e-6).all())
+    gated.edge_probs.sum().backward()
+    assert p.send_gate.head.weight.grad.abs().sum() > 0
+
+
+def test_send_gate_is_sampled_in_training_argmax_in_eval_and_off_when_blocked():
+    p = build("magic", send_gate=True)
+    B, N = 64, 3
+    obs = torch.randn(B, N, OBS)
+    state = p.initial_state(B, N)
+    torch.nn.init.zeros_(p.send_gate.head.weight)
+    with torch.no_grad():
+        p.send_gate.head.bias.copy_(torch.tensor([0.0, 0.4]))  # open with p = 0.6
+    p.train()
+    drawn = p(obs, state).aux_actions
+    assert 0 < drawn.float().mean() < 1  # sampled
+    p.eval()
+    assert bool((p(obs, state).aux_actions == 1).all())  # the argmax: open
+    p.comm_blocked = True
+    out = p(obs, state)
+    assert out.aux_log_prob is None and out.aux_actions is None and out.graphs.sum() == 0
+    with pytest.raises(ValueError, match="send gate"):
+        build("magic")(obs, state, aux_actions=drawn)

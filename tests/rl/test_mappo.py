@@ -28,7 +28,8 @@ def _collect(policy_name, options, B=6, T=7, seed=0):
     return pol, col.collect(T, tbptt=3, grad=False, record_noise=True)
 
 
-@pytest.mark.parametrize("name,options", [("magic", LEARNED), ("gacomm", dict(hidden_size=16)),
+@pytest.mark.parametrize("name,options", [("magic", LEARNED), ("magic", dict(LEARNED, send_gate=True)),
+                                          ("gacomm", dict(hidden_size=16)),
                                           ("ic3net", dict(hidden_size=16))])
 def test_a_minibatch_of_environments_replays_its_rows_of_the_collection(name, options):
     pol, batch = _collect(name, options)
