@@ -51,12 +51,9 @@ from .base import MultiAgentVectorEnv, check_actions, check_seed, configure, epi
 from .soccer import (ACTION_NAMES, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, TIME_LIMIT,
                      encode_observation)
 
-INSTALL_HINT = (
-    "grf_3v2 needs Google Research Football: `bash scripts/install_gfootball.sh` with the venv "
-    "active installs it (the SDL2/Boost packages, gym==0.25.2, then "
-    "`pip install --no-build-isolation gfootball`, which builds a C++ engine; docs/envs/soccer.md), "
-    "or use the numpy stand-in `soccer_3v2`, which needs nothing else."
-)
+from .._optional import message, require
+
+INSTALL_HINT = message("grf_3v2 (Google Research Football)", "gfootball", "gfootball")
 
 
 @dataclass(frozen=True)
@@ -224,14 +221,12 @@ class GRFEnv(MultiAgentVectorEnv):
 
 def make_grf(num_envs: int = 1, seed: int | None = None, **overrides) -> GRFEnv:
     """Build :class:`GRFEnv` over ``num_envs`` real GRF games; ``overrides`` are
-    :class:`GRFConfig` fields. Raises ``ImportError`` when ``gfootball`` is not installed."""
+    :class:`GRFConfig` fields. Raises :class:`~magicgnn._optional.MissingExtra` (an ``ImportError``) when
+    ``gfootball`` is not installed."""
     config = configure(GRFConfig, overrides)
     if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
         raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
-    try:
-        import gfootball.env as football_env
-    except ImportError as exc:
-        raise ImportError(INSTALL_HINT) from exc
+    football_env = require("gfootball.env", "gfootball", "grf_3v2 (Google Research Football)")
     seed = check_seed(seed)
     envs = []
     for _ in range(num_envs):

@@ -90,6 +90,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._optional import require
 from .base import MultiAgentVectorEnv, check_actions, configure, episode_info
 
 ROUTE_NAMES = ("left", "straight", "right")
@@ -202,7 +203,9 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
                  seed: int | None = None):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
-        from . import highway_sim  # lazy: highway-env and pygame only when this env is built
+        # lazy: highway-env and pygame only when this env is built; one line if it is missing
+        require("highway_env", "highway", "highway_junction (highway-env's road network)")
+        from . import highway_sim
 
         self.config = cfg = config if config is not None else HighwayJunctionConfig()
         self.num_envs = B = int(num_envs)

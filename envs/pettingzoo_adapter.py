@@ -53,7 +53,11 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from gymnasium import spaces
 
+from .._optional import MissingExtra, message
 from .base import MultiAgentVectorEnv, check_actions, check_count, check_seed, episode_info
+
+# top-level packages of PettingZoo environments whose install step the error can name
+_KNOWN_PACKAGES = {"mpe2": "mpe2", "pygame": "pettingzoo-sisl", "scipy": "pettingzoo-sisl"}
 
 _FLATTENABLE = (spaces.Box, spaces.Discrete, spaces.MultiBinary, spaces.MultiDiscrete,
                 spaces.Tuple, spaces.Dict)
@@ -309,6 +313,9 @@ def make_pettingzoo(module: str, num_envs: int = 1, seed: int | None = None,
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as err:
+        top = (err.name or "").split(".")[0]
+        if top in _KNOWN_PACKAGES:  # a package we know the install step of: name it
+            raise MissingExtra(message(where, top, _KNOWN_PACKAGES[top])) from err
         if err.name and (module == err.name or module.startswith(err.name + ".")):
             raise ValueError(f"{where}: no module {module!r}") from err
         raise ValueError(f"{where}: importing {module!r} needs {err.name!r}, which is not "

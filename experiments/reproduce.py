@@ -278,6 +278,12 @@ EXPERIMENTS: Dict[str, Experiment] = {
         # a per-agent send gate before the scheduler (IC3Net's gate, decided in the same step,
         # trained by REINFORCE with the sender's advantage): one decision per agent, not per pair
         "magic_gate": _magic_1round(send_gate=True),
+        # the gate with a price on sending: the policy loss sums over agents per env step and the
+        # cost is lambda x the mean P(sent) over pairs, so one gate's cost slope is about
+        # lambda / 3 p(1 - p) against an advantage of order 0.1-1: lambda must be of order 0.1-1
+        # (the comm_cost grid above, 1e-4 to 5e-3, is far too weak for a gate)
+        "magic_gate_cc03": _magic_1round(send_gate=True, settings=dict(comm_cost=0.3)),
+        "magic_gate_cc1": _magic_1round(send_gate=True, settings=dict(comm_cost=1.0)),
         "magic_cc1e-3": _magic_1round(settings=dict(comm_cost=1e-3)),
         "magic_cc5e-3": _magic_1round(settings=dict(comm_cost=5e-3)),
         "magic_cc1e-4": _magic_1round(settings=dict(comm_cost=1e-4)),

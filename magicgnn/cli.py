@@ -34,6 +34,8 @@ import os
 import sys
 from typing import Any, Optional, Sequence
 
+from ._optional import MissingExtra, available, message, require
+
 
 class CLIError(Exception):
     """A user mistake: printed as one line, exit status 2."""
@@ -249,9 +251,10 @@ def _report(result: dict, run_dir: str, ctx) -> int:
         print(f"{state}: update {result.get('update')}, env steps {result.get('global_step')}, "
               f"success {result.get('charts/success', math.nan):.3f}, "
               f"steps taken {result.get('charts/steps_taken', math.nan):.2f}  [{run_dir}]", flush=True)
+        tb = os.path.join(run_dir, "tb")  # named only if written (tensorboard may be off or absent)
         print(f"results in {run_dir}/: metrics.csv (curves: magicgnn plot {run_dir}), "
-              f"checkpoint.pt (magicgnn eval {run_dir}), tb/ (tensorboard --logdir {run_dir}/tb)",
-              flush=True)
+              f"checkpoint.pt (magicgnn eval {run_dir})"
+              + (f", tb/ (tensorboard --logdir {tb})" if os.path.isdir(tb) else ""), flush=True)
     return 0
 
 
@@ -361,7 +364,18 @@ def cmd_eval(args) -> int:
                   f"improvement {e['improvement']:.3f}, density {e['density']:.3f}, "
                   f"efficiency {e['efficiency']:.3f}; success {e['blocked_success']:.3f} -> "
                   f"{e['success']:.3f}, per density {e['success_efficiency']:.3f}")
-    if not args.no_media:
+    from .rl.checkpoint import write_atomic
+
+    # the figures first, before any media: an optional package missing or a failing renderer
+    # cannot lose minutes of evaluation
+    path = os.path.join(out_dir, "eval.json")
+    write_atomic(path, json.dumps(report, indent=2, default=float).encode())
+    media = {"heatmap": "matplotlib", "gif": "imageio"}
+    missing = [pkg for pkg in media.values() if not available(pkg)]
+    if not args.no_media and missing:
+        print(f"magicgnn eval: {message('the graph heatmap and episode GIF', missing[0], 'viz')}; "
+              f"skipped (--no-media leaves them out)", file=sys.stderr, flush=True)
+    elif not args.no_media:
         single = envs.make(spec["env"], num_envs=1, seed=args.seed, **spec["env_options"])
         try:
             ep = record_episode(policy, single, seed=args.seed, deterministic=True, frames=True)
@@ -377,13 +391,10 @@ def cmd_eval(args) -> int:
                                      legend=single.render_legend() if hasattr(single, "render_legend") else (),
                                      title=f"{spec['env']} / {spec['policy']}")
         single.close()
-        for key in ("heatmap", "gif"):
+        for key in media:
             if key in report:
                 print(f"wrote {report[key]}")
-    from .rl.checkpoint import write_atomic
-
-    path = os.path.join(out_dir, "eval.json")
-    write_atomic(path, json.dumps(report, indent=2, default=float).encode())
+        write_atomic(path, json.dumps(report, indent=2, default=float).encode())  # + media paths
     print(f"wrote {path}")
     return 0
 
@@ -406,6 +417,7 @@ def cmd_plot(args) -> int:
     from .rl.plotting import plot_learning_curves
     from .rl.run_dir import check_writable
 
+    require("matplotlib", "viz", "magicgnn plot")
     for d in args.run_dirs:
         if not os.path.isfile(os.path.join(d, "metrics.csv")):
             raise CLIError(f"plot: no metrics.csv in {d!r} (not a run folder, or no update yet)")
@@ -553,7 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _user_error(err: BaseException) -> Optional[str]:
     """The one-line message of a user mistake, or None for a bug (keep its traceback)."""
-    if isinstance(err, CLIError):
+    if isinstance(err, (CLIError, MissingExtra)):  # MissingExtra: names the install step
         return str(err)
     if isinstance(err, SystemExit) and isinstance(err.code, str):
         return err.code

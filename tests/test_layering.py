@@ -77,8 +77,10 @@ def test_envs_use_no_torch_and_no_learning_code():
         for mod in imported_modules(path, "magicgnn.envs"):
             if mod in lazy:
                 continue
+            # (magicgnn._optional: the standard-library helper that names a missing extra)
             if any(mod == f or mod.startswith(f + ".") for f in ("torch", "torch_geometric", "magicgnn")) \
-                    and not (mod == "magicgnn.envs" or mod.startswith("magicgnn.envs.")):
+                    and not (mod == "magicgnn.envs" or mod.startswith("magicgnn.envs.")
+                             or mod == "magicgnn._optional"):
                 bad.append(f"{rel} imports {mod}")
         eager = imported_modules(path, "magicgnn.envs") - lazy_imports(path, "magicgnn.envs")
         bad += [f"{rel} imports {mod} at module level (allowed inside a function only)"

@@ -46,7 +46,19 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import torch
-from tensordict import TensorDictBase
+
+from .._optional import MissingExtra, require
+
+try:  # one line naming the extra, not a raw import error
+    for _needed in ("tensordict", "torchrl", "benchmarl"):
+        require(_needed, "benchmarl", "magicgnn.integrations.benchmarl")
+except MissingExtra as _err:
+    if __name__ == "__main__":  # python -m ...: the line and exit status 2, as the CLI does
+        print(f"magicgnn.integrations.benchmarl: error: {_err}", file=sys.stderr)
+        raise SystemExit(2)
+    raise
+
+from tensordict import TensorDictBase  # noqa: E402
 from torch import Tensor
 from tensordict.utils import unravel_key_list
 from torchrl.data import Composite, Unbounded

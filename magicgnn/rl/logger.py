@@ -24,6 +24,7 @@ import os
 import sys
 from typing import Mapping, Optional
 
+from .._optional import available, message
 from .checkpoint import write_atomic
 
 INDEX = ("update", "global_step", "wall_time")
@@ -32,7 +33,9 @@ INDEX = ("update", "global_step", "wall_time")
 class Logger:
     """Args:
         run_dir: folder of the run (created).
-        tensorboard: also write TensorBoard events (default: :obj:`True`).
+        tensorboard: also write TensorBoard events (default: :obj:`True`). Without the
+            ``tensorboard`` package (the ``viz`` extra) the run logs to ``metrics.csv`` only,
+            with one line on stderr saying so (``self.tb`` is then ``None``).
         resume_update: drop logged rows with ``update`` above this (``None``: a fresh run, an
             existing ``metrics.csv`` is replaced).
         checkpoint_log: on resume, the CSV text stored in the checkpoint (``None``: a checkpoint
@@ -53,6 +56,10 @@ class Logger:
         self._writer = None
         self._start()
         self.tb = None
+        if tensorboard and not available("tensorboard"):
+            print(f"magicgnn: {message('TensorBoard logging', 'tensorboard', 'viz')}; "
+                  f"logging to metrics.csv only", file=sys.stderr, flush=True)
+            tensorboard = False
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 

@@ -54,6 +54,24 @@ class RunBusyError(OSError):
 _held: set = set()  # realpaths of the run folders this process holds the lock of
 
 
+def remove_if_unused(run_dir: str) -> bool:
+    """Delete ``run_dir`` if it holds nothing but the training lock (a fresh run that failed
+    before writing anything); returns whether it did."""
+    try:
+        names = os.listdir(run_dir)
+    except OSError:
+        return False
+    if set(names) - {LOCK_FILE}:
+        return False
+    try:
+        for name in names:
+            os.remove(os.path.join(run_dir, name))
+        os.rmdir(run_dir)
+    except OSError:
+        return False
+    return True
+
+
 @contextlib.contextmanager
 def training_lock(run_dir: str, create: bool = True) -> Iterator[None]:
     """Hold ``RUN_DIR/.train.lock`` while the block runs; raise :class:`RunBusyError` (naming the

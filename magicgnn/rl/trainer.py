@@ -42,7 +42,7 @@ from .distributed import DistContext
 from .logger import Logger
 from .rollout import Collector, replay, replay_needs_noise, score_bin_centers
 from .value_norm import ValueNormalizer
-from .run_dir import (CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train,  # noqa: F401 (re-exported)
+from .run_dir import (CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train, remove_if_unused,  # noqa: F401 (re-exported)
                       training_lock)
 from .run_spec import RunSpec
 
@@ -517,9 +517,15 @@ def train_run(env, policy: str = "magic", env_options: Optional[dict] = None,
         raise ValueError("resume: expected a run_dir")
     lock = (training_lock(run_dir, create=not resume) if run_dir is not None and ctx.is_main
             else contextlib.nullcontext())
-    with lock:  # held from the checks to the end: no other process trains in (or --force clears) it
-        return _build_and_train(env, policy, env_options, policy_options, config, run_dir,
-                                resume, ctx, policy_factory, imports, force)
+    created = run_dir is not None and ctx.is_main and not os.path.exists(run_dir)
+    try:
+        with lock:  # held from the checks to the end: no other process trains in (or --force clears) it
+            return _build_and_train(env, policy, env_options, policy_options, config, run_dir,
+                                    resume, ctx, policy_factory, imports, force)
+    except BaseException:
+        if created:  # a bad option or a missing package: leave no empty run folder behind
+            remove_if_unused(run_dir)
+        raise
 
 
 def _build_and_train(env, policy, env_options, policy_options, config, run_dir, resume, ctx,

@@ -212,7 +212,8 @@ def test_a_rounded_budget_is_announced(tmp_path, capsys):
     assert cli.main(["train", *SMALL, "--total-steps", "50", "--run-dir", str(tmp_path / "r")]) == 0
     out = capsys.readouterr().out
     assert "total steps 50 rounded up to 80 (2 whole updates of 40 env steps)" in out
-    assert "results in" in out and "tensorboard --logdir" in out
+    # (tensorboard=false in SMALL: the closing line names no tb/ folder that was not written)
+    assert "results in" in out and "tensorboard --logdir" not in out
 
 
 def test_plot_goes_into_the_run_folder_with_a_title_and_readable_labels(run, monkeypatch, tmp_path):
