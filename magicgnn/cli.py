@@ -317,6 +317,14 @@ def cmd_eval(args) -> int:
     if not os.path.isdir(args.run_dir):
         raise CLIError(f"eval: no run folder {args.run_dir!r}")
     env_options = _pairs(args.env_opt, "--env-opt")
+    from .rl.model_folder import WEIGHTS
+
+    if (not args.out and os.path.isfile(os.path.join(args.run_dir, WEIGHTS))
+            and not os.path.isfile(os.path.join(args.run_dir, "checkpoint.pt"))):
+        # a model folder is a release: its eval.json holds the figures recorded with it
+        raise CLIError(f"eval: {args.run_dir!r} is a model folder ({WEIGHTS}): its eval.json "
+                       f"holds the recorded figures and is not replaced; give --out FOLDER "
+                       f"for this evaluation's results")
     if (args.env or env_options) and not args.out:  # keep the run's own eval.json
         raise CLIError("eval: --env / --env-opt evaluate elsewhere than the run's environment; "
                        "give --out for the results")

@@ -308,11 +308,36 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     from benchmarl.run import hydra_experiment
 
     args = list(sys.argv[1:] if argv is None else argv)
-    sys.argv = [sys.argv[0]] + args + [f"hydra.searchpath=[file://{CONF_DIR}]"]
+    sys.argv = [sys.argv[0]] + hydra_argv(args, f"hydra.searchpath=[file://{CONF_DIR}]")
     hydra_experiment()
 
 
-__all__ = ["MagicConfig", "Magic", "MagicGraphLogger", "register", "CONF_DIR", "YAML_PATH"]
+def hydra_argv(args: Sequence[str], override: str) -> list:
+    """``args`` with ``override`` added so that hydra's parser accepts them: its overrides are
+    one positional list, so all of them (the user's and ours) go first, and hydra's own flags
+    (``--cfg job``, ``-m``, ...) with their values after, wherever the user wrote them."""
+    from hydra._internal.utils import get_args_parser
+
+    actions = {o: a for a in get_args_parser()._actions for o in a.option_strings}
+    overrides, flags, i = [], [], 0
+    while i < len(args):
+        token = args[i]
+        i += 1
+        action = actions.get(token.split("=", 1)[0]) if token.startswith("-") else None
+        if action is None:
+            overrides.append(token)
+            continue
+        flags.append(token)
+        if "=" in token or action.nargs == 0 or i >= len(args):
+            continue
+        if action.nargs is None or (action.nargs == "?" and args[i] in (action.choices or ())):
+            flags.append(args[i])  # the flag's value
+            i += 1
+    return overrides + [override] + flags
+
+
+__all__ = ["MagicConfig", "Magic", "MagicGraphLogger", "register", "hydra_argv", "CONF_DIR",
+           "YAML_PATH"]
 
 if __name__ == "__main__":
     # run with python -m: register the importable module's class (what pickles and checkpoints

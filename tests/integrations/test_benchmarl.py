@@ -72,6 +72,24 @@ def test_hydra_selects_the_model_by_name():
     assert load_model_config_from_hydra(cfg.critic_model) == MagicConfig.get_from_yaml()
 
 
+def test_hydra_flags_go_anywhere_on_the_command_line(tmp_path):
+    """hydra's overrides are one positional list: our search path joins them, its flags (here
+    ``--cfg job`` in the middle, ``-m``) keep their values, wherever the user put them."""
+    sp = "hydra.searchpath=[x]"
+    assert magic_bm.hydra_argv(["a=1", "--cfg", "job", "b=2", "-m", "--info", "c=3"], sp) == [
+        "a=1", "b=2", "c=3", sp, "--cfg", "job", "-m", "--info"]
+    assert magic_bm.hydra_argv(["--info", "plugins", "-cn=config", "a=1"], sp) == [
+        "a=1", sp, "--info", "plugins", "-cn=config"]
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "magicgnn.integrations.benchmarl", "algorithm=mappo",
+                        "task=vmas/balance", "--cfg", "job", "model=layers/magic",
+                        "model.hidden_size=64"], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "hidden_size: 64" in r.stdout and "scheduler_encoder" in r.stdout  # MAGIC's config
+
+
 def test_mappo_two_iterations_on_balance_log_the_graph(tmp_path):
     logger = MagicGraphLogger()
     exp = experiment(tmp_path, MappoConfig.get_from_yaml(), small(MagicConfig.get_from_yaml()),

@@ -58,6 +58,24 @@ def test_export_refuses_an_existing_model_and_resume_refuses_a_model_folder(run,
     assert cli.main(["export", str(tmp_path / "nothing"), model]) == 2
 
 
+def test_eval_of_a_model_folder_never_replaces_its_recorded_figures(run, tmp_path, capsys):
+    assert cli.main(["eval", run, *EVAL]) == 0
+    model = str(tmp_path / "release")
+    assert cli.main(["export", run, model]) == 0
+    recorded = open(os.path.join(model, "eval.json"), "rb").read()
+    capsys.readouterr()
+    assert cli.main(["eval", model, "--episodes", "2", "--num-envs", "2", "--no-media",
+                     "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "model folder" in err and "--out" in err and len(err.strip().splitlines()) == 1
+    assert open(os.path.join(model, "eval.json"), "rb").read() == recorded
+    out = str(tmp_path / "new_eval")
+    assert cli.main(["eval", model, "--episodes", "2", "--num-envs", "2", "--no-media",
+                     "--no-progress", "--out", out]) == 0
+    assert os.path.isfile(os.path.join(out, "eval.json"))
+    assert open(os.path.join(model, "eval.json"), "rb").read() == recorded
+
+
 def test_exported_files_name_no_folder_of_this_machine(run, tmp_path):
     """A model folder travels to other machines: its JSON files give the run's paths relative
     to the runs folder (``tj_magic_seed0/graphs.png``), never this machine's absolute ones."""
