@@ -36,6 +36,36 @@ _REGISTRY: dict[str, tuple[str, str, dict[str, Any]]] = {
 
 PRESETS = tuple(_REGISTRY)
 
+# name -> factory(num_envs=..., seed=..., **options): batched environments of the user's own,
+# added by register() (for example in a module given to the command line's --import)
+_USER: dict[str, Any] = {}
+
+
+def register(name: str, factory) -> None:
+    """Make ``make(name, num_envs=B, seed=s, **options)`` call ``factory(num_envs=B, seed=s,
+    **options)``, which must return a :class:`MultiAgentVectorEnv`.
+
+    Put the call in a module and give it to the command line as ``--import MODULE`` (or
+    ``path/to/file.py``): ``train``, ``eval`` and ``--resume`` then find the environment by
+    name, and ``run.json`` records the import (``eval`` of that run folder imports it again
+    only with ``--trust-imports`` or the same ``--import``). Registering a name again with the
+    same factory is a no-op; a built-in name or one taken by another factory raises."""
+    if not isinstance(name, str) or not name or ":" in name:
+        raise ValueError(f"name: expected a non-empty str without ':', got {name!r}")
+    if not callable(factory):
+        raise ValueError(f"factory: expected a callable (num_envs=..., seed=..., **options) -> "
+                         f"MultiAgentVectorEnv, got {factory!r}")
+    if name in _REGISTRY:
+        raise ValueError(f"name: {name!r} is a built-in environment; choose another name")
+    if _USER.get(name, factory) is not factory:
+        raise ValueError(f"name: {name!r} is already registered to {_USER[name]!r}")
+    _USER[name] = factory
+
+
+def available() -> list[str]:
+    """Every environment name :func:`make` accepts now (built-in and registered), sorted."""
+    return sorted((*_REGISTRY, *_USER))
+
 
 def from_vmas(scenario, num_envs: int, seed: int | None = None, device="cpu", **scenario_kwargs):
     """A VMAS scenario with discrete actions as a batched env whose observations and rewards are
@@ -57,9 +87,12 @@ _PREFIXES = {"pettingzoo": make_pettingzoo, "vmas": _make_vmas}
 
 
 def _factory(name: str):
+    if name in _USER:
+        return _USER[name], {}
     if name not in _REGISTRY:
-        raise ValueError(f"unknown environment {name!r}; expected one of {sorted(_REGISTRY)}, "
-                         f"pettingzoo:MODULE or vmas:SCENARIO")
+        raise ValueError(f"unknown environment {name!r}; expected one of {available()}, "
+                         f"pettingzoo:MODULE, vmas:SCENARIO, or a name given to "
+                         f"magicgnn.envs.register() in a module you --import")
     module, func, fixed = _REGISTRY[name]
     return getattr(importlib.import_module(f"{__name__}.{module}"), func), fixed
 
@@ -85,5 +118,5 @@ def make_parallel(name: str, seed: int | None = None, **overrides):
     return ParallelEnvAdapter(make(name, num_envs=1, seed=seed, **overrides))
 
 
-__all__ = ["make", "make_parallel", "PRESETS", "MultiAgentVectorEnv", "configure", "check_actions",
+__all__ = ["make", "make_parallel", "register", "available", "PRESETS", "MultiAgentVectorEnv", "configure", "check_actions",
            "from_pettingzoo", "from_vmas"]

@@ -80,8 +80,43 @@ def _norm(spec: str) -> str:
     return os.path.abspath(spec) if _is_file_spec(spec) else spec
 
 
+def cwd_importable() -> None:
+    """Put the working directory on ``sys.path`` (after the installed packages), as ``python -m``
+    would, so that ``--import NAME`` and ``pettingzoo:NAME`` find a module in the current folder.
+    Called only for modules the user named on the command line, or a run folder trusted with
+    ``--trust-imports``."""
+    here = os.getcwd()
+    if not any(os.path.abspath(p or os.curdir) == here for p in sys.path):
+        sys.path.append(here)
+
+
+def _installed(module: str) -> bool:
+    """Whether ``module``'s top-level package is installed code (site-packages or the standard
+    library), found without importing it; a loose file (in a run folder, the working directory)
+    is not. A module that cannot be found counts as installed: its import fails by itself."""
+    import sysconfig
+
+    try:
+        spec = importlib.util.find_spec(module.split(".")[0])
+    except (ImportError, ValueError):
+        return True
+    if spec is None:
+        return True
+    origin = spec.origin if spec.origin not in (None, "namespace") else next(
+        iter(spec.submodule_search_locations or []), None)
+    if origin in (None, "built-in", "frozen"):
+        return True
+    path = os.path.realpath(origin)
+    roots = {os.path.realpath(p) for k, p in sysconfig.get_paths().items()
+             if k in ("purelib", "platlib", "stdlib", "platstdlib")}
+    return any(path.startswith(r + os.sep) for r in roots)
+
+
 def import_user_code(specs: Sequence[str]) -> None:
-    """Import each ``path/to/file.py`` or ``package.module`` (registers user policies)."""
+    """Import each ``path/to/file.py`` or ``package.module`` (registers user policies and
+    environments); a module name is also looked up in the working directory."""
+    if any(not _is_file_spec(s) for s in specs or []):
+        cwd_importable()
     for spec in specs or []:
         if _is_file_spec(spec):
             path = os.path.abspath(spec)
@@ -113,6 +148,18 @@ def run_imports(spec: dict, run_dir: str, explicit: Sequence[str], trust: bool) 
         raise CLIError(f"{os.path.join(run_dir, 'run.json')} asks to import {untrusted}, and "
                        f"importing runs that code: pass --trust-imports if you trust this run "
                        f"folder, or --import the module(s) yourself")
+    # a module named by the env field (pettingzoo:MODULE) runs code too: the same rule, unless
+    # it is installed code (a loose MODULE.py beside run.json or in this folder is not)
+    env = str(spec.get("env", ""))
+    prefix, colon, module = env.partition(":")
+    if colon and prefix == "pettingzoo" and module:
+        if not (trust or module in explicit or _installed(module)):
+            raise CLIError(f"{os.path.join(run_dir, 'run.json')} names the environment {env!r}, "
+                           f"whose module {module!r} is not installed code, and importing it runs "
+                           f"that code: pass --trust-imports if you trust this run folder, or "
+                           f"--import {module} yourself")
+        if trust or module in explicit:
+            cwd_importable()
     out = []
     for s in (stored if trust else []) + explicit:
         if s not in out:
@@ -207,6 +254,8 @@ def cmd_train(args) -> int:
             return _report(result, args.run_dir, ctx)
         imports = list(args.imports or [])
         import_user_code(imports)
+        if str(args.env or "").startswith("pettingzoo:"):  # a module the user named here
+            cwd_importable()
         if not (args.env or args.preset):
             raise CLIError("train: expected an environment name or --preset")
         overrides = _coerce_train(_pairs(args.set, "--set"))

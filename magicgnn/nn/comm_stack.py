@@ -191,7 +191,7 @@ class CommStack(torch.nn.Module):
         for l, kind in enumerate(graphs):
             if isinstance(kind, torch.Tensor):
                 self.graph_kinds.append("fixed")
-                self.schedulers[str(l)] = FixedScheduler(kind)
+                self.schedulers[str(l)] = FixedScheduler(kind, name=f"graphs[{l}]")
             elif kind == "shared":
                 if l == 0:
                     raise ValueError("graphs[0] cannot be 'shared' (there is no previous round)")

@@ -47,19 +47,22 @@ class FixedScheduler(torch.nn.Module):
 
     Args:
         adj (Tensor): the graph, stored as a buffer.
+        name (str, optional): what error messages call it (:class:`CommStack` passes
+            ``"graphs[l]"``, its own argument). (default: :obj:`"adj"`)
 
     Shapes:
         - **input:** ``x`` :math:`(B, N, C)` (only its shape is used), ``mask`` :math:`(B, N)`
         - **output:** :math:`(B, N, N)`
     """
 
-    def __init__(self, adj: Tensor):
+    def __init__(self, adj: Tensor, name: str = "adj"):
         super().__init__()
+        self.name = name
         if not isinstance(adj, Tensor) or adj.dim() not in (2, 3) or adj.size(-1) != adj.size(-2):
             shape = tuple(adj.shape) if isinstance(adj, Tensor) else type(adj).__name__
-            raise ValueError(f"adj must have shape [N, N] or [B, N, N], got {shape}")
+            raise ValueError(f"{name} must have shape [N, N] or [B, N, N], got {shape}")
         adj = adj.float() if not adj.is_floating_point() else adj
-        check_dense_graph("adj", adj, adj.size(0) if adj.dim() == 3 else 1, adj.size(-1))
+        check_dense_graph(name, adj, adj.size(0) if adj.dim() == 3 else 1, adj.size(-1))
         self.register_buffer("adj", adj.detach().clone())
 
     def forward(self, x: Tensor, mask: Optional[Tensor] = None,
@@ -67,9 +70,10 @@ class FixedScheduler(torch.nn.Module):
         check_rank("x", x, 3, "[B, N, C]")
         B, N, _ = x.shape
         if self.adj.size(-1) != N:
-            raise ValueError(f"x must have N = {self.adj.size(-1)} agents (from the fixed adj of "
-                             f"shape {tuple(self.adj.shape)}), got x of shape {tuple(x.shape)}")
-        adj = check_dense_graph("adj", self.adj, B, N)
+            raise ValueError(f"x must have N = {self.adj.size(-1)} agents (from the fixed "
+                             f"{self.name} of shape {tuple(self.adj.shape)}), got x of shape "
+                             f"{tuple(x.shape)}")
+        adj = check_dense_graph(self.name, self.adj, B, N)
         mask = check_mask(mask, B, N)
         dtype = x.dtype if x.is_floating_point() else adj.dtype
         return apply_mask(adj.to(dtype), mask)

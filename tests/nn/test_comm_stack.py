@@ -210,3 +210,13 @@ def test_bad_input():
     fixed = CommStack(16, 8, graphs=(torch.ones(4, 4), "shared"))
     with pytest.raises(ValueError, match="N = 4"):
         fixed(torch.randn(2, 3, 16))
+
+
+def test_a_bad_fixed_graph_is_named_by_the_stacks_argument():
+    """The error names ``graphs[l]``, what the user passed, not the layer's ``adj``."""
+    x = torch.randn(2, 4, 8)
+    for g, match in ((torch.ones(3, 3), r"fixed graphs\[0\] of shape \(3, 3\)"),
+                     (torch.ones(5, 4, 4), r"graphs\[0\] must have batch size B = 2"),
+                     (torch.full((4, 4), 2.0), r"graphs\[0\] must have all values in \[0, 1\]")):
+        with pytest.raises(ValueError, match=match):
+            CommStack(8, 8, rounds=1, heads=[1], graphs=[g])(x)

@@ -66,6 +66,71 @@ def test_a_run_folder_does_not_run_its_imports_unless_trusted(run, tmp_path, cap
     assert cli.main(argv + ["--import", str(evil)]) == 0  # named by the user: trusted
 
 
+@pytest.mark.parametrize("command", ["eval", "resume"])
+@pytest.mark.parametrize("where", ["cwd", "path"])
+def test_a_module_named_by_the_env_field_is_not_imported_unless_trusted(
+        run, tmp_path, capsys, monkeypatch, command, where):
+    """run.json's ``"env": "pettingzoo:MODULE"`` with MODULE.py in the run folder: refused while
+    the folder is the working directory of ``python -m magicgnn`` (on sys.path) or on the path,
+    unless trusted; an installed module (pettingzoo's own) needs no trust."""
+    name = f"evil_plugin_{command}_{where}"
+    marker = tmp_path / f"{name}.ran"
+    open(os.path.join(run, f"{name}.py"), "w").write(f"open({str(marker)!r}, 'w').write('ran')\n")
+    spec = json.load(open(os.path.join(run, "run.json")))
+    spec["env"] = f"pettingzoo:{name}"
+    json.dump(spec, open(os.path.join(run, "run.json"), "w"))
+    monkeypatch.syspath_prepend(run)  # python -m from the folder, or PYTHONPATH=folder
+    if where == "cwd":
+        monkeypatch.chdir(run)
+    target = "." if where == "cwd" else run
+    argv = (["eval", target, "--episodes", "2", "--num-envs", "2", "--no-media", "--no-progress"]
+            if command == "eval" else
+            ["train", "--run-dir", target, "--resume", "--total-steps", "80", "--no-progress"])
+    fails(argv, capsys, "names the environment", "not installed code", "--trust-imports")
+    assert not marker.exists()
+    assert cli.main(argv + ["--trust-imports"]) == 2  # trusted: imported (it is no PettingZoo env)
+    assert marker.exists()
+    assert cli._installed("pettingzoo.sisl") and cli._installed("json")
+    assert not cli._installed(name)
+
+
+def test_a_registered_env_trains_evaluates_and_resumes_by_name(tmp_path, capsys, monkeypatch):
+    """``magicgnn.envs.register`` in a module of the working directory, given as ``--import``."""
+    from magicgnn import envs
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "my_rendezvous_envs.py").write_text(
+        "from magicgnn import envs\n"
+        "def small(num_envs=1, seed=None, **options):\n"
+        "    return envs.make('predator_prey', num_envs=num_envs, seed=seed,\n"
+        "                     **{'dim': 5, 'n_predators': 2, 'max_steps': 10, **options})\n"
+        "envs.register('my_rendezvous', small)\n")
+    common = ["--policy-opt", "hidden_size=16", "--num-envs", "4", "--rollout-steps", "10",
+              "--no-progress", "--set", "tensorboard=false"]
+    assert cli.main(["train", "my_rendezvous", "--import", "my_rendezvous_envs", *common,
+                     "--total-steps", "40", "--run-dir", "r"]) == 0
+    assert json.load(open("r/run.json"))["imports"] == ["my_rendezvous_envs"]
+    assert "my_rendezvous" in envs.available()
+    ev = ["eval", "r", "--episodes", "2", "--num-envs", "3", "--no-media", "--no-progress"]
+    assert cli.main(ev + ["--import", "my_rendezvous_envs"]) == 0
+    assert json.load(open("r/eval.json"))["env"] == "my_rendezvous"
+    assert cli.main(["train", "--run-dir", "r", "--resume", "--total-steps", "80", "--no-progress",
+                     "--import", "my_rendezvous_envs"]) == 0
+    assert load_update("r") == 2
+    capsys.readouterr()
+    fails(ev, capsys, "asks to import")  # the stored import still needs trust
+    with pytest.raises(ValueError, match="built-in"):
+        envs.register("predator_prey", envs.make)
+    with pytest.raises(ValueError, match="already registered"):
+        envs.register("my_rendezvous", lambda **kw: None)
+    with pytest.raises(ValueError, match="factory"):
+        envs.register("x_env", 3)
+
+
+def load_update(run_dir):
+    from magicgnn.rl.checkpoint import load_checkpoint
+    return load_checkpoint(os.path.join(run_dir, "checkpoint.pt"))["update"]
+
+
 # ------------------------------------------------------------------ 3. an existing run
 def test_a_fresh_train_refuses_an_existing_run_and_force_replaces_it(run, capsys):
     before = open(os.path.join(run, "metrics.csv")).read()
