@@ -329,18 +329,21 @@ def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[st
     run = RunSpec.load(run_dir)
     import_user_code(run_imports(run.to_dict(), run_dir, imports, trust_imports))
     ck = load_model_payload(weights_path(run_dir, checkpoint))
+    own = run.to_dict()  # what the weights must fit: the run's own policy and env
     if env:
         run = dataclasses.replace(run, env=env, env_options=dict(env_options or {}))
     elif env_options:
         run = dataclasses.replace(run, env_options={**run.env_options, **env_options})
     target = run.make_env(num_envs=num_envs, seed=seed)
     policy = run.make_policy(target)
+    from .rl.checkpoint import CheckpointError, load_weights
+
     try:
-        policy.load_state_dict(ck["model"])
-    except RuntimeError as e:  # sized for other observations or actions than the run's
-        if not (env or env_options) or "size mismatch" not in str(e):
-            raise
+        load_weights(policy, ck["model"], weights_path(run_dir, checkpoint), ck, own)
+    except CheckpointError as e:  # sized for other observations or actions than the run's
         target.close()
+        if not (env or env_options) or "other sizes" not in str(e):
+            raise
         raise CLIError(f"eval: {run.env} {dict(run.env_options)}: its observation size "
                        f"{target.obs_dim} or {target.num_actions} actions differ from the run's "
                        f"(the weights do not fit); the policy cannot act in it") from None

@@ -36,6 +36,47 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be trusted: corrupt, truncated, empty, or not a checkpoint."""
 
 
+def load_weights(module: torch.nn.Module, state: dict, path: str, payload: dict | None = None,
+                 expected: dict | None = None) -> None:
+    """``module.load_state_dict(state)``; weights that do not fit (another policy, other options,
+    another env's sizes) raise :class:`CheckpointError` in one line: the file, what it was
+    written for (``payload["run_spec"]``, where the file has one) against ``expected`` (the
+    run's ``env`` / ``policy``), and the first mismatch, instead of torch's 20-30 line list.
+    A file written for another policy or env is refused even where the sizes happen to fit."""
+    written = (payload or {}).get("run_spec") or {}
+    expected = expected or {}
+
+    def what(d):
+        return f"{d.get('policy', '?')} on {d.get('env', '?')}" if d else "another policy"
+
+    foreign = [k for k in ("policy", "env") if k in written and k in expected
+               and written[k] != expected[k]]
+    if foreign:
+        raise CheckpointError(f"{path}: written for {what(written)}, this run is "
+                              f"{what(expected)}: not this run's file")
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as err:
+        own = module.state_dict()
+        missing = [k for k in own if k not in state]
+        unexpected = [k for k in state if k not in own]
+        sizes = [k for k in own if k in state and tuple(own[k].shape) != tuple(state[k].shape)]
+        parts = []
+        if sizes:
+            k = sizes[0]
+            parts.append(f"{len(sizes)} of other sizes (first {k}: {list(state[k].shape)} in the "
+                         f"file, {list(own[k].shape)} here)")
+        if missing:
+            parts.append(f"{len(missing)} missing (first {missing[0]})")
+        if unexpected:
+            parts.append(f"{len(unexpected)} not in this policy (first {unexpected[0]})")
+        source = f"written for {what(written)}, " if written else ""
+        raise CheckpointError(
+            f"{path}: its weights ({source}{len(state)} tensors) do not fit this run's "
+            f"{what(expected)}: " + ("; ".join(parts) or
+                                                                  str(err).splitlines()[0])) from None
+
+
 def to_safe(obj: Any) -> Any:
     """Recursively replace numpy arrays / scalars by tensors / Python scalars (tagged)."""
     if isinstance(obj, np.ndarray):

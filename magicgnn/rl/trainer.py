@@ -35,8 +35,8 @@ import torch
 from ..policies.base import CommPolicy
 from . import losses as L
 from ..nn.comm_budget import CommBudget, alive_pairs
-from .checkpoint import (from_safe, load_checkpoint, rng_states, save_checkpoint, set_rng_states,
-                         to_safe, write_atomic)
+from .checkpoint import (from_safe, load_checkpoint, load_weights, rng_states, save_checkpoint,
+                         set_rng_states, to_safe, write_atomic)
 from .config import TrainConfig
 from .distributed import DistContext
 from .logger import Logger
@@ -161,7 +161,7 @@ class Trainer:
         if ck["world_size"] != self.ctx.world_size:
             raise ValueError(f"resume: the checkpoint was written by {ck['world_size']} processes, "
                              f"this run has {self.ctx.world_size}")
-        self.policy.load_state_dict(ck["model"])
+        load_weights(self.policy, ck["model"], path, ck, self.run_spec)
         self.optimizer.load_state_dict(ck["optimizer"])
         if self.value_norm is not None:
             if ck.get("value_norm") is None:

@@ -126,6 +126,26 @@ def test_a_registered_env_trains_evaluates_and_resumes_by_name(tmp_path, capsys,
         envs.register("x_env", 3)
 
 
+@pytest.mark.parametrize("other,needle", [
+    (["--policy", "commnet"], "written for commnet on predator_prey, this run is magic on predator_prey"),
+    (["--policy-opt", "hidden_size=8"], "of other sizes (first "),
+])
+def test_a_checkpoint_of_another_run_is_one_line_on_eval_and_resume(run, tmp_path, capsys, other, needle):
+    """A CommNet checkpoint, or MAGIC weights of another size, in a MAGIC run folder."""
+    argv = [a for a in SMALL]
+    if other[0] == "--policy":
+        argv[argv.index("magic")] = "commnet"
+    else:
+        argv[argv.index("hidden_size=16")] = "hidden_size=8"
+    foreign = str(tmp_path / "foreign")
+    assert cli.main(["train", *argv, "--total-steps", "40", "--run-dir", foreign]) == 0
+    shutil.copy(os.path.join(foreign, "checkpoint.pt"), os.path.join(run, "checkpoint.pt"))
+    capsys.readouterr()
+    for cmd in (["eval", run, "--episodes", "2", "--num-envs", "2", "--no-media", "--no-progress"],
+                ["train", "--run-dir", run, "--resume", "--total-steps", "80", "--no-progress"]):
+        fails(cmd, capsys, "checkpoint.pt", needle)
+
+
 def load_update(run_dir):
     from magicgnn.rl.checkpoint import load_checkpoint
     return load_checkpoint(os.path.join(run_dir, "checkpoint.pt"))["update"]
