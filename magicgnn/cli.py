@@ -643,6 +643,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except KeyboardInterrupt:  # a second Ctrl-C (the first one saves a checkpoint and stops)
+        if debug:
+            raise
+        print(f"magicgnn {args.command}: interrupted again: stopped at once, without saving; "
+              f"a run folder keeps its last checkpoint", file=sys.stderr, flush=True)
+        return 130
     except (Exception, SystemExit) as err:
         message = _user_error(err)
         if message is None or debug:

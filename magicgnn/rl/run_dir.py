@@ -170,7 +170,11 @@ def prepare_train(run_dir: Optional[str], resume: bool, force: bool = False,
             if os.path.isfile(path):
                 os.remove(path)
         for name in RUN_FOLDERS:
-            shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
+            path = os.path.join(run_dir, name)
+            if os.path.islink(path):  # a link to a folder elsewhere: drop the link, not its files
+                os.unlink(path)
+            else:
+                shutil.rmtree(path, ignore_errors=True)
     check_writable(run_dir)
 
 

@@ -146,6 +146,29 @@ def test_a_checkpoint_of_another_run_is_one_line_on_eval_and_resume(run, tmp_pat
         fails(cmd, capsys, "checkpoint.pt", needle)
 
 
+def test_force_replaces_a_tb_link_without_writing_through_it(run, tmp_path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    shutil.rmtree(os.path.join(run, "tb"), ignore_errors=True)
+    os.symlink(outside, os.path.join(run, "tb"))
+    argv = [a if a != "tensorboard=false" else "tensorboard=true" for a in SMALL]
+    assert cli.main(["train", *argv, "--total-steps", "40", "--run-dir", run, "--force"]) == 0
+    assert list(outside.iterdir()) == []  # nothing written into the linked folder
+    assert not os.path.islink(os.path.join(run, "tb")) and os.listdir(os.path.join(run, "tb"))
+
+
+def test_a_second_ctrl_c_is_one_line_and_exit_130(monkeypatch, capsys):
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "cmd_presets", interrupted)
+    assert cli.main(["presets"]) == 130
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "interrupted again" in err
+    with pytest.raises(KeyboardInterrupt):
+        cli.main(["presets", "--debug"])
+
+
 def load_update(run_dir):
     from magicgnn.rl.checkpoint import load_checkpoint
     return load_checkpoint(os.path.join(run_dir, "checkpoint.pt"))["update"]
