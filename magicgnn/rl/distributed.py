@@ -19,6 +19,10 @@ import torch
 import torch.distributed as dist
 
 
+class LostRankError(ValueError):
+    """A collective failed because another process of the group is gone (one line on the CLI)."""
+
+
 class DistContext:
     def __init__(self, rank: int = 0, world_size: int = 1, initialized_here: bool = False):
         self.rank = rank
@@ -33,9 +37,22 @@ class DistContext:
     def active(self) -> bool:
         return self.world_size > 1
 
+    def _collective(self, what: str, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)``; a failure of the group (gloo's "connection closed by peer"
+        when a rank was killed) becomes one :class:`LostRankError` line naming the lost rank."""
+        try:
+            return fn(*args, **kwargs)
+        except RuntimeError as err:  # (torch.distributed.DistBackendError is one)
+            others = [r for r in range(self.world_size) if r != self.rank]
+            lost = f"rank {others[0]}" if len(others) == 1 else f"one of ranks {others}"
+            raise LostRankError(
+                f"rank {self.rank} of {self.world_size}: {what} failed: {lost} is gone (killed or "
+                f"crashed); stopping. The run folder keeps its last checkpoint: continue with the "
+                f"same torchrun command and --resume ({str(err).splitlines()[0][:120]})") from None
+
     def all_reduce_sum(self, x: torch.Tensor) -> torch.Tensor:
         if self.active:
-            dist.all_reduce(x, op=dist.ReduceOp.SUM)
+            self._collective("all_reduce", dist.all_reduce, x, op=dist.ReduceOp.SUM)
         return x
 
     def all_reduce_grads(self, params: Iterable[torch.nn.Parameter]) -> None:
@@ -45,7 +62,7 @@ class DistContext:
         params = [p for p in params if p.requires_grad]
         grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
         flat = torch.cat([g.reshape(-1) for g in grads])
-        dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+        self._collective("the gradients' all_reduce", dist.all_reduce, flat, op=dist.ReduceOp.SUM)
         offset = 0
         for p in params:
             n = p.numel()
@@ -56,13 +73,13 @@ class DistContext:
         if not self.active:
             return
         for t in list(module.parameters()) + list(module.buffers()):
-            dist.broadcast(t.data, src=0)
+            self._collective("broadcast", dist.broadcast, t.data, src=0)
 
     def all_gather_object(self, obj: Any) -> List[Any]:
         if not self.active:
             return [obj]
         out = [None] * self.world_size
-        dist.all_gather_object(out, obj)
+        self._collective("all_gather", dist.all_gather_object, out, obj)
         return out
 
     def any(self, flag: bool) -> bool:
@@ -70,16 +87,19 @@ class DistContext:
         if not self.active:
             return bool(flag)
         t = torch.tensor([1.0 if flag else 0.0])
-        dist.all_reduce(t, op=dist.ReduceOp.SUM)
+        self._collective("all_reduce", dist.all_reduce, t, op=dist.ReduceOp.SUM)
         return bool(t.item() > 0)
 
     def barrier(self) -> None:
         if self.active:
-            dist.barrier()
+            self._collective("barrier", dist.barrier)
 
     def close(self) -> None:
         if self.initialized_here and dist.is_initialized():
-            dist.destroy_process_group()
+            try:
+                dist.destroy_process_group()
+            except RuntimeError:  # the group already broke (a lost rank): nothing left to close
+                pass
 
 
 def init(backend: str = "gloo") -> DistContext:

@@ -37,3 +37,21 @@ def test_two_process_gloo_training_stays_in_sync(tmp_path, algo):
     if algo == "mappo":  # the running return statistics agree too (reduced over both ranks)
         assert ck["value_norm"]["debias"] > 0
         assert r0["metrics"]["charts/value_norm_std"] == r1["metrics"]["charts/value_norm_std"]
+
+
+def test_a_lost_rank_is_one_line_naming_it(monkeypatch):
+    """A collective that fails because the other process is gone (gloo raises a RuntimeError,
+    'Connection closed by peer') becomes one LostRankError line (the CLI prints it, exit 2)."""
+    import torch
+    from magicgnn.rl import distributed as D
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("[../gloo/transport/tcp/pair.cc:534] Connection closed by peer [127.0.0.1]:1234\nmore")
+
+    monkeypatch.setattr(D.dist, "all_reduce", broken)
+    ctx = D.DistContext(rank=0, world_size=2)
+    with pytest.raises(D.LostRankError, match=r"^rank 0 of 2: all_reduce failed: rank 1 is gone") as info:
+        ctx.all_reduce_sum(torch.zeros(1))
+    assert "\n" not in str(info.value) and "--resume" in str(info.value)
+    with pytest.raises(D.LostRankError, match=r"one of ranks \[0, 2\] is gone"):
+        D.DistContext(rank=1, world_size=3).any(True)
