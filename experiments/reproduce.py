@@ -282,8 +282,10 @@ EXPERIMENTS: Dict[str, Experiment] = {
         # cost is lambda x the mean P(sent) over pairs, so one gate's cost slope is about
         # lambda / 3 p(1 - p) against an advantage of order 0.1-1: lambda must be of order 0.1-1
         # (the comm_cost grid above, 1e-4 to 5e-3, is far too weak for a gate)
+        # (0.3 closed every gate within 40 updates, before any message had paid off)
         "magic_gate_cc03": _magic_1round(send_gate=True, settings=dict(comm_cost=0.3)),
-        "magic_gate_cc1": _magic_1round(send_gate=True, settings=dict(comm_cost=1.0)),
+        "magic_gate_cc01": _magic_1round(send_gate=True, settings=dict(comm_cost=0.1)),
+        "magic_gate_cc003": _magic_1round(send_gate=True, settings=dict(comm_cost=0.03)),
         "magic_cc1e-3": _magic_1round(settings=dict(comm_cost=1e-3)),
         "magic_cc5e-3": _magic_1round(settings=dict(comm_cost=5e-3)),
         "magic_cc1e-4": _magic_1round(settings=dict(comm_cost=1e-4)),
