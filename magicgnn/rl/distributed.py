@@ -48,7 +48,7 @@ class DistContext:
             raise LostRankError(
                 f"rank {self.rank} of {self.world_size}: {what} failed: {lost} is gone (killed or "
                 f"crashed); stopping. The run folder keeps its last checkpoint: continue with the "
-                f"same torchrun command and --resume ({str(err).splitlines()[0][:120]})") from None
+                f"same torchrun command and --resume (--debug: the backend's error)") from err
 
     def all_reduce_sum(self, x: torch.Tensor) -> torch.Tensor:
         if self.active:
