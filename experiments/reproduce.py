@@ -286,6 +286,13 @@ EXPERIMENTS: Dict[str, Experiment] = {
         "magic_gate_cc03": _magic_1round(send_gate=True, settings=dict(comm_cost=0.3)),
         "magic_gate_cc01": _magic_1round(send_gate=True, settings=dict(comm_cost=0.1)),
         "magic_gate_cc003": _magic_1round(send_gate=True, settings=dict(comm_cost=0.03)),
+        # the gate credited with the team's mean advantage (a message changes the receivers'
+        # returns, not the sender's), without and with a price
+        "magic_gate_team": _magic_1round(send_gate=True, gate_credit="team"),
+        "magic_gate_team_cc003": _magic_1round(send_gate=True, gate_credit="team",
+                                               settings=dict(comm_cost=0.03)),
+        "magic_gate_team_cc01": _magic_1round(send_gate=True, gate_credit="team",
+                                              settings=dict(comm_cost=0.1)),
         "magic_cc1e-3": _magic_1round(settings=dict(comm_cost=1e-3)),
         "magic_cc5e-3": _magic_1round(settings=dict(comm_cost=5e-3)),
         "magic_cc1e-4": _magic_1round(settings=dict(comm_cost=1e-4)),

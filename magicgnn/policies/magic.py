@@ -128,6 +128,12 @@ class MAGIC(CommPolicy):
             communication budget acts on the gate too. The scheduler still decides *to whom*;
             the gate decides *when* with one decision per agent instead of one per pair.
             (default: :obj:`False`)
+        gate_credit (str, optional): whose advantage trains the send gate: ``"sender"`` (its
+            own, IC3Net's) or ``"team"``: every alive agent's ``aux_log_prob`` holds the mean
+            of the alive senders' gate log-probabilities, :math:`\frac{1}{n}\sum_j \log
+            \pi(\gamma_j)`, so the loss :math:`-\sum_i A_i\, \mathrm{aux}_i` credits each
+            gate with the mean advantage of the team, whose return a message changes (the
+            receivers'). (default: :obj:`"sender"`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
@@ -148,7 +154,8 @@ class MAGIC(CommPolicy):
                  scheduler_input: str = "message", attention: str = "gat",
                  head_hidden: Optional[int] = None, value_input: str = "agent",
                  value_hidden: int = 128, adjacency_grad: str = "eq8",
-                 edge_gradient: str = "straight_through", send_gate: bool = False):
+                 edge_gradient: str = "straight_through", send_gate: bool = False,
+                 gate_credit: str = "sender"):
         super().__init__(obs_dim, num_actions)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         positive_int(rounds, "rounds")
@@ -172,6 +179,9 @@ class MAGIC(CommPolicy):
                               attention=attention, adjacency_grad=adjacency_grad,
                               edge_gradient=edge_gradient)
         self.send_gate = BinaryGate(hidden_size) if check_bool(send_gate, "send_gate") else None
+        if gate_credit not in ("sender", "team"):
+            raise ValueError(f"gate_credit: expected 'sender' or 'team', got {gate_credit!r}")
+        self.gate_credit = gate_credit
         if self.send_gate is not None and self.comm.edge_gradient == "reinforce":
             # the edges' REINFORCE term would need the graphs before the gate: not offered
             raise ValueError("send_gate: not available with edge_gradient='reinforce' "
@@ -256,9 +266,14 @@ class MAGIC(CommPolicy):
             aux_log_prob = edge_log_prob(g, p).sum(dim=(0, 3))  # [B, N]: row i = receiver
             aux_entropy = edge_entropy(p).sum(dim=(0, 3))
         if gate_log_prob is not None:
-            # the gate is the sender's action: credited with the sender's own advantage
+            # the gate is the sender's action: credited with the sender's own advantage, or
+            # (team) each alive agent carries the mean gate log-prob: the team's mean advantage
             live = alive.to(h.dtype)
-            aux_log_prob = gate_log_prob * live + (0.0 if aux_log_prob is None else aux_log_prob)
+            gate_term = gate_log_prob * live
+            if self.gate_credit == "team":
+                n = live.sum(-1, keepdim=True).clamp_min(1.0)
+                gate_term = (gate_term.sum(-1, keepdim=True) / n) * live
+            aux_log_prob = gate_term + (0.0 if aux_log_prob is None else aux_log_prob)
             aux_entropy = gate_entropy * live + (0.0 if aux_entropy is None else aux_entropy)
         return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs,
                             edge_probs=probs, aux_log_prob=aux_log_prob, aux_entropy=aux_entropy,
@@ -278,5 +293,6 @@ class MAGIC(CommPolicy):
                 + (f", edge_gradient={self.comm.edge_gradient!r}"
                    if self.comm.edge_gradient != "straight_through" else "")
                 + (", send_gate=True" if self.send_gate is not None else "")
+                + (", gate_credit='team'" if self.gate_credit == "team" else "")
                 + (f", head_hidden={self.head_trunk[0].out_features}" if self.head_trunk else "")
                 + self.heads.repr_options() + ")")

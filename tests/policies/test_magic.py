@@ -90,6 +90,7 @@ def test_options_are_wired():
     (dict(edge_gradient="gumbel"), "edge_gradient"),
     (dict(send_gate="yes"), "send_gate"),
     (dict(send_gate=True, edge_gradient="reinforce"), "send_gate"),
+    (dict(send_gate=True, gate_credit="receiver"), "gate_credit"),
 ])
 def test_bad_options(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -302,3 +303,21 @@ def test_send_gate_is_sampled_in_training_argmax_in_eval_and_off_when_blocked():
     assert out.aux_log_prob is None and out.aux_actions is None and out.graphs.sum() == 0
     with pytest.raises(ValueError, match="send gate"):
         build("magic")(obs, state, aux_actions=drawn)
+
+
+def test_team_credit_gives_every_alive_agent_the_mean_gate_log_prob():
+    p = build("magic", send_gate=True, gate_credit="team")
+    q = build("magic", send_gate=True)
+    q.load_state_dict(p.state_dict())
+    B, N = 3, 4
+    obs = torch.randn(B, N, OBS)
+    alive = torch.ones(B, N, dtype=torch.bool)
+    alive[1, 3] = False
+    gate = torch.tensor([[1, 0, 1, 1], [0, 0, 1, 1], [1, 1, 1, 0]])
+    torch.manual_seed(2)
+    team = p(obs, p.initial_state(B, N), alive, aux_actions=gate)
+    torch.manual_seed(2)
+    own = q(obs, q.initial_state(B, N), alive, aux_actions=gate)  # per sender
+    mean = own.aux_log_prob.sum(-1, keepdim=True) / alive.sum(-1, keepdim=True)
+    torch.testing.assert_close(team.aux_log_prob, torch.where(alive, mean, 0.0).expand(B, N))
+    torch.testing.assert_close(team.graphs, own.graphs)
