@@ -314,6 +314,13 @@ EXPERIMENTS["table4_refgrad_prune"] = dataclasses.replace(_table4(900, {
         target_density=0.3, density_control="offset", comm_cost_lr=1.0))}, (0, 1, 2),
     "Table 4's MAGIC with the original's gradient pruned to density 0.3 (edge offset) from "
     "table4_budget's magic_refgrad; 15 + 15 min"), init_from="table4_budget")
+# the send gate pruned (issue 42): a price on sending from the start closes every gate within
+# 20-40 updates (table4_budget magic_gate_cc*), before any message has paid off; here the price
+# comes after 15 minutes of table4_budget's magic_gate (stage 1, no price)
+EXPERIMENTS["table4_gate_prune"] = dataclasses.replace(_table4(900, {
+    "magic_gate": _magic_1round(send_gate=True, settings=dict(comm_cost=0.03))}, (0, 1, 2),
+    "Table 4's MAGIC with a send gate, priced (comm_cost 0.03) after 15 minutes without a price "
+    "(table4_budget's magic_gate); 15 + 15 min"), init_from="table4_budget")
 # the same pruning with the edges trained by REINFORCE in stage 2 (each credited with its
 # receiver's advantage: which edges the return needs, not the straight-through slope)
 EXPERIMENTS["table4_reinforce_prune"] = dataclasses.replace(_table4(900, {
