@@ -57,6 +57,22 @@ def require(module: str, extra: str, what: str) -> ModuleType:
         raise MissingExtra(message(what, (err.name or module).split(".")[0], extra)) from err
 
 
+def require_all(modules, extra: str, what: str, as_script: bool = False) -> None:
+    """:func:`require` each of ``modules`` (a module's optional imports, at its top). With
+    ``as_script`` (the module run as ``python -m``), a missing one prints its line on stderr
+    and exits with status 2, as the command line does, instead of raising."""
+    try:
+        for module in modules:
+            require(module, extra, what)
+    except MissingExtra as err:
+        if not as_script:
+            raise
+        import sys
+
+        print(f"{what}: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def available(module: str) -> bool:
     """Whether ``module`` can be imported (found, and not blocked by a ``None`` in
     ``sys.modules``), without importing it."""

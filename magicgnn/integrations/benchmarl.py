@@ -47,16 +47,11 @@ from typing import Optional, Sequence
 
 import torch
 
-from .._optional import MissingExtra, require
+from .._optional import require_all
 
-try:  # one line naming the extra, not a raw import error
-    for _needed in ("tensordict", "torchrl", "benchmarl"):
-        require(_needed, "benchmarl", "magicgnn.integrations.benchmarl")
-except MissingExtra as _err:
-    if __name__ == "__main__":  # python -m ...: the line and exit status 2, as the CLI does
-        print(f"magicgnn.integrations.benchmarl: error: {_err}", file=sys.stderr)
-        raise SystemExit(2)
-    raise
+# one line naming the extra, not a raw import error (python -m: that line and exit status 2)
+require_all(("tensordict", "torchrl", "benchmarl"), "benchmarl", "magicgnn.integrations.benchmarl",
+            as_script=__name__ == "__main__")
 
 from tensordict import TensorDictBase  # noqa: E402
 from torch import Tensor

@@ -30,21 +30,15 @@ samples; under a deterministic exploration type (``ExplorationType.DETERMINISTIC
 from __future__ import annotations
 
 import math
-import sys
 from typing import Optional, Sequence, Tuple, Union
 
 import torch
 
-from .._optional import MissingExtra, require
+from .._optional import require_all
 
-try:  # one line naming the extra, not a raw import error
-    for _needed in ("tensordict", "torchrl"):
-        require(_needed, "benchmarl", "magicgnn.integrations.torchrl")
-except MissingExtra as _err:
-    if __name__ == "__main__":  # python -m ...: the line and exit status 2, as the CLI does
-        print(f"magicgnn.integrations.torchrl: error: {_err}", file=sys.stderr)
-        raise SystemExit(2)
-    raise
+# one line naming the extra, not a raw import error (python -m: that line and exit status 2)
+require_all(("tensordict", "torchrl"), "benchmarl", "magicgnn.integrations.torchrl",
+            as_script=__name__ == "__main__")
 
 from tensordict import TensorDictBase  # noqa: E402
 from tensordict.nn import TensorDictModuleBase
