@@ -17,8 +17,8 @@ import importlib
 __version__ = "0.1.0"
 
 # public name -> the submodule that defines it
-_LAYERS = ("DiffGATConv", "DenseDiffGATConv", "Scheduler", "CompleteScheduler", "FixedScheduler",
-           "CommStack")
+_LAYERS = ("DiffGATConv", "DenseDiffGATConv", "Scheduler", "SparseScheduler", "CompleteScheduler",
+           "FixedScheduler", "CommStack")
 _SUBPACKAGES = ("nn", "policies", "rl", "envs")
 
 __all__ = [*_LAYERS, "__version__"]

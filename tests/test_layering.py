@@ -143,7 +143,8 @@ def test_package_init_does_not_import_envs():
     assert "magicgnn.envs" not in imported_modules(ROOT / "magicgnn/__init__.py", "magicgnn")
 
 
-@pytest.mark.parametrize("name", ["DiffGATConv", "DenseDiffGATConv", "Scheduler", "CommStack"])
+@pytest.mark.parametrize("name", ["DiffGATConv", "DenseDiffGATConv", "Scheduler", "SparseScheduler",
+                                  "CommStack"])
 def test_public_api(name):
     import magicgnn
 

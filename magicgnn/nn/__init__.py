@@ -2,6 +2,8 @@
 from .diff_gat_conv import DiffGATConv
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .scheduler import Scheduler
+from .sparse_scheduler import SparseScheduler
+from .candidate_graphs import complete_graph, knn_graph, radius_graph
 from .graph_schedulers import CompleteScheduler, FixedScheduler
 from .comm_stack import CommStack
 from .gumbel import gumbel_edge, sample_gumbel
@@ -11,6 +13,10 @@ __all__ = [
     "DiffGATConv",
     "DenseDiffGATConv",
     "Scheduler",
+    "SparseScheduler",
+    "radius_graph",
+    "knn_graph",
+    "complete_graph",
     "CompleteScheduler",
     "FixedScheduler",
     "CommStack",
