@@ -321,6 +321,12 @@ EXPERIMENTS["table4_gate_prune"] = dataclasses.replace(_table4(900, {
     "magic_gate": _magic_1round(send_gate=True, settings=dict(comm_cost=0.03))}, (0, 1, 2),
     "Table 4's MAGIC with a send gate, priced (comm_cost 0.03) after 15 minutes without a price "
     "(table4_budget's magic_gate); 15 + 15 min"), init_from="table4_budget")
+# the team-credited send gate (it thins the graph by itself: density 0.25 at 15 min) given the
+# env steps of the 8.8M-step complete-MAGIC rows: 45 minutes on the ~3.5k env steps/s machine
+# (seed 0 continued from its 15-minute table4_budget folder, copied)
+EXPERIMENTS["table4_gate_long"] = _table4(2700, {
+    "magic_gate_team": _magic_1round(send_gate=True, gate_credit="team")}, (0, 1, 2),
+    "Table 4's MAGIC with a team-credited send gate for 45 minutes")
 # the same pruning with the edges trained by REINFORCE in stage 2 (each credited with its
 # receiver's advantage: which edges the return needs, not the straight-through slope)
 EXPERIMENTS["table4_reinforce_prune"] = dataclasses.replace(_table4(900, {
