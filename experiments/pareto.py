@@ -3,7 +3,8 @@ per method with its standard error over seeds in both directions (issue 42).
 
     python experiments/pareto.py docs/figures/table4_pareto.png \
         docs/results/table4_runs.csv docs/results/table4_budget_runs.csv \
-        docs/results/table4_refgrad_prune_runs.csv
+        docs/results/table4_refgrad_prune_runs.csv docs/results/table4_reinforce_prune_runs.csv \
+        docs/results/table4_gate_prune_runs.csv docs/results/table4_gate_long_runs.csv
 
 Reads the run CSVs that ``build_results.py`` writes (one row per run; the stochastic eval's
 ``stochastic_density`` and ``stochastic_improvement``), groups them by ``method`` and draws each
