@@ -235,11 +235,7 @@ class Scheduler(torch.nn.Module):
             # exactly zero in value; its gradient removes the common mode of the scores'
             logits = logits - F.pad((mean - mean.detach()).reshape(1), (1, 0))
         if not deterministic:
-            if noise is None:
-                noise = sample_gumbel(logits.shape, logits)
-            elif tuple(noise.shape) != tuple(logits.shape):
-                raise ValueError(f"noise must have shape {tuple(logits.shape)}, "
-                                 f"got {tuple(noise.shape)}")
+            noise = self._gumbel_noise(logits, noise)
             if not self.directed:
                 # one draw per unordered pair: keep the upper triangle (incl. diagonal), mirror it
                 up = torch.triu(torch.ones(z.size(1), z.size(1), dtype=torch.bool,
@@ -270,6 +266,15 @@ class Scheduler(torch.nn.Module):
         return (adj.detach() * valid).sum() / valid.sum().clamp(min=1)
 
     # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _gumbel_noise(logits: Tensor, noise: Optional[Tensor]) -> Tensor:
+        """A fresh Gumbel draw shaped like ``logits``, or the given ``noise`` checked."""
+        if noise is None:
+            return sample_gumbel(logits.shape, logits)
+        if tuple(noise.shape) != tuple(logits.shape):
+            raise ValueError(f"noise must have shape {tuple(logits.shape)}, got {tuple(noise.shape)}")
+        return noise
+
     def _check_input(self, x, mask, channels, what, name="x", trusted=False):
         check_rank(name, x, 3, "[B, N, C]")
         if x.size(-1) != channels:

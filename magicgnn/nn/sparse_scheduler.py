@@ -9,7 +9,7 @@ from torch import Tensor
 
 from ._validation import check_features, check_rank
 from .diff_gat_conv import DiffGATConv
-from .gumbel import gumbel_edge, sample_gumbel
+from .gumbel import gumbel_edge
 from .scheduler import Scheduler
 
 
@@ -96,11 +96,7 @@ class SparseScheduler(Scheduler):
             back = logits[reverse.clamp_min(0)]
             logits = torch.where(has.unsqueeze(-1), 0.5 * (logits + back), logits)
         if not deterministic:
-            if noise is None:
-                noise = sample_gumbel(logits.shape, logits)
-            elif tuple(noise.shape) != tuple(logits.shape):
-                raise ValueError(f"noise must have shape {tuple(logits.shape)}, "
-                                 f"got {tuple(noise.shape)}")
+            noise = self._gumbel_noise(logits, noise)
             if reverse is not None:  # one draw per pair, the dense form's: receiver <= sender's
                 src, dst = edge_index
                 use_back = (reverse >= 0) & (dst > src)
