@@ -39,12 +39,24 @@ Contract (gymnasium 1.x vector conventions where they fit):
     ``"episode_length"`` int64 [B] (steps taken), ``"episode_return"`` float32 [B] (rewards
     summed over steps and agents). Other rows hold 0.
 
+* ``info`` may also hold (every built-in env and ``from_vmas`` do; ``from_pettingzoo`` does not;
+  ``magicgnn.envs.conformance`` checks it wherever ``reset()`` reports it):
+
+  - ``"positions"`` float32 [B, N, 2]: each agent slot's position, in the info of ``reset()``
+    *and* of every ``step()``, in the env's own coordinates (its module docstring names them:
+    grid cells ``(row, col)`` in Predator-Prey and Traffic Junction, metres in the highway
+    junction, pitch units in soccer, world coordinates in VMAS). Defined as ``"alive"`` is: the
+    positions of the returned observation, so in a row that finished in the step those of its
+    next episode (the finished episode's last positions are not reported). An absent agent's
+    entry is finite but means nothing (0 in the built-in envs): exclude it through ``"alive"``.
+    A new array each call, never a view of the env's state; numpy also in torch-native envs.
+
 Optional, for torch-native simulators (``magicgnn.integrations.vmas``): an env with the attribute
 ``torch_native = True`` also takes the actions as a torch tensor, and its ``obs``, ``rewards``,
 ``"alive"``, ``"final_obs"`` and ``"final_alive"`` may be torch tensors of the shapes and dtypes
-above, on the env's device; ``terminated``, ``truncated``, ``"arrived"`` and the ``"episode_*"``
-entries stay numpy. The trainer's collector uses such tensors as they are (no copy through the
-host); ``magicgnn.envs.conformance`` checks the numpy form.
+above, on the env's device; ``terminated``, ``truncated``, ``"arrived"``, ``"positions"`` and the
+``"episode_*"`` entries stay numpy. The trainer's collector uses such tensors as they are (no copy
+through the host); ``magicgnn.envs.conformance`` checks the numpy form.
 
 Settings are a frozen dataclass per environment; ``configure(ConfigCls, overrides)`` builds one
 and rejects unknown fields with a ``ValueError`` naming them.

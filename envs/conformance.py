@@ -4,7 +4,9 @@ package in the way PettingZoo ships ``parallel_api_test`` and ``seed_test``.
 * ``check_batched_env(env, num_steps=...)``: spaces, shapes and dtypes, the ``info`` keys, the
   alive mask (absent agents have zero observations), the arrivals (``arrived`` within ``alive``,
   false in finished rows, true wherever an empty slot filled), same-step autoreset and the
-  ``final_*`` / ``episode_*`` bookkeeping, and ``ValueError`` on bad actions.
+  ``final_*`` / ``episode_*`` bookkeeping, ``ValueError`` on bad actions, and, where
+  ``reset()`` reports ``info["positions"]``, that every ``step()`` does too, as a new finite
+  float32 [B, N, 2] array each call that shares no memory with the env's state arrays.
 * ``check_seeding(name, ...)``: the same seed gives the same trajectories; another seed, and
   another environment of the same batch, give different ones.
 * ``check_parallel_api(name, ...)``: PettingZoo's own ``parallel_api_test`` on
@@ -34,6 +36,39 @@ def _check_obs(env, obs, alive, where: str) -> None:
     assert not np.any(obs[~alive]), f"{where}: absent agents must have all-zero observations"
 
 
+def _state_arrays(env):
+    """``(name, array)`` for the numpy arrays among the env's attributes and those of the objects
+    it holds (one level down: a physics engine, a wrapped env), which a returned array must not
+    alias."""
+    for name, value in vars(env).items():
+        if isinstance(value, np.ndarray):
+            yield name, value
+        elif hasattr(value, "__dict__") and not isinstance(value, type):
+            for inner, arr in vars(value).items():
+                if isinstance(arr, np.ndarray):
+                    yield f"{name}.{inner}", arr
+
+
+def _check_positions(env, info, where: str, previous) -> np.ndarray:
+    """``info["positions"]``: float32 [B, N, 2], finite, a new array: no memory shared with the
+    previous call's (``previous``: ``(array, copy)`` or ``None``), which must be unchanged, nor
+    with the env's state arrays. Returns it."""
+    B, N = env.num_envs, env.num_agents
+    assert "positions" in info, f"{where}: info lacks 'positions' (reset() reports it: every step() must)"
+    pos = info["positions"]
+    assert isinstance(pos, np.ndarray), f"{where}: positions must be a numpy array, got {type(pos).__name__}"
+    assert pos.shape == (B, N, 2), f"{where}: positions shape {pos.shape} != {(B, N, 2)}"
+    assert pos.dtype == np.float32, f"{where}: positions dtype {pos.dtype} != float32"
+    assert np.isfinite(pos).all(), f"{where}: positions has non-finite values (absent agents too must be finite)"
+    if previous is not None:
+        before, copy = previous
+        assert not np.may_share_memory(pos, before), f"{where}: positions must be a new array each call (it shares memory with the previous call's)"
+        assert np.array_equal(before, copy), f"{where}: the env changed the positions it returned in an earlier call"
+    for name, arr in _state_arrays(env):
+        assert not np.may_share_memory(pos, arr), f"{where}: positions share memory with env.{name}: return a copy, callers must not alias the env's state"
+    return pos
+
+
 def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
     """Run ``env`` for ``num_steps`` random steps and check the contract. Returns counts
     (``steps``, ``episodes``, ``arrivals``) so a caller can assert that episodes did finish."""
@@ -49,6 +84,9 @@ def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
     obs, info = env.reset(seed=seed)
     assert isinstance(info, dict) and "alive" in info, "reset() info must hold 'alive'"
     _check_obs(env, obs, info["alive"], "reset")
+    has_positions = "positions" in info  # optional; where reset() reports it, every step() must
+    if has_positions:
+        _check_positions(env, info, "reset", None)
 
     # bad actions must raise ValueError
     bad = {
@@ -66,6 +104,12 @@ def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
             raise AssertionError(f"step() with actions of {what} must raise ValueError")
     obs, info = env.reset(seed=seed)
     prev_alive = info["alive"]
+    previous = None
+    if has_positions:
+        pos = _check_positions(env, info, "second reset", None)
+        previous = (pos, pos.copy())
+    else:
+        assert "positions" not in info, "reset() reported 'positions' only on the second call"
 
     rng = np.random.default_rng(seed)
     lengths = np.zeros(B, dtype=np.int64)
@@ -78,6 +122,11 @@ def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
         assert not missing, f"{where}: info lacks {missing}"
         _check_obs(env, obs, info["alive"], where)
         _check_obs(env, info["final_obs"], info["final_alive"], where + " final_obs")
+        if has_positions:
+            pos = _check_positions(env, info, where, previous)
+            previous = (pos, pos.copy())
+        else:
+            assert "positions" not in info, f"{where}: step() info has 'positions' but reset() info has not (report it in both)"
         assert rew.shape == (B, N) and rew.dtype == np.float32, f"{where}: rewards must be float32 [B, N]"
         assert np.isfinite(rew).all(), f"{where}: non-finite rewards"
         absent = ~prev_alive & ~info["final_alive"]  # absent before and after the step
@@ -126,16 +175,19 @@ def check_seeding(name: str, num_envs: int = 2, num_steps: int = 50, seed: int =
         env = make(name, num_envs=num_envs, seed=s, **overrides)
         rng = np.random.default_rng(0)
         obs, info = env.reset(seed=s)
-        trace = [obs]
+        trace, positions = [obs], [info.get("positions")]
         for _ in range(num_steps):
             obs, rew, term, trunc, info = env.step(_random_actions(rng, env))
             trace += [obs, rew, term, trunc, info["alive"], info["final_obs"]]
+            positions.append(info.get("positions"))
         env.close()
-        return trace
+        return trace, positions
 
-    a, b, c = rollout(seed), rollout(seed), rollout(seed + 1)
+    (a, pos_a), (b, pos_b), (c, _) = rollout(seed), rollout(seed), rollout(seed + 1)
     for x, y in zip(a, b):
         assert np.array_equal(x, y), f"{name}: the same seed gave different trajectories"
+    for x, y in zip(pos_a, pos_b):  # (None where the env reports no positions)
+        assert (x is None and y is None) or np.array_equal(x, y), f"{name}: the same seed gave different info['positions']"
     assert any(not np.array_equal(x, y) for x, y in zip(a, c)), f"{name}: seeds {seed} and {seed + 1} gave the same trajectory"
     if num_envs >= 2:
         obs = np.stack([x for x in a[::6]])  # observations over time [T, B, N, D]

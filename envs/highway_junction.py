@@ -59,6 +59,14 @@ episode, so a policy that keeps every car waiting fails as surely as one that cr
 ``info["collisions"]`` [B] counts the cars that crashed, ``info["timeouts"]`` [B] the cars that
 timed out, ``info["exits"]`` [B] the cars that left through their exit (the throughput).
 
+**Positions.** ``info["positions"]`` (float32 [B, N, 2], in the info of ``reset()`` and of every
+``step()``, either physics): each car's ``(x, y)`` in metres in highway-env's world frame (the
+junction's centre at the origin; ``car_state()["position"]``, the ego ``x / 100, y / 100`` of the
+observation), where the cars are in the returned observation: after the step's moves, exits,
+crashes and arrivals, and in a row that finished in the step, the new episode's first cars.
+Empty slots (``info["alive"]`` false) hold ``(0, 0)``, the junction's centre: mask them out with
+``alive``. A new array each call.
+
 **Differences from the grid task (IC3Net/MAGIC).** Continuous kinematics instead of cells;
 colliding cars are removed from the road at the end of the step of the crash (penalised once;
 in the grid they drive on and are penalised every step they overlap); arrivals need a clear
@@ -288,6 +296,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         B = self.num_envs
         info = {
             "alive": self.alive.copy(),
+            "positions": self._positions(),
             "final_obs": obs.copy(),
             "final_alive": self.alive.copy(),
             "episode_done": np.zeros(B, dtype=bool),
@@ -617,7 +626,19 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
                     self._reset_env(b)
                     obs[b] = self._observe(b)
         info["alive"] = self.alive.copy()
+        info["positions"] = self._positions()  # after the resets: those of the returned obs
         return obs, rewards, terminated, truncated, info
+
+    def _positions(self) -> np.ndarray:
+        """``info["positions"]``: the cars' ``(x, y)`` [B, N, 2] [m] as a new float32 array, 0 in
+        empty slots (the vectorised physics' array, cast; the car objects' positions otherwise)."""
+        out = np.zeros((self.num_envs, self.num_agents, 2), dtype=np.float32)
+        if self._vector:
+            np.copyto(out, self._phys.pos, where=self.alive[..., None])  # (float64 cast to float32)
+        else:  # one highway-env object per car: this physics steps them one by one anyway
+            for b, i in zip(*np.nonzero(self.alive)):
+                out[b, i] = self.vehicles[b][i].position
+        return out
 
     def _observe_rows(self, rows: np.ndarray) -> np.ndarray:
         """Observations [len(rows), N, D] of environments ``rows`` (formula: module docstring);

@@ -49,6 +49,14 @@ from the predator's own.
 ``info["reached"]`` [B, N] bool: the predators on the prey after the step, in the episode the
 step belonged to (taken before a finished row resets; ``get_state()`` shows the new episode).
 
+**Positions.** ``info["positions"]`` (float32 [B, N, 2], in the info of ``reset()`` and of every
+``step()``): each predator's grid cell as ``(row, col)``, row 0 the top row (action 0 "up" lowers
+the row) and both in ``[0, dim)``, as ``get_state()["predator_pos"]`` and the location one-hot of
+the observation's centre cell (``row * dim + col``) hold them. They belong to the returned
+``obs``: in a row that finished in the step, the new episode's start cells. The prey is no agent
+and has no entry (``get_state()["prey_pos"]``). Every predator is alive, so every entry is a real
+cell. A new array each call (a cast of the state, no alias of it).
+
 **Arrays returned.** When no environment of the batch finished in a step,
 ``info["final_obs"]`` is the ``obs`` array itself (they are equal there by the contract; this
 saves a copy of a multi-megabyte array): copy before writing into either. The observation
@@ -339,9 +347,14 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
         return self._observe(np.arange(B))
 
     # ----------------------------------------------------------------------- the API
+    def _positions(self) -> np.ndarray:
+        """``info["positions"]``: the predators' cells (row, col) [B, N, 2] as a new float32
+        array (the cast copies: callers never alias ``predator_pos``)."""
+        return self.predator_pos.astype(np.float32)
+
     def reset(self, seed: int | None = None):
         rows = self._restart(seed, self._draw_starts)
-        return self._observe(rows), {"alive": self._alive.copy()}
+        return self._observe(rows), {"alive": self._alive.copy(), "positions": self._positions()}
 
     def step(self, actions):
         if not self._started:
@@ -393,6 +406,7 @@ class PredatorPreyEnv(NumpyRNGState, MultiAgentVectorEnv):
                 obs[rows] = self._observe_coordinates(rows)
             else:
                 pooled_write_rows(self._pool, self._write_obs, obs, rows)
+        info["positions"] = self._positions()  # after the resets: the cells of the returned obs
         return obs, rewards, terminated, truncated, info
 
     # ----------------------------------------------------------------------- rendering

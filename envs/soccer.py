@@ -68,6 +68,13 @@ the keeper saves or claims the ball); ``truncated`` after ``max_steps`` (80, MAG
 ``info["episode_success"]`` is "a goal was scored". ``info["end_reason"]`` (int8 [B]) says why
 an episode ended: 0 running, 1 goal, 2 out of play, 3 possession change, 4 time limit.
 
+**Positions**: ``info["positions"]`` (float32 [B, 3, 2], in the info of ``reset()`` and of every
+``step()``): the three attackers' ``(x, y)`` on the pitch, in the pitch units above (not
+metres: GRF's pitch is 2 units long and 0.84 wide, ``+y`` down the screen), the positions of the
+returned observation (in a row that finished in the step, the new episode's start positions).
+The opponents and the own keeper are no agents and have no entry. The attackers are always
+alive, so every entry is a real position. A new array each call.
+
 **Opponents** (scripted, stochastic, ``d = difficulty`` in ``[0, 1]``; speeds per step):
 
 * defender (speed ``0.008 + 0.005 d``): presses the carrier from the goal side (0.015 in front
@@ -534,7 +541,11 @@ class SoccerEnv(NumpyRNGState, MultiAgentVectorEnv):
         self._reset_rows(np.ones(self.num_envs, dtype=bool))
         obs = self._observe()
         alive = np.ones((self.num_envs, self.num_agents), bool)
-        return obs, {"alive": alive}
+        return obs, {"alive": alive, "positions": self._positions()}
+
+    def _positions(self) -> np.ndarray:
+        """``info["positions"]``: the attackers' ``(x, y)`` [B, 3, 2] float32, a new array."""
+        return self.pos[:, ATTACKERS].copy()
 
     def set_state(self, player_pos=None, ball_pos=None, ball_vel=None, owner=None,
                   move_dir=None, facing=None):
@@ -625,6 +636,7 @@ class SoccerEnv(NumpyRNGState, MultiAgentVectorEnv):
         if done.any():
             self._reset_rows(done)
             obs = np.where(done[:, None, None], self._observe(), obs)
+        info["positions"] = self._positions()  # after the resets: those of the returned obs
         return obs, rewards, terminated, truncated, info
 
     def render(self, mode: str = "rgb_array", index: int = 0):

@@ -41,6 +41,13 @@ so a collision of two cars costs each of them -10.
 no collision happened in the whole episode. Besides the contract's keys, ``info["collisions"]``
 ([B, N] bool) marks the cars that collided in the step.
 
+**Positions.** ``info["positions"]`` (float32 [B, N, 2], in the info of ``reset()`` and of every
+``step()``): each car's grid cell as ``(row, col)`` (row 0 the top row; the order of
+``routes[k]``'s cells and of ``road[row, col]``), the cell of the returned observation: after
+the step's moves and arrivals, and in a row that finished in the step, that of the new episode
+(which starts with no car). Slots without a car (``info["alive"]`` false) hold ``(0, 0)``, a
+corner that is never road at any level; mask them out with ``alive``. A new array each call.
+
 **Arrays returned.** When no environment of the batch finished in a step,
 ``info["final_obs"]`` is the ``obs`` array itself (equal there by the contract; no copy): copy
 before writing into either. Observation arrays are recycled (``envs/array_pool.py``) only after
@@ -310,6 +317,11 @@ class TrafficJunctionEnv(NumpyRNGState, MultiAgentVectorEnv):
         classes = self._cell_class[road_padded[:, None] + self._win_offset]  # [n_road, K]
         self._static_columns = 2 + np.arange(K) * self.vocab + classes  # [n_road, K]
         self._car_columns = 2 + np.arange(K) * self.vocab + self.car_index  # car count of each window cell
+        # (row, col) of every padded cell as float32 pairs, for info["positions"]: viewed as one
+        # int64 per cell, so that a step's positions are one 1-D take (~3 us at B=64, N=10)
+        pr, pc = np.divmod(np.arange(side * side), side)
+        self._cell_rc = np.stack([pr - v, pc - v], axis=-1).astype(np.float32).view(np.int64).ravel()
+        self._origin_cell = v * side + v  # the padded cell of grid cell (0, 0): empty slots
         road_number = np.full(side * side, -1, dtype=np.int64)
         road_number[road_padded] = np.arange(rr.size)
         self._route_road = road_number[self._route_cell]  # [R, Lmax] road-cell number
@@ -338,6 +350,16 @@ class TrafficJunctionEnv(NumpyRNGState, MultiAgentVectorEnv):
         """Padded-grid cell of every slot [B, N] (meaningful where alive)."""
         pos = np.minimum(self.route_pos, self.route_len.take(self.route) - 1)
         return self._route_cell.take(self.route * self._route_cell.shape[1] + pos)  # flat take: fast
+
+    def _positions(self, cells: np.ndarray | None = None) -> np.ndarray:
+        """``info["positions"]``: the (row, col) of each car [B, N, 2] float32, 0 where no car is
+        (a new array). ``cells``: ``_car_cells()`` where the caller has it, else computed; its
+        values in slots that are not alive do not matter."""
+        if cells is None:
+            cells = self._car_cells()
+        B, N = self.num_envs, self.num_agents
+        pairs = self._cell_rc.take(np.where(self.alive, cells, self._origin_cell))  # [B, N], new
+        return pairs.view(np.float32).reshape(B, N, 2)
 
     def _observe(self, rows: np.ndarray) -> np.ndarray:
         """Observations [R, N, D] of the environments ``rows`` (an int index array), new array."""
@@ -414,7 +436,7 @@ class TrafficJunctionEnv(NumpyRNGState, MultiAgentVectorEnv):
     # ----------------------------------------------------------------------- the API
     def reset(self, seed: int | None = None):
         rows = self._restart(seed, self._clear)
-        return self._observe(rows), {"alive": self.alive.copy()}
+        return self._observe(rows), {"alive": self.alive.copy(), "positions": self._positions()}
 
     def _add_cars(self) -> np.ndarray | None:
         """Arrivals: each arrival point adds a car with probability p_arrive, in arrival-point
@@ -463,7 +485,8 @@ class TrafficJunctionEnv(NumpyRNGState, MultiAgentVectorEnv):
 
         # collisions: cars sharing a cell after the moves and arrivals, counted for each car
         cells = self._side * self._side
-        car_flat = np.arange(B)[:, None] * cells + self._car_cells()  # [B, N]
+        car_cells = self._car_cells()  # [B, N] (also the positions of info, below)
+        car_flat = np.arange(B)[:, None] * cells + car_cells  # [B, N]
         count = np.bincount(car_flat[self.alive], minlength=B * cells)
         collided = self.alive & (count.take(car_flat) > 1)
         rewards = np.where(
@@ -489,6 +512,8 @@ class TrafficJunctionEnv(NumpyRNGState, MultiAgentVectorEnv):
                 arrived[rows] = False  # a finished row starts a new episode (with no car)
         info["alive"] = self.alive.copy()
         info["arrived"] = arrived if arrived is not None else np.zeros_like(self.alive)
+        # the cells of the returned obs: the resets above emptied their rows (alive false: 0)
+        info["positions"] = self._positions(car_cells)
         return obs, rewards, terminated, truncated, info
 
     # ----------------------------------------------------------------------- rendering

@@ -20,6 +20,8 @@ SCRIPTS = {
     "train_soccer.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4"],
     "train_highway_junction.py": ["--total-steps", "1", "--eval-episodes", "1", "--num-envs", "2"],
     "custom_policy.py": ["--total-steps", "1", "--num-envs", "4"],
+    "train_large_team.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "2",
+                            "--predators", "8"],
     "train_pettingzoo.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "2"],
     "train_vmas.py": ["--total-steps", "1", "--eval-episodes", "2", "--num-envs", "4"],
     "benchmarl_vmas.py": ["--minutes", "0.01", "--frames", "20", "--n-envs", "2",
@@ -31,7 +33,8 @@ RUN_FOLDERS = {"train_pettingzoo.py": ["magic_seed0", "commnet_seed0"],
                "benchmarl_vmas.py": ["magic", "mlp", "gnn"]}
 # scripts that print magicgnn.rl.comparison_line, one line per run folder above
 COMPARED = ("train_predator_prey.py", "train_traffic_junction.py", "train_soccer.py",
-            "train_pettingzoo.py", "train_vmas.py", "train_highway_junction.py")
+            "train_pettingzoo.py", "train_vmas.py", "train_highway_junction.py",
+            "train_large_team.py")
 LINE = re.compile(r"^(\S+): before: (.+) \| after ([\d,]+) env steps \((\d+) s\): (.+)$", re.M)
 
 

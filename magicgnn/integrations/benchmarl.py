@@ -74,6 +74,27 @@ _FIELDS = ("hidden_size", "recurrent", "rounds", "gat_hidden_size", "heads", "gr
            "scheduler_encoder", "scheduler_encoder_channels", "scheduler_encoder_heads",
            "directed", "self_loops", "tau", "attention", "adjacency_grad", "comm_cost", "target_density",
            "comm_cost_lr", "density_control")
+# who may talk to whom: BenchMARL's GnnConfig fields, with their meaning
+_TOPOLOGY_FIELDS = ("topology", "edge_radius", "position_key", "exclude_pos_from_node_features")
+_TOPOLOGIES = ("full", "empty", "from_pos")
+
+
+def _candidate_graph(topology, edge_radius, position_key, exclude_pos_from_node_features):
+    """The :class:`~magicgnn.nn.CandidateGraph` spec of BenchMARL's topology fields (``None``:
+    every pair), with their checks."""
+    if topology not in _TOPOLOGIES:
+        raise ValueError(f"MagicConfig topology must be one of {_TOPOLOGIES}, got {topology!r}")
+    if topology == "from_pos":
+        if position_key is None:
+            raise ValueError("MagicConfig topology 'from_pos' needs position_key (the input key "
+                             "holding the agents' positions)")
+        if not (isinstance(edge_radius, (int, float)) and edge_radius > 0):
+            raise ValueError(f"MagicConfig topology 'from_pos' needs edge_radius > 0, got "
+                             f"{edge_radius!r}")
+        return f"radius:{float(edge_radius)}"
+    if exclude_pos_from_node_features and position_key is None:
+        raise ValueError("MagicConfig exclude_pos_from_node_features needs position_key")
+    return None if topology == "full" else "empty"
 
 
 class Magic(Model):
@@ -89,9 +110,23 @@ class Magic(Model):
 
     def __init__(self, **kwargs):
         options = {k: kwargs.pop(k) for k in _FIELDS}
+        topology = {k: kwargs.pop(k) for k in _TOPOLOGY_FIELDS}
         super().__init__(**kwargs)
-        self.net = MagicComm(self.input_features, self.output_leaf_spec.shape[-1], self.n_agents,
+        candidate_graph = _candidate_graph(**topology)
+        self.obs_keys = list(self.in_keys)
+        self.position_key = None  # the full input key of the positions
+        if topology["position_key"] is not None:
+            found = [k for k in self.in_keys if _leaf(k) == topology["position_key"]]
+            if not found:
+                raise ValueError(f"MagicConfig position_key {topology['position_key']!r} is none "
+                                 f"of the model's input keys {list(self.in_keys)}")
+            self.position_key = found[0]
+            if topology["exclude_pos_from_node_features"]:
+                self.obs_keys = [k for k in self.in_keys if k != self.position_key]
+        features = sum(self.input_spec[k].shape[-1] for k in self.obs_keys)
+        self.net = MagicComm(features, self.output_leaf_spec.shape[-1], self.n_agents,
                              share_params=self.share_params, centralised=self.centralised,
+                             candidate_graph=candidate_graph,
                              **{k: (tuple(v) if isinstance(v, list) else v)
                                 for k, v in options.items()}).to(self.device)
         self.recurrent = self.net.recurrent
@@ -105,10 +140,9 @@ class Magic(Model):
         self.noise_key = None if critic else (self.agent_group, "magic_noise" + suffix)
         self.hidden_keys = ((self.agent_group, f"_magic_h_{self.model_index}"),
                             (self.agent_group, f"_magic_c_{self.model_index}"))
-        self.obs_keys = list(self.in_keys)
         if self.recurrent:
             self.rnn_keys = unravel_key_list(["is_init", *self.hidden_keys])
-            self.in_keys = self.obs_keys + self.rnn_keys
+            self.in_keys = list(self.in_keys) + self.rnn_keys
         self.out_keys = [self.out_key, self.graph_key] + ([self.noise_key] if self.noise_key else [])
 
     @property
@@ -153,29 +187,42 @@ class Magic(Model):
             tensordict.set(self.noise_key, draws.reshape(*obs.shape[:-1], *draws.shape[2:]))
         return tensordict
 
+    def _positions(self, tensordict: TensorDictBase, obs: Tensor) -> Optional[Tensor]:
+        """The positions ``[*, N, D]`` the candidate graph is built from (``None``: none is)."""
+        if self.net.candidates is None:
+            return None
+        if self.position_key is None:  # topology "empty": the candidates need no positions
+            return obs.new_zeros(*obs.shape[:-1], 1)
+        return tensordict.get(self.position_key).to(obs.dtype)
+
     def _run(self, tensordict: TensorDictBase, obs: Tensor) -> TensorDictBase:
         det = True if graphs_deterministic() else None
+        pos = self._positions(tensordict, obs)
         h0 = tensordict.get(self.hidden_keys[0], None) if self.recurrent else None
         if self.recurrent and h0 is None:  # the loss / a critic: whole [B, T] sequences
             is_init = tensordict.get("is_init")
             if obs.dim() == 3:  # no time dimension (one step from a zero state)
                 obs, is_init = obs.unsqueeze(1), is_init.unsqueeze(1)
-                out, graphs, _ = self.net.forward_sequence(obs, is_init, deterministic=det)
+                pos = None if pos is None else pos.unsqueeze(1)
+                out, graphs, _ = self.net.forward_sequence(obs, is_init, deterministic=det,
+                                                           positions=pos)
                 out, graphs = out.squeeze(1), graphs.squeeze(1)
             else:
                 lead = obs.shape[:-3]
                 flat = obs.reshape(-1, *obs.shape[-3:])
+                pos = None if pos is None else pos.reshape(*flat.shape[:3], pos.size(-1))
                 out, graphs, _ = self.net.forward_sequence(
-                    flat, is_init.reshape(*flat.shape[:2], 1), deterministic=det)
+                    flat, is_init.reshape(*flat.shape[:2], 1), deterministic=det, positions=pos)
                 out = out.reshape(*lead, *out.shape[1:])
                 graphs = graphs.reshape(*lead, *graphs.shape[1:])
         elif self.recurrent:  # collection: one step, carry the state
             state = (h0, tensordict.get(self.hidden_keys[1]))
-            out, graphs, (h, c) = self.net(obs, state, tensordict.get("is_init"), deterministic=det)
+            out, graphs, (h, c) = self.net(obs, state, tensordict.get("is_init"), deterministic=det,
+                                           positions=pos)
             tensordict.set(("next", *self.hidden_keys[0]), h)
             tensordict.set(("next", *self.hidden_keys[1]), c)
         else:
-            out, graphs, _ = self.net(obs, deterministic=det)
+            out, graphs, _ = self.net(obs, deterministic=det, positions=pos)
         tensordict.set(self.out_key, out)
         tensordict.set(self.graph_key, graphs.detach().transpose(-3, -2))  # [*, N, L, N]
         return tensordict
@@ -205,6 +252,14 @@ class MagicConfig(ModelConfig):
     pass through the model's output, so it works with any BenchMARL algorithm, and λ is a
     buffer of the model (in BenchMARL's checkpoints). :class:`MagicGraphLogger` logs λ and the
     mean edge probability.
+
+    Who may talk to whom, with the meaning of BenchMARL's ``GnnConfig``: ``topology``
+    (``"full"``: every pair, the paper's; ``"empty"``: no pair of distinct agents;
+    ``"from_pos"``: the agents within ``edge_radius`` of each other, rebuilt at every step from
+    the input key whose last element is ``position_key``), ``exclude_pos_from_node_features``
+    (that key is not part of the agents' features). The schedulers then choose among those
+    pairs, and every round, their encoder included, sees only them
+    (:class:`~magicgnn.nn.CandidateGraph`, the dense form's ``candidates``).
     """
 
     hidden_size: int = 128
@@ -225,6 +280,10 @@ class MagicConfig(ModelConfig):
     target_density: Optional[float] = None
     comm_cost_lr: float = 0.05
     density_control: str = "lambda"
+    topology: str = "full"
+    edge_radius: Optional[float] = None
+    position_key: Optional[str] = None
+    exclude_pos_from_node_features: bool = False
 
     @staticmethod
     def associated_class():

@@ -44,7 +44,7 @@ from tensordict import TensorDictBase  # noqa: E402
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
-from ..nn import CommStack
+from ..nn import CandidateGraph, CommStack
 from ..nn.comm_budget import CommBudget, add_loss_gradient
 from ..nn.comm_stack import round_defaults
 
@@ -131,6 +131,11 @@ class MagicComm(nn.Module):
         centralised (bool): mean-pool :math:`[h \| m]` over agents before the head; the output
             then has no agent dimension when ``share_params`` (else one head per agent).
             (default: False)
+        candidate_graph (str, optional): who may talk to whom, rebuilt from ``positions`` at
+            every call (:class:`~magicgnn.nn.CandidateGraph`: ``"radius:R"``, ``"knn:K"``,
+            ``"complete"``, ``"empty"``); every round, the schedulers' encoder included, sees
+            only those pairs (the dense form's ``candidates`` mask of
+            :class:`~magicgnn.nn.CommStack`). ``None``: every pair. (default: None)
 
     Shapes:
         - :meth:`forward`: ``obs`` :math:`(*, N, D)`, ``state`` ``(h, c)`` each :math:`(*, N, H)`
@@ -151,8 +156,10 @@ class MagicComm(nn.Module):
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
                  attention: str = "gat", adjacency_grad: str = "eq8", comm_cost: float = 0.0,
                  target_density: Optional[float] = None, comm_cost_lr: float = 0.05,
-                 density_control: str = "lambda", share_params: bool = True, centralised: bool = False):
+                 density_control: str = "lambda", share_params: bool = True, centralised: bool = False,
+                 candidate_graph: Optional[str] = None):
         super().__init__()
+        self.candidates = None if candidate_graph is None else CandidateGraph(candidate_graph)
         self.in_features = _positive_int("in_features", in_features)
         self.out_features = _positive_int("out_features", out_features)
         self.hidden_size = H = _positive_int("hidden_size", hidden_size)
@@ -228,10 +235,29 @@ class MagicComm(nn.Module):
         h = torch.sigmoid(o) * torch.tanh(c)
         return h, (h, c)
 
-    def _communicate(self, h: Tensor, deterministic: Optional[bool]) -> Tuple[Tensor, Tensor]:
+    def _candidates(self, positions: Optional[Tensor], like: Tensor) -> Optional[Tensor]:
+        """The dense candidate mask ``[B', N, N]`` of ``positions`` ``[*, N, D]`` (``None``
+        without a candidate graph)."""
+        if self.candidates is None:
+            if positions is not None:
+                raise ValueError("positions: this MagicComm has no candidate_graph to build from them")
+            return None
+        *batch, N, _ = like.shape
+        if positions is None:
+            raise ValueError(f"positions: MagicComm(candidate_graph={self.candidates.spec!r}) "
+                             f"needs the agents' positions [*batch, n_agents, D]")
+        if tuple(positions.shape[:-1]) != (*batch, N) or not positions.is_floating_point():
+            raise ValueError(f"positions must be a float tensor of shape [*batch, n_agents, D] = "
+                             f"{(*batch, N, 'D')} (from obs), got {tuple(positions.shape)}")
+        return self.candidates.mask(positions.reshape(-1, N, positions.size(-1)))
+
+    def _communicate(self, h: Tensor, deterministic: Optional[bool],
+                     positions: Optional[Tensor] = None) -> Tuple[Tensor, Tensor]:
         *batch, N, H = h.shape
+        candidates = self._candidates(positions, h)
         m, graphs, probs = self.comm(h.reshape(-1, N, H), deterministic=deterministic,
-                                     _trusted=True, return_probs=True)  # [B', N, H], [L, B', N, N] x2
+                                     candidates=candidates, _trusted=True,
+                                     return_probs=True)  # [B', N, H], [L, B', N, N] x2
         z = torch.cat([h, m.view(*batch, N, H)], dim=-1)  # [*, N, 2H]
         z = self._budget(z, probs)
         graphs = graphs.movedim(0, 1).reshape(*batch, self.rounds, N, N)
@@ -280,17 +306,18 @@ class MagicComm(nn.Module):
         return h, c
 
     def forward(self, obs: Tensor, state: Optional[State] = None,
-                is_init: Optional[Tensor] = None,
-                deterministic: Optional[bool] = None) -> Tuple[Tensor, Tensor, Optional[State]]:
+                is_init: Optional[Tensor] = None, deterministic: Optional[bool] = None,
+                positions: Optional[Tensor] = None) -> Tuple[Tensor, Tensor, Optional[State]]:
         self._check(obs)
         if self.recurrent:
             state = self._reset(state, is_init, obs)
         h, state = self._core(obs, state)
-        out, graphs = self._communicate(h, deterministic)
+        out, graphs = self._communicate(h, deterministic, positions)
         return out, graphs, state
 
     def forward_sequence(self, obs: Tensor, is_init: Optional[Tensor] = None,
-                         state: Optional[State] = None, deterministic: Optional[bool] = None):
+                         state: Optional[State] = None, deterministic: Optional[bool] = None,
+                         positions: Optional[Tensor] = None):
         """Runs ``T`` steps of ``obs`` ``[B, T, N, D]``, zeroing the state where
         ``is_init[:, t]``; the communication of all steps is batched after the recurrence.
         Returns ``(out [B, T, ...], graphs [B, T, L, N, N], states (h, c) [B, T, N, H] after
@@ -301,7 +328,7 @@ class MagicComm(nn.Module):
                              f"sequence form, got {tuple(obs.shape)}")
         if not self.recurrent:
             h, _ = self._core(obs, None)
-            out, graphs = self._communicate(h, deterministic)
+            out, graphs = self._communicate(h, deterministic, positions)
             return out, graphs, None
         B, T = obs.shape[:2]
         if is_init is not None and tuple(is_init.shape[:2]) != (B, T):
@@ -322,7 +349,7 @@ class MagicComm(nn.Module):
             hs.append(h)
             cs.append(c)
         h_all, c_all = torch.stack(hs, 1), torch.stack(cs, 1)  # [B, T, N, H]
-        out, graphs = self._communicate(h_all, deterministic)
+        out, graphs = self._communicate(h_all, deterministic, positions)
         return out, graphs, (h_all, c_all)
 
 

@@ -19,6 +19,12 @@
   the device: ``magicgnn.rl.rollout.Collector`` takes a tensor as it is (``torch_native``), so a
   policy on the same device trains with no copy at all. ``output="numpy"`` converts everything
   to numpy instead (for numpy-only tools and ``magicgnn.envs.conformance``).
+* ``info["positions"]`` (in the info of ``reset()`` and of every ``step()``): the policy agents'
+  ``state.pos`` (its first two dimensions, VMAS's world coordinates), a float32 numpy array
+  ``[B, N, 2]`` on the host whatever ``output`` is (a small array, for graph building and
+  plots), that of the returned observation (in a world reset in the step, its new episode's
+  start). On the step path it shares the one device-to-host copy of the done flags (one sync per
+  step, as before); a step in which some world finished copies the reset worlds' positions again.
 * Episodes end when the scenario's ``done()`` is true (``terminated``) or after ``max_steps``
   steps (``truncated``; VMAS scenarios have no horizon of their own, so the default is 100, as
   in VMAS's benchmarks). Finished worlds are reset inside the step (same-step autoreset,
@@ -258,6 +264,11 @@ class VmasVectorEnv(MultiAgentVectorEnv):
                                               get_infos=False, get_dones=False)
         return self._stack(obs[0])  # ([per-agent observations],)
 
+    def _positions(self) -> torch.Tensor:
+        """The policy agents' ``state.pos[:, :2]`` as [B, N, 2] float32 on the VMAS device (a new
+        tensor: ``torch.stack`` copies, so no caller aliases VMAS's state)."""
+        return torch.stack([a.state.pos[:, :2] for a in self._env.agents], dim=1).to(torch.float32)
+
     def _out(self, x: torch.Tensor):
         return x.cpu().numpy() if self.output == "numpy" else x
 
@@ -284,7 +295,7 @@ class VmasVectorEnv(MultiAgentVectorEnv):
         self._t[:] = 0
         self._return.zero_()
         alive = torch.ones(self.num_envs, self.num_agents, dtype=torch.bool, device=self.device)
-        return self._out(obs), {"alive": self._out(alive)}
+        return self._out(obs), {"alive": self._out(alive), "positions": self._positions().cpu().numpy()}
 
     def step(self, actions):
         act = self._actions(actions)
@@ -292,8 +303,12 @@ class VmasVectorEnv(MultiAgentVectorEnv):
             obs_l, rew_l, term, trunc, _ = self._env.step([act[:, i:i + 1] for i in range(self.num_agents)])
         obs = self._stack(obs_l)
         rewards = torch.stack(rew_l, dim=1).to(torch.float32)
-        done_t = torch.stack([term, trunc])  # [2, B], one copy to the host below
-        term_np, trunc_np = (x.astype(bool) for x in done_t.cpu().numpy())
+        # the done flags and the positions [B, 2 + 2N] in one copy to the host (one sync)
+        B, N = self.num_envs, self.num_agents
+        host = torch.cat([torch.stack([term, trunc], dim=1).to(torch.float32),
+                          self._positions().reshape(B, 2 * N)], dim=1).cpu().numpy()
+        term_np, trunc_np = host[:, 0] > 0.5, host[:, 1] > 0.5
+        positions = np.ascontiguousarray(host[:, 2:]).reshape(B, N, 2)
         trunc_np = trunc_np & ~term_np  # a world that ends at the horizon by done() terminated
         done = term_np | trunc_np
         self._t += 1
@@ -310,10 +325,11 @@ class VmasVectorEnv(MultiAgentVectorEnv):
                 for b in rows.tolist():
                     self._env.reset_at(b, return_observations=False)
             obs = self._observe()  # the reset worlds' first observation, the others unchanged
+            positions[rows] = self._positions()[torch.as_tensor(rows, device=self.device)].cpu().numpy()
             self._t[rows] = 0
             self._return[torch.as_tensor(rows, device=self.device)] = 0.0
         success = done & term_np if self.success == "terminated" else np.zeros(self.num_envs, dtype=bool)
-        info = {"alive": self._out(alive), "arrived": self._no_arrivals.copy(),
+        info = {"alive": self._out(alive), "arrived": self._no_arrivals.copy(), "positions": positions,
                 **episode_info(self._out(final_obs), self._out(alive), done, success, lengths, returns)}
         return self._out(obs), self._out(rewards), term_np, trunc_np, info
 

@@ -3,7 +3,7 @@ from .diff_gat_conv import DiffGATConv
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .scheduler import Scheduler
 from .sparse_scheduler import SparseScheduler
-from .candidate_graphs import complete_graph, knn_graph, radius_graph
+from .candidate_graphs import CandidateGraph, complete_graph, knn_graph, radius_graph
 from .graph_schedulers import CompleteScheduler, FixedScheduler
 from .comm_stack import CommStack
 from .gumbel import gumbel_edge, sample_gumbel
@@ -17,6 +17,7 @@ __all__ = [
     "radius_graph",
     "knn_graph",
     "complete_graph",
+    "CandidateGraph",
     "CompleteScheduler",
     "FixedScheduler",
     "CommStack",

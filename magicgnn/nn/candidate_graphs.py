@@ -14,6 +14,10 @@ have no edges; environments never connect to each other.
   receivers against their environment (memory :math:`O(S N)` per block of :math:`S`).
 * :func:`complete_graph`: every alive pair (what the dense forms use).
 
+:class:`CandidateGraph` names one of them by a string (``"radius:R"``, ``"knn:K"``,
+``"complete"``), as policies and configs take it; :func:`to_dense` scatters edge weights back to
+``[L, B, N, N]`` graphs.
+
 PyG's own ``radius_graph`` / ``knn_graph`` need pyg-lib or torch-cluster, which have no build for
 the torch versions this library pins; these builders need torch only.
 """
@@ -140,4 +144,87 @@ def complete_graph(batch_size: int, num_agents: int, alive: Optional[Tensor] = N
     return torch.stack([b * N + j, b * N + i])
 
 
-__all__ = ["radius_graph", "knn_graph", "complete_graph"]
+def add_self_loops(edge_index: Tensor, pos: Tensor, alive: Optional[Tensor] = None) -> Tensor:
+    """``edge_index`` with the self-edge of every alive agent that lacks one, in the builders'
+    order."""
+    B, N, ids = _nodes(pos, alive)
+    src, dst = edge_index
+    has = torch.zeros(B * N, dtype=torch.bool, device=pos.device)
+    has[dst[src == dst]] = True
+    new = ids[~has[ids]]
+    return _sorted(torch.cat([src, new]), torch.cat([dst, new]), B * N)
+
+
+class CandidateGraph:
+    r"""A candidate-graph rule named by a string, built from positions at every step:
+
+    * ``"radius:R"``: :func:`radius_graph` with range :math:`R` (a communication range);
+    * ``"knn:K"``: :func:`knn_graph`, each agent receiving from its :math:`K` nearest others;
+    * ``"complete"``: :func:`complete_graph`, every alive pair;
+    * ``"empty"``: no pair of distinct agents (BenchMARL's ``topology: empty``), a control.
+
+    Every alive agent also gets its self-edge (the dense forms' diagonal, where an agent's own
+    message enters its attention). ``graph(pos [B, N, D], alive [B, N])`` returns
+    ``edge_index`` ``[2, E]`` over the flattened agents ``b N + i``; ``graph.mask(pos, alive)``
+    the same candidates as a dense ``[B, N, N]`` bool mask (row = receiver), for the dense forms.
+    """
+
+    KINDS = ("radius", "knn", "complete", "empty")
+
+    def __init__(self, spec: str):
+        if not isinstance(spec, str):
+            raise ValueError(f"candidate_graph must be a str ('radius:R', 'knn:K', 'complete' or "
+                             f"'empty'), got {spec!r}")
+        kind, _, arg = spec.partition(":")
+        self.spec, self.kind = spec, kind
+        if kind in ("complete", "empty") and not arg:
+            self.value = None
+        elif kind == "radius" and _number(arg, float) is not None and float(arg) > 0:
+            self.value = float(arg)
+        elif kind == "knn" and _number(arg, int) is not None and int(arg) >= 1:
+            self.value = int(arg)
+        else:
+            raise ValueError(f"candidate_graph must be 'radius:R' (R > 0), 'knn:K' (K >= 1), "
+                             f"'complete' or 'empty', got {spec!r}")
+
+    def __call__(self, pos: Tensor, alive: Optional[Tensor] = None) -> Tensor:
+        if self.kind == "complete":
+            check_rank("pos", pos, 3, "[B, N, D]")
+            return complete_graph(pos.size(0), pos.size(1), alive=alive, loop=True,
+                                  device=pos.device)
+        if self.kind == "radius":
+            return radius_graph(pos, self.value, alive=alive, loop=True)
+        if self.kind == "empty":
+            return add_self_loops(torch.zeros(2, 0, dtype=torch.long, device=pos.device), pos, alive)
+        return add_self_loops(knn_graph(pos, self.value, alive=alive), pos, alive)
+
+    def mask(self, pos: Tensor, alive: Optional[Tensor] = None) -> Tensor:
+        """The candidates as a dense ``[B, N, N]`` bool mask (row = receiver, column = sender)."""
+        B, N = pos.shape[:2]
+        edge_index = self(pos, alive)
+        ones = torch.ones(1, edge_index.size(1), dtype=torch.float32, device=pos.device)
+        return to_dense(ones, edge_index, B, N)[0].bool()
+
+    def __repr__(self) -> str:
+        return f"CandidateGraph({self.spec!r})"
+
+
+def _number(text: str, kind):
+    try:
+        return kind(text)
+    except ValueError:
+        return None
+
+
+def to_dense(weights: Tensor, edge_index: Tensor, batch_size: int, num_agents: int) -> Tensor:
+    """Edge weights ``[L, E]`` on ``edge_index`` as dense graphs ``[L, B, N, N]`` (row =
+    receiver, column = sender; 0 off the edges), with gradient into ``weights``."""
+    N = num_agents
+    src, dst = edge_index
+    flat = dst * N + src % N  # b N N + i N + j
+    out = weights.new_zeros(weights.size(0), batch_size * N * N)
+    return out.index_copy(1, flat, weights).view(-1, batch_size, N, N)
+
+
+__all__ = ["radius_graph", "knn_graph", "complete_graph", "add_self_loops", "CandidateGraph",
+           "to_dense"]

@@ -14,6 +14,7 @@ from .diff_gat_conv import DiffGATConv
 from .graph_schedulers import CompleteScheduler, FixedScheduler
 from .masks import pair_mask
 from .scheduler import Scheduler
+from .sparse_scheduler import SparseScheduler
 
 _ACTIVATIONS = {"elu": F.elu, "relu": F.relu, "tanh": torch.tanh, "none": lambda x: x}
 _GRAPH_KINDS = ("learned", "shared", "complete")
@@ -74,7 +75,7 @@ class CommStack(torch.nn.Module):
     ``graphs[l]`` is ``"learned"`` (a :class:`Scheduler` head of its own; every learned head
     after the first reads the first one's encoder output), ``"shared"`` (round :math:`l-1`'s
     graph), ``"complete"`` (:class:`CompleteScheduler`) or a fixed ``[N, N]`` / ``[B, N, N]``
-    tensor (:class:`FixedScheduler`). Gradients of a loss on the output reach every learned
+    tensor (:class:`FixedScheduler`; also given as nested lists, as JSON holds it). Gradients of a loss on the output reach every learned
     scheduler through the straight-through graphs. Masked agents' output rows are zero.
 
     Args:
@@ -128,6 +129,16 @@ class CommStack(torch.nn.Module):
     :math:`j`'s column of every learned and complete round's graph only where it is open,
     :math:`G_{ij} \gamma_j` (a shared round reuses the gated graph; a fixed graph is left as
     given). ``probs`` are returned before the gate.
+
+    **Candidate graphs** bound who may talk to whom at this step (a communication range, see
+    :class:`~magicgnn.nn.CandidateGraph`): every round, the learned schedulers' GAT encoder
+    included, sees only the candidate pairs, so nothing crosses the candidate graph (an agent's
+    output depends on agents within ``rounds + 1`` candidate hops with a scheduler encoder).
+    The sparse form takes them as ``edge_index`` :math:`(2, E)` over the flattened agents
+    :math:`bN + i` (row 0 = sender), costs :math:`O(E)` and returns the graphs and ``probs`` as
+    edge weights :math:`(L, E)` on those edges (0 on edges touching a masked agent); the dense
+    form takes ``candidates`` :math:`(B, N, N)` bool (row = receiver) and multiplies every
+    round's graph by it. On the same candidates both compute the same function (tested).
 
     Shapes:
         - **input:** ``x`` :math:`(B, N, C_{in})`, ``mask`` :math:`(B, N)` bool or ``None``,
@@ -189,6 +200,12 @@ class CommStack(torch.nn.Module):
         first_learned: Optional[Scheduler] = None
         self._first_learned: Optional[str] = None  # key of the scheduler owning the encoder
         for l, kind in enumerate(graphs):
+            if isinstance(kind, (list, tuple)):  # a matrix as nested lists (JSON: CLI, run.json)
+                try:
+                    kind = torch.tensor(kind, dtype=torch.float32)
+                except (TypeError, ValueError):
+                    raise ValueError(f"graphs[{l}] must be one of {_GRAPH_KINDS}, a tensor or an "
+                                     f"[N, N] matrix of numbers (nested lists), got {kind!r}") from None
             if isinstance(kind, torch.Tensor):
                 self.graph_kinds.append("fixed")
                 self.schedulers[str(l)] = FixedScheduler(kind, name=f"graphs[{l}]")
@@ -202,7 +219,9 @@ class CommStack(torch.nn.Module):
             elif kind == "learned":
                 self.graph_kinds.append("learned")
                 shared_enc = first_learned.encoder if first_learned is not None else None
-                sched = Scheduler(self.scheduler_in_channels, use_encoder=scheduler_encoder,
+                # the sparse form's schedulers encode and score on edges (same parameters)
+                sched_cls = Scheduler if form == "dense" else SparseScheduler
+                sched = sched_cls(self.scheduler_in_channels, use_encoder=scheduler_encoder,
                                   encoder_channels=scheduler_encoder_channels,
                                   encoder_heads=scheduler_encoder_heads, directed=directed,
                                   self_loops=self_loops, tau=tau, encoder=shared_enc,
@@ -235,8 +254,9 @@ class CommStack(torch.nn.Module):
 
     def forward(self, x: Tensor, mask: Optional[Tensor] = None,
                 scheduler_input: Optional[Tensor] = None,
-                deterministic: Optional[bool] = None, *, return_probs: bool = False,
-                sender_gate: Optional[Tensor] = None, _trusted: bool = False):
+                deterministic: Optional[bool] = None, *, edge_index: Optional[Tensor] = None,
+                candidates: Optional[Tensor] = None, return_probs: bool = False, sender_gate: Optional[Tensor] = None,
+                _trusted: bool = False):
         # ``_trusted`` is private (the policies pass it for inputs they built): skips the
         # finiteness checks of ``x`` and ``scheduler_input`` (a host sync each)
         check_rank("x", x, 3, "[B, N, C]")
@@ -258,18 +278,33 @@ class CommStack(torch.nn.Module):
             if tuple(sender_gate.shape) != (B, N):
                 raise ValueError(f"sender_gate must have shape [B, N] = {(B, N)} (from x), "
                                  f"got {tuple(sender_gate.shape)}")
-            sender_gate = sender_gate.to(x.dtype).unsqueeze(1)  # [B, 1(i), N(j)]
-
-        # the shared encoder output, computed once for all learned heads (inputs checked above)
-        z = None
-        if self._first_learned is not None:
-            z = self.schedulers[self._first_learned].encode(s, mask, _trusted=True)
+            sender_gate = sender_gate.to(x.dtype)
+        if edge_index is not None:
+            return self._forward_candidates(x, s, mask, edge_index, deterministic, return_probs,
+                                            sender_gate, _trusted)
+        if sender_gate is not None:
+            sender_gate = sender_gate.unsqueeze(1)  # [B, 1(i), N(j)]
+        if candidates is not None:
+            if self.form != "dense":
+                raise ValueError("candidates: a dense candidate mask needs CommStack(form='dense'); "
+                                 "the sparse form takes the candidate edges as edge_index")
+            if tuple(candidates.shape) != (B, N, N) or candidates.dtype != torch.bool:
+                raise ValueError(f"candidates must be a bool tensor of shape [B, N, N] = "
+                                 f"{(B, N, N)} (from x), got {tuple(candidates.shape)} of dtype "
+                                 f"{candidates.dtype}")
+            candidates = candidates.to(x.dtype)
 
         graphs, probs = [], []
         pairs = edge_index = None
+        z = None  # the shared encoder output, computed once for all learned heads
         if self.form == "sparse":
             # every alive (receiver, sender) pair is an edge, also where g = 0 (it has a gradient)
             pairs, edge_index = alive_edges(mask, B, N, x.device)
+            if self._first_learned is not None:
+                enc = self.schedulers[self._first_learned]
+                z = enc.encode_sparse(s.reshape(B * N, -1), edge_index, _trusted=True).view(B, N, -1)
+        elif self._first_learned is not None:
+            z = self.schedulers[self._first_learned].encode(s, mask, graph=candidates, _trusted=True)
         h = x
         trusted = False  # graph built by our own schedulers (already in [0, 1]), not user-given
         for l, kind in enumerate(self.graph_kinds):
@@ -285,6 +320,9 @@ class CommStack(torch.nn.Module):
                 adj = self.schedulers[str(l)](s, mask)
                 p = adj.detach() if return_probs else None
             adj = adj.to(x.dtype)
+            if candidates is not None and kind != "shared":  # nothing off the candidate pairs
+                adj = adj * candidates
+                p = None if p is None else p * candidates
             if sender_gate is not None and kind in ("learned", "complete"):
                 adj = adj * sender_gate  # closed senders' columns zeroed (values stay in [0, 1])
             graphs.append(adj)
@@ -303,6 +341,80 @@ class CommStack(torch.nn.Module):
         if return_probs:
             return h, torch.stack(graphs), torch.stack(probs)
         return h, torch.stack(graphs)
+
+    def _forward_candidates(self, x: Tensor, s: Tensor, mask: Optional[Tensor], edge_index: Tensor,
+                            deterministic: Optional[bool], return_probs: bool,
+                            sender_gate: Optional[Tensor], trusted: bool):
+        """The rounds on a candidate graph: every scheduler, encoder and processor sees only
+        its edges (among alive agents); graphs are returned as edge weights ``[L, E]``."""
+        B, N, _ = x.shape
+        if self.form != "sparse":
+            raise ValueError("edge_index: a candidate graph needs CommStack(form='sparse')")
+        if (not isinstance(edge_index, Tensor) or edge_index.dim() != 2 or edge_index.size(0) != 2
+                or edge_index.dtype != torch.long):
+            shape = tuple(edge_index.shape) if isinstance(edge_index, Tensor) else type(edge_index).__name__
+            raise ValueError(f"edge_index must be a long tensor of shape [2, E], got {shape}"
+                             + (f" of dtype {edge_index.dtype}" if isinstance(edge_index, Tensor) else ""))
+        if not trusted and edge_index.numel() and (int(edge_index.min()) < 0
+                                                   or int(edge_index.max()) >= B * N):
+            raise ValueError(f"edge_index must index the B * N = {B * N} flattened agents "
+                             f"(node b * N + i), got values in [{int(edge_index.min())}, "
+                             f"{int(edge_index.max())}]")
+        E = edge_index.size(1)
+        keep = None
+        ei = edge_index
+        if mask is not None:  # absent agents neither send nor receive, the encoder included
+            alive = mask.reshape(-1)
+            keep = alive[edge_index[0]] & alive[edge_index[1]]
+            ei = edge_index[:, keep]
+        src, dst = ei
+        loops = src == dst
+        z = None
+        if self._first_learned is not None:
+            z = self.schedulers[self._first_learned].encode_sparse(
+                s.reshape(B * N, -1), ei, _trusted=True)
+        h = x.reshape(B * N, -1)
+        live = None if mask is None else mask.reshape(-1, 1).to(x.dtype)
+        weights, probs = [], []
+        for l, kind in enumerate(self.graph_kinds):
+            if kind == "shared":
+                w, p = weights[-1], probs[-1]
+            else:
+                if kind == "learned":
+                    w, p = self.schedulers[str(l)].sample_edges(z, ei, deterministic,
+                                                                return_probs=True)
+                elif kind == "complete":
+                    w = h.new_ones(ei.size(1))
+                    if self.schedulers[str(l)].self_loops == "remove":
+                        w = w.masked_fill(loops, 0.0)
+                    p = w
+                else:  # fixed [N, N] or [B, N, N]: its entry (receiver i, sender j) per edge
+                    adj = self.schedulers[str(l)].adj.to(x.dtype)
+                    if adj.size(-1) != N:
+                        raise ValueError(f"x must have N = {adj.size(-1)} agents (from the fixed "
+                                         f"graphs[{l}] of shape {tuple(adj.shape)}), got {N}")
+                    if adj.dim() == 3 and adj.size(0) not in (1, B):
+                        raise ValueError(f"graphs[{l}] must have batch size 1 or B = {B} (from "
+                                         f"x), got {tuple(adj.shape)}")
+                    b = dst // N if adj.dim() == 3 and adj.size(0) == B else torch.zeros_like(dst)
+                    w = adj.reshape(-1, N, N)[b, dst % N, src % N]
+                    p = w
+                w = w.to(x.dtype)
+                if sender_gate is not None and kind in ("learned", "complete"):
+                    w = w * sender_gate.reshape(-1)[src]  # closed senders' edges zeroed
+            weights.append(w)
+            probs.append(p.to(x.dtype))
+            h = self.convs[l](h, ei, w, _trusted=True)
+            if live is not None:
+                h = h * live  # as dense: absent agents' rows are zero
+            if l < self.rounds - 1:
+                h = self._act(h)
+        out = h.view(B, N, -1)
+        graphs, probs = torch.stack(weights), torch.stack(probs)  # [L, E'] over the kept edges
+        if keep is not None:  # back to the given edge list: dropped edges weigh 0
+            graphs = graphs.new_zeros(self.rounds, E).index_copy(1, keep.nonzero().view(-1), graphs)
+            probs = probs.new_zeros(self.rounds, E).index_copy(1, keep.nonzero().view(-1), probs)
+        return (out, graphs, probs) if return_probs else (out, graphs)
 
     def __repr__(self) -> str:
         return (f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, "

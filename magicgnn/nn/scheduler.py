@@ -166,12 +166,17 @@ class Scheduler(torch.nn.Module):
             self.encoder.reset_parameters()
 
     # ------------------------------------------------------------------ encoding
-    def encode(self, x: Tensor, mask: Optional[Tensor] = None, *, _trusted: bool = False) -> Tensor:
-        """The per-agent encoding :math:`\\mathbf{z}` ``[B, N, D]`` (``x`` itself without encoder).
+    def encode(self, x: Tensor, mask: Optional[Tensor] = None, *, graph: Optional[Tensor] = None,
+               _trusted: bool = False) -> Tensor:
+        """The per-agent encoding :math:`\\mathbf{z}` ``[B, N, D]`` (``x`` itself without encoder),
+        the GAT encoder over the complete graph of alive agents, or over ``graph`` ``[B, N, N]``
+        (0/1, a candidate graph: then nothing reaches an agent from outside it).
         (``_trusted``, private: ``x`` built by the library, skip its finiteness check.)"""
         x, mask = self._check_input(x, mask, self.in_channels, "in_channels", trusted=_trusted)
         if self.encoder is None:
             return x
+        if graph is not None:
+            return self.encoder(x, graph.to(x.dtype), mask, _trusted=True)
         B, N, _ = x.shape
         complete = x.new_ones(B, N, N)  # complete graph among alive agents (masked in the conv)
         if isinstance(self.encoder, DenseDiffGATConv):

@@ -50,18 +50,22 @@ class SparseScheduler(Scheduler):
     def __init__(self, in_channels: int, hidden_channels: Union[int, Sequence[int], None] = None,
                  use_encoder: bool = True, encoder_channels: int = 32, encoder_heads: int = 8,
                  directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
-                 hard: bool = True, edge_gradient: str = "straight_through"):
-        encoder = (DiffGATConv(in_channels, encoder_channels, heads=encoder_heads, concat=False)
-                   if use_encoder else None)
+                 hard: bool = True, edge_gradient: str = "straight_through",
+                 encoder: Optional[DiffGATConv] = None):
+        owns = encoder is None
+        if encoder is None and use_encoder:
+            encoder = DiffGATConv(in_channels, encoder_channels, heads=encoder_heads, concat=False)
         super().__init__(in_channels, hidden_channels, use_encoder=use_encoder,
                          encoder_channels=encoder_channels, encoder_heads=encoder_heads,
                          directed=directed, self_loops=self_loops, tau=tau, hard=hard,
                          encoder=encoder, edge_gradient=edge_gradient)
-        self._owns_encoder = True  # built here, not shared
+        self._owns_encoder = owns  # a shared encoder (CommStack's later heads) is reset by its owner
 
-    def encode_sparse(self, x: Tensor, edge_index: Tensor) -> Tensor:
-        """The per-agent encoding ``[N, D]``: the GAT encoder over the candidate edges."""
-        self._check_sparse(x, edge_index)
+    def encode_sparse(self, x: Tensor, edge_index: Tensor, *, _trusted: bool = False) -> Tensor:
+        """The per-agent encoding ``[N, D]``: the GAT encoder over the candidate edges.
+        (``_trusted``, private: inputs built by the library, their checks skipped.)"""
+        if not _trusted:
+            self._check_sparse(x, edge_index)
         if self.encoder is None:
             return x
         return self.encoder(x, edge_index, _trusted=True)
@@ -81,16 +85,23 @@ class SparseScheduler(Scheduler):
                 noise: Optional[Tensor] = None, *, return_probs: bool = False):
         """Edge weights ``[E]`` of the candidate graph; ``noise`` ``[E, 2]`` replaces the
         Gumbel draw (tests)."""
+        z = self.encode_sparse(x, edge_index)
+        return self.sample_edges(z, edge_index, deterministic, noise, return_probs=return_probs)
+
+    def sample_edges(self, z: Tensor, edge_index: Tensor, deterministic: Optional[bool] = None,
+                     noise: Optional[Tensor] = None, *, return_probs: bool = False):
+        """:meth:`forward` from an encoding ``z`` ``[N, D]`` (e.g. a shared encoder's output):
+        the candidate edges' hard weights ``[E]`` (and, with ``return_probs``, their
+        :math:`P(g_e = 1)` with gradient)."""
         if deterministic is None:
             deterministic = not self.training
-        z = self.encode_sparse(x, edge_index)
         logits = self.edge_logits(z, edge_index)  # [E, 2]
         logits = logits - F.pad(self.edge_offset.to(logits.dtype).reshape(1), (1, 0))
         if self.hold_common_mode and torch.is_grad_enabled() and logits.requires_grad:
             score = logits[:, 1] - logits[:, 0]
             mean = score.mean() if score.numel() else score.sum()
             logits = logits - F.pad((mean - mean.detach()).reshape(1), (1, 0))
-        reverse = None if self.directed else _reverse_edges(edge_index, x.size(0))
+        reverse = None if self.directed else _reverse_edges(edge_index, z.size(0))
         if reverse is not None:
             has = reverse >= 0
             back = logits[reverse.clamp_min(0)]

@@ -22,6 +22,9 @@ environments (B) and agent slots (N), float32::
   the probability of each edge before sampling, with gradient: its mean over alive pairs is the
   expected density, which the trainer logs and, with ``comm_cost`` / ``target_density``,
   penalises (:mod:`magicgnn.rl.comm_budget`).
+* Policies that build a candidate graph from the agents' positions (MAGIC's
+  ``candidate_graph``) set ``uses_positions`` and take ``positions`` [B, N, 2] (the env's
+  ``info["positions"]``) in ``forward`` and ``readout``; they return ``candidate_edges`` [B].
 * ``policy.comm_blocked = True`` switches communication off (messages zeroed or graph empty)
   for the communication-efficiency analysis; ``policy.eval()`` makes the internal decisions
   deterministic (argmax / threshold instead of sampling).
@@ -50,6 +53,8 @@ class PolicyOutput:
     aux_actions: Optional[Tensor] = None  # [B, N] long
     # [R, B, N, N] P(graphs = 1) with gradient (learned schedulers; None: no such graph)
     edge_probs: Optional[Tensor] = None
+    # [B] candidate edges among alive agents per environment (a policy on a candidate graph)
+    candidate_edges: Optional[Tensor] = None
 
 
 class CommPolicy(nn.Module):
@@ -70,6 +75,7 @@ class CommPolicy(nn.Module):
     """
 
     splits_readout = False
+    uses_positions = False  # forward needs ``positions`` [B, N, 2] (info["positions"])
 
     def __init__(self, obs_dim: int, num_actions: int):
         super().__init__()

@@ -15,6 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from ..nn import CommStack
+from ..nn.candidate_graphs import CandidateGraph, to_dense
 from ..nn.comm_stack import round_defaults
 from ..nn.gumbel import edge_entropy, edge_log_prob
 from . import register
@@ -134,10 +135,20 @@ class MAGIC(CommPolicy):
             \pi(\gamma_j)`, so the loss :math:`-\sum_i A_i\, \mathrm{aux}_i` credits each
             gate with the mean advantage of the team, whose return a message changes (the
             receivers'). (default: :obj:`"sender"`)
+        candidate_graph (str, optional): who *may* talk to whom, rebuilt from the agents'
+            positions at every step (:class:`~magicgnn.nn.CandidateGraph`): ``"radius:R"``
+            (a communication range), ``"knn:K"`` or ``"complete"``; :obj:`None` (the paper):
+            every alive pair. With one, the communication runs in the sparse form on the
+            candidate edges only, the schedulers' encoder included, so no information crosses
+            the candidate graph and the cost is linear in its edges; ``forward`` then needs
+            ``positions`` :math:`(B, N, 2)` (the envs' ``info["positions"]``), and the output's
+            ``candidate_edges`` :math:`(B)` counts the candidate edges (the denominator of the
+            density over candidates). The returned ``graphs`` stay dense :math:`(L, B, N, N)`,
+            zero off the candidates. (default: :obj:`None`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
-          alive :math:`(B, N)` bool
+          alive :math:`(B, N)` bool, positions :math:`(B, N, 2)` (with ``candidate_graph``)
         - **output:** logits :math:`(B, N, A)`, value :math:`(B, N)`, graphs :math:`(L, B, N, N)`,
           edge_probs :math:`(L, B, N, N)` (:math:`P(g_{ij} = 1)` with gradient; zeros when
           ``comm_blocked``)
@@ -155,8 +166,9 @@ class MAGIC(CommPolicy):
                  head_hidden: Optional[int] = None, value_input: str = "agent",
                  value_hidden: int = 128, adjacency_grad: str = "eq8",
                  edge_gradient: str = "straight_through", send_gate: bool = False,
-                 gate_credit: str = "sender"):
+                 gate_credit: str = "sender", candidate_graph: Optional[str] = None):
         super().__init__(obs_dim, num_actions)
+        self.candidates = None if candidate_graph is None else CandidateGraph(candidate_graph)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
         positive_int(rounds, "rounds")
         positive_int(gat_hidden_size, "gat_hidden_size")
@@ -175,7 +187,8 @@ class MAGIC(CommPolicy):
                               scheduler_encoder_channels=scheduler_encoder_channels,
                               scheduler_encoder_heads=scheduler_encoder_heads,
                               directed=check_bool(directed, "directed"), self_loops=self_loops,
-                              tau=tau, activation="elu", dropout=0.0, form="dense",
+                              tau=tau, activation="elu", dropout=0.0,
+                              form="dense" if self.candidates is None else "sparse",
                               attention=attention, adjacency_grad=adjacency_grad,
                               edge_gradient=edge_gradient)
         self.send_gate = BinaryGate(hidden_size) if check_bool(send_gate, "send_gate") else None
@@ -198,6 +211,11 @@ class MAGIC(CommPolicy):
     def rounds(self) -> int:
         return self.comm.rounds
 
+    @property
+    def uses_positions(self) -> bool:
+        """Whether ``forward`` needs ``positions`` (a ``candidate_graph`` is set)."""
+        return self.candidates is not None
+
     def initial_state(self, batch_size: int, num_agents: int) -> State:
         return self.core.initial_state(batch_size, num_agents)
 
@@ -206,19 +224,44 @@ class MAGIC(CommPolicy):
         return h, (h, c)
 
     def forward(self, obs: Tensor, state: State, alive: Optional[Tensor] = None,
-                aux_actions: Optional[Tensor] = None) -> PolicyOutput:
-        """One step; ``aux_actions`` re-evaluates given send-gate decisions (PPO's replay)."""
-        if aux_actions is None:
-            return super().forward(obs, state, alive)
-        if self.send_gate is None:
+                aux_actions: Optional[Tensor] = None,
+                positions: Optional[Tensor] = None) -> PolicyOutput:
+        """One step; ``aux_actions`` re-evaluates given send-gate decisions (PPO's replay);
+        ``positions`` :math:`(B, N, 2)` feed the ``candidate_graph``."""
+        if aux_actions is not None and self.send_gate is None:
             raise ValueError("aux_actions: this MAGIC has no send gate (send_gate=False)")
         alive = self.check_inputs(obs, alive)
         check_state(state, obs.shape[0], obs.shape[1], self.state_shapes())
+        self.check_positions(positions, obs.shape[0], obs.shape[1])
         h, state = self.recur(obs, state, alive)
-        return replace(self.readout(h, alive, aux_actions=aux_actions), state=state)
+        given = {k: v for k, v in (("aux_actions", aux_actions), ("positions", positions))
+                 if v is not None}  # readout's own defaults otherwise
+        return replace(self.readout(h, alive, **given), state=state)
 
-    def readout(self, h: Tensor, alive: Tensor, aux_actions: Optional[Tensor] = None) -> PolicyOutput:
+    def check_positions(self, positions: Optional[Tensor], B: int, N: int) -> None:
+        """``positions`` are given exactly when a ``candidate_graph`` needs them, as
+        :math:`(B, N, D)` floats."""
+        if self.candidates is None:
+            if positions is not None:
+                raise ValueError("positions: this MAGIC has no candidate_graph to build from them")
+            return
+        if positions is None:
+            raise ValueError(f"positions: MAGIC(candidate_graph={self.candidates.spec!r}) needs "
+                             f"the agents' positions [B, N, 2] at every step (the env's "
+                             f"info['positions'])")
+        if (not isinstance(positions, Tensor) or positions.dim() != 3
+                or tuple(positions.shape[:2]) != (B, N) or not positions.is_floating_point()):
+            shape = tuple(positions.shape) if isinstance(positions, Tensor) else type(positions).__name__
+            raise ValueError(f"positions: expected a float tensor of shape [{B}, {N}, D] "
+                             f"(B, N of obs), got {shape}")
+
+    def readout(self, h: Tensor, alive: Tensor, aux_actions: Optional[Tensor] = None,
+                positions: Optional[Tensor] = None) -> PolicyOutput:
         B, N, _ = h.shape
+        candidates = edge_index = None
+        if self.candidates is not None and not self.comm_blocked:
+            edge_index = self.candidates(positions.to(h.dtype), alive)
+            candidates = torch.bincount(edge_index[1] // N, minlength=B)  # [B] per environment
         gate = gate_actions = gate_log_prob = gate_entropy = None
         if self.send_gate is not None and not self.comm_blocked:
             gate, gate_actions, gate_log_prob, gate_entropy = self.send_gate(
@@ -244,7 +287,10 @@ class MAGIC(CommPolicy):
             # the layers' finiteness checks, a host sync each)
             m, graphs, probs = self.comm(m0, mask=mask, scheduler_input=sched_in,
                                          deterministic=not self.training, return_probs=True,
-                                         sender_gate=gate, _trusted=True)  # [B, N, H], [L, B, N, N] x 2
+                                         sender_gate=gate, edge_index=edge_index,
+                                         _trusted=True)  # [B, N, H], [L, B, N, N] x 2
+            if edge_index is not None:  # edge weights [L, E]: dense for the trainer's statistics
+                graphs, probs = to_dense(graphs, edge_index, B, N), to_dense(probs, edge_index, B, N)
             if gate is not None:
                 # P(message sent) = P(edge) P(gate open), with gradient into both
                 p_send = torch.softmax(self.send_gate.head(h), dim=-1)[..., 1] * alive.to(h.dtype)
@@ -277,7 +323,7 @@ class MAGIC(CommPolicy):
             aux_entropy = gate_entropy * live + (0.0 if aux_entropy is None else aux_entropy)
         return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs,
                             edge_probs=probs, aux_log_prob=aux_log_prob, aux_entropy=aux_entropy,
-                            aux_actions=gate_actions)
+                            aux_actions=gate_actions, candidate_edges=candidates)
 
     def __repr__(self) -> str:
         kinds = tuple(self.comm.graph_kinds)
@@ -294,5 +340,6 @@ class MAGIC(CommPolicy):
                    if self.comm.edge_gradient != "straight_through" else "")
                 + (", send_gate=True" if self.send_gate is not None else "")
                 + (", gate_credit='team'" if self.gate_credit == "team" else "")
+                + (f", candidate_graph={self.candidates.spec!r}" if self.candidates else "")
                 + (f", head_hidden={self.head_trunk[0].out_features}" if self.head_trunk else "")
                 + self.heads.repr_options() + ")")

@@ -52,11 +52,14 @@ class EvalResult:
     density: List[float] = field(default_factory=list)  # per round
     density_offdiag: List[float] = field(default_factory=list)  # per round, self-pairs left out
     steps_taken_stderr: float = math.nan
+    episodic_return_stderr: float = math.nan
     events: dict = field(default_factory=dict)  # counter -> mean per episode (EVENT_COUNTERS)
     event: Optional[str] = None  # the task event of density_before / _after (TASK_EVENTS)
     density_before: List[float] = field(default_factory=list)  # per round, before the first event
     density_after: List[float] = field(default_factory=list)  # per round, from the first event on
     event_episodes: int = 0  # counted episodes with the event (those of density_before / _after)
+    # per round, over the candidate edges (a policy on a candidate graph; else empty)
+    density_candidates: List[float] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -109,6 +112,7 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
     succ, lens, rets = [], [], []
     edges, pairs = None, 0.0
     diag_edges, diag_pairs = None, 0.0  # the self-pairs' share of edges and pairs
+    candidates = 0.0  # candidate edges of the counted rows (a policy on a candidate graph)
     counts, per_episode = np.zeros((B, len(EVENT_COUNTERS))), []  # running sums, finished rows
     seen = set()  # the counters this env reports
     split = _EventSplit(B)
@@ -124,6 +128,9 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
             d, dp = self_pair_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device))
             diag_edges = d if diag_edges is None else diag_edges + d
             diag_pairs += float(dp)
+            if tr.result.candidate_edges is not None:
+                rows = torch.as_tensor(counting, device=device)
+                candidates += float((tr.result.candidate_edges * rows).sum())
             split.step(tr.result.graphs, tr.alive, tr.info, counting)
             s_, l_, r_ = finished_episodes(tr.info, rows=counting)
             succ += s_
@@ -149,7 +156,10 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
         steps_taken=float(np.mean(lens)) if n else math.nan,
         episodic_return=float(np.mean(rets)) if n else math.nan, density=density,
         density_offdiag=density_offdiag,
+        density_candidates=[float(x) / candidates for x in edges.tolist()]
+        if candidates and edges is not None else [],
         steps_taken_stderr=float(np.std(lens, ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
+        episodic_return_stderr=float(np.std(rets, ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
         events={key: float(mean) for key, mean in zip(EVENT_COUNTERS, np.mean(per_episode, axis=0))
                 if key in seen} if per_episode else {},
         **split.result(),

@@ -82,21 +82,23 @@ class StepResult:
     aux_actions: Optional[Tensor]
     floor_penalty: Optional[Tensor] = None  # [B, N], with min_prob > 0
     edge_probs: Optional[Tensor] = None  # [R, B, N, N] P(edge), with gradient (learned graphs)
+    candidate_edges: Optional[Tensor] = None  # [B] candidate edges (a policy on a candidate graph)
 
 
 def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
         generator: Optional[torch.Generator] = None, actions: Optional[Tensor] = None,
         aux_actions: Optional[Tensor] = None, greedy: bool = False,
-        min_prob: float = 0.0) -> StepResult:
+        min_prob: float = 0.0, positions: Optional[Tensor] = None) -> StepResult:
     """One policy step: sample (or take the given / the greedy) actions and their log-probs.
 
     ``log_prob`` and ``entropy`` include the policy's internal discrete decisions
     (``aux_log_prob`` / ``aux_entropy``) when it has them. With ``min_prob > 0`` the result also
     holds the exploration-floor penalty ``sum_a relu(log min_prob - log pi(a))^2`` per agent
-    (``TrainConfig.min_action_prob``).
+    (``TrainConfig.min_action_prob``). ``positions`` go to a policy that ``uses_positions``.
     """
-    return action_terms(policy(obs, state, alive, aux_actions=aux_actions), generator, actions,
-                        greedy, min_prob)
+    extra = {} if positions is None else {"positions": positions}
+    return action_terms(policy(obs, state, alive, aux_actions=aux_actions, **extra), generator,
+                        actions, greedy, min_prob)
 
 
 def action_terms(out: PolicyOutput, generator: Optional[torch.Generator] = None,
@@ -121,7 +123,7 @@ def action_terms(out: PolicyOutput, generator: Optional[torch.Generator] = None,
     if min_prob > 0.0:
         floor = torch.relu(math.log(min_prob) - logp_all).square().sum(-1)
     return StepResult(actions, logp_all, log_prob, entropy, out.value, out.state, out.graphs,
-                      out.aux_actions, floor, out.edge_probs)
+                      out.aux_actions, floor, out.edge_probs, out.candidate_edges)
 
 
 @dataclass
@@ -135,6 +137,7 @@ class Transition:
     done: np.ndarray  # [B] bool: the env's episode ended in this step (terminated or truncated)
     arrived: np.ndarray  # [B, N] bool: ``info["arrived"]``
     info: dict
+    positions: Optional[Tensor] = None  # [B, N, 2] acted on (a policy that uses positions)
 
 
 class EnvLoop:
@@ -167,6 +170,17 @@ class EnvLoop:
         self.obs: Optional[Tensor] = None
         self.alive: Optional[Tensor] = None
         self.state: Optional[State] = None
+        # [B, N, 2] info["positions"], read only for a policy that uses them
+        self.positions: Optional[Tensor] = None
+        self.uses_positions = bool(getattr(policy, "uses_positions", False))
+
+    def _read(self, info: dict) -> None:
+        self.alive = self.to_torch(info["alive"], torch.bool)
+        if self.uses_positions:
+            if "positions" not in info:
+                raise ValueError(f"the policy builds its candidate graph from info['positions'] "
+                                 f"[B, N, 2], which {type(self.env).__name__} does not report")
+            self.positions = self.to_torch(info["positions"], torch.float32)
 
     def to_torch(self, array, dtype=None) -> Tensor:
         if isinstance(array, Tensor):  # a torch-native env's output: no round trip through numpy
@@ -182,7 +196,7 @@ class EnvLoop:
         """Reset every environment (``env.reset(seed)``) and the recurrent state; returns info."""
         obs, info = self.env.reset(seed=seed)
         self.obs = self.to_torch(obs, torch.float32)
-        self.alive = self.to_torch(info["alive"], torch.bool)
+        self._read(info)
         self.state = tuple(s.to(self.device) for s in
                            self.policy.initial_state(self.env.num_envs, self.env.num_agents))
         return info
@@ -193,7 +207,7 @@ class EnvLoop:
             raise RuntimeError("EnvLoop: call reset() first")
         with torch.set_grad_enabled(grad):
             return act(self.policy, self.obs, self.state, self.alive, generator=self.generator,
-                       greedy=greedy, min_prob=min_prob)
+                       greedy=greedy, min_prob=min_prob, positions=self.positions)
 
     def step(self, result: Optional[StepResult] = None, actions: Optional[Tensor] = None,
              greedy: bool = False, min_prob: float = 0.0, grad: bool = False) -> Transition:
@@ -205,10 +219,10 @@ class EnvLoop:
         nobs, rew, term, trunc, info = self.env.step(a if self.torch_native else a.cpu().numpy())
         done = np.logical_or(np.asarray(term), np.asarray(trunc))
         arrived = env_arrivals(info)
-        tr = Transition(self.obs, self.alive, result, rew, done, arrived, info)
+        tr = Transition(self.obs, self.alive, result, rew, done, arrived, info, self.positions)
         self.state = restart_state(self.policy, result.state, restart_mask(done, arrived), self.device)
         self.obs = self.to_torch(nobs, torch.float32)
-        self.alive = self.to_torch(info["alive"], torch.bool)
+        self._read(info)
         return tr
 
 
@@ -294,6 +308,8 @@ class Batch:
     edge_prob_sum: Optional[Tensor] = None
     edge_undecided: Optional[Tensor] = None
     edge_score_hist: Optional[Tensor] = None  # [SCORE_BINS] (Collector.score_histogram only)
+    candidate_edges: Optional[Tensor] = None  # [] candidate edges, summed (candidate graphs)
+    positions: Optional[Tensor] = None  # [T, B, N, 2] (grad=False batches of such a policy)
     episode_success: list = field(default_factory=list)
     episode_length: list = field(default_factory=list)
     episode_return: list = field(default_factory=list)
@@ -361,8 +377,8 @@ class Collector:
         if loop.obs is None:
             raise RuntimeError("Collector.collect: call reset() first")
         cols = {k: [] for k in ("alive", "actions", "rewards", "dones", "arrived", "log_prob",
-                                "entropy", "value", "aux", "obs", "floor")}
-        edges = prob_sum = undecided = hist = None
+                                "entropy", "value", "aux", "obs", "floor", "positions")}
+        edges = prob_sum = undecided = hist = candidates = None
         pairs = torch.zeros((), device=self.device)
         succ, lens, rets = [], [], []
         t_env = t_fwd = 0.0
@@ -387,6 +403,9 @@ class Collector:
             e, p = graph_edges(res.graphs, alive)
             edges = e if edges is None else edges + e
             pairs = pairs + p
+            if res.candidate_edges is not None:
+                c = res.candidate_edges.sum()
+                candidates = c if candidates is None else candidates + c
             if res.edge_probs is not None:
                 ps, und = edge_prob_sums(res.edge_probs, alive)
                 prob_sum = ps if prob_sum is None else prob_sum + ps
@@ -406,6 +425,8 @@ class Collector:
                 cols["floor"].append(res.floor_penalty)
             if not grad:
                 cols["obs"].append(tr.obs)
+                if tr.positions is not None:
+                    cols["positions"].append(tr.positions)
             s_, l_, r_ = finished_episodes(tr.info)
             succ += s_
             lens += l_
@@ -416,7 +437,8 @@ class Collector:
         t0 = time.perf_counter()
         loop.state = policy.detach_state(loop.state)
         with torch.no_grad():
-            next_value = policy(loop.obs, loop.state, loop.alive).value
+            extra = {} if loop.positions is None else {"positions": loop.positions}
+            next_value = policy(loop.obs, loop.state, loop.alive, **extra).value
         t_fwd += time.perf_counter() - t0
         return Batch(
             alive=torch.stack(cols["alive"]), actions=torch.stack(cols["actions"]),
@@ -426,6 +448,8 @@ class Collector:
             value=torch.stack(cols["value"]), next_value=next_value, next_alive=loop.alive,
             graph_edges=edges if edges is not None else torch.zeros(0), graph_pairs=pairs,
             edge_prob_sum=prob_sum, edge_undecided=undecided, edge_score_hist=hist,
+            candidate_edges=candidates,
+            positions=torch.stack(cols["positions"]) if cols["positions"] else None,
             episode_success=succ, episode_length=lens, episode_return=rets,
             aux_actions=torch.stack(cols["aux"]) if cols["aux"] else None,
             obs=torch.stack(cols["obs"]) if not grad else None,
@@ -461,6 +485,11 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         raise ValueError("replay: envs= needs a batch collected with record_noise=True")
     rows = (lambda x: x) if envs is None else (lambda x: x.index_select(1, envs))
     obs, alive, actions = _rows_of_obs(batch, envs), rows(batch.alive), rows(batch.actions)
+    if batch.positions is not None and envs is not None:
+        # a candidate graph's Gumbel draws are per edge, not per environment: no rows to take
+        raise ValueError("replay: minibatches of environments (envs=) are not available for a "
+                         "policy on a candidate graph; use one minibatch (num_minibatches=1)")
+    positions = batch.positions
     aux_actions = rows(batch.aux_actions) if batch.aux_actions is not None else None
     restarts = rows(batch.arrived | batch.dones.unsqueeze(-1))  # [T, b, N], as in collect
     state = batch.initial_state if envs is None else tuple(s.index_select(0, envs)
@@ -484,13 +513,18 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
             prob_sum = None
             for t in range(obs.shape[0]):
                 aux = aux_actions[t] if aux_actions is not None else None
-                if envs is None:
+                pos = None if positions is None else positions[t]
+                if batch.noise is None:  # the RNG state of the collection replays the draws
                     res = act(policy, obs[t], state, alive[t], actions=actions[t],
-                              aux_actions=aux, min_prob=batch.min_prob)
+                              aux_actions=aux, min_prob=batch.min_prob, positions=pos)
                 else:
-                    with NoiseTape.playback([d.index_select(0, envs) for d in batch.noise[t]]):
+                    # the recorded draws: also exact where the collection drew more from the RNG
+                    # than the replay does (a sampled send gate, given back as aux_actions)
+                    draws = batch.noise[t] if envs is None else [d.index_select(0, envs)
+                                                                 for d in batch.noise[t]]
+                    with NoiseTape.playback(draws):
                         res = act(policy, obs[t], state, alive[t], actions=actions[t],
-                                  aux_actions=aux, min_prob=batch.min_prob)
+                                  aux_actions=aux, min_prob=batch.min_prob, positions=pos)
                 if res.floor_penalty is not None:
                     floors.append(res.floor_penalty)
                 lps.append(res.log_prob)
@@ -562,8 +596,9 @@ def _replay_split(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor, 
         state = _next_state(policy, state, restarts[t], any_restart[t], t, tbptt)
     pick = (lambda d: d) if envs is None else (lambda d: d.index_select(0, envs))
     draws = [torch.cat([pick(step[k]) for step in batch.noise]) for k in range(len(batch.noise[0]))]
+    extra = {} if batch.positions is None else {"positions": batch.positions.flatten(0, 1)}
     with NoiseTape.playback(draws):
-        out = policy.readout(torch.stack(hs).flatten(0, 1), alive.flatten(0, 1))  # [T b, N, ...]
+        out = policy.readout(torch.stack(hs).flatten(0, 1), alive.flatten(0, 1), **extra)  # [T b, N, ...]
     res = action_terms(out, actions=actions.flatten(0, 1), min_prob=batch.min_prob)
     per_step = lambda x: None if x is None else x.view(T, b, N)
     prob_sum = (None if out.edge_probs is None

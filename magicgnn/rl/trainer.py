@@ -77,6 +77,10 @@ class Trainer:
         if env.num_envs != config.num_envs // self.ctx.world_size:
             raise ValueError(f"env: expected {config.num_envs // self.ctx.world_size} environments "
                              f"per process (config.num_envs / world size), got {env.num_envs}")
+        if getattr(policy, "uses_positions", False) and config.num_minibatches > 1:
+            # a candidate graph's Gumbel draws are per edge: no environment rows to replay
+            raise ValueError(f"num_minibatches: expected 1 for a policy on a candidate graph "
+                             f"(candidate_graph), got {config.num_minibatches}")
         self.env, self.policy, self.cfg = env, policy, config
         self.run_dir = run_dir
         self.run_spec = run_spec or {}
@@ -342,6 +346,9 @@ class Trainer:
         comm = [batch.graph_edges.cpu().double(), batch.graph_pairs.cpu().double().reshape(1)]
         if has_probs:
             comm += [batch.edge_prob_sum.detach().cpu().double(), batch.edge_undecided.cpu().double()]
+        has_candidates = batch.candidate_edges is not None
+        if has_candidates:
+            comm.append(batch.candidate_edges.cpu().double().reshape(1))
         stats = torch.cat([ep, *comm])
         self.ctx.all_reduce_sum(stats)
         n_ep = int(stats[0].item())
@@ -381,6 +388,10 @@ class Trainer:
                 m[f"comm/edge_prob_round{r}"] = probs[r].item() / pairs if pairs else nan
                 m[f"comm/undecided_round{r}"] = undecided[r].item() / pairs if pairs else nan
             m["comm/expected_density"] = probs.sum().item() / (R * pairs) if pairs else nan
+        if has_candidates and R:  # the density over the candidate edges (last entry of stats)
+            cand = stats[-1].item()
+            for r in range(R):
+                m[f"comm/density_candidates_round{r}"] = stats[4 + r].item() / cand if cand else nan
         if self.budget.active:
             m["comm/lambda"] = lam
             m["losses/comm_cost"] = float(cost.detach()) if cost is not None else nan

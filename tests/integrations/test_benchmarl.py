@@ -199,3 +199,76 @@ def test_the_loss_pass_replays_the_collection_noise(recurrent):
     assert torch.allclose(replayed["agents", "logits"], batch["agents", "logits"], atol=1e-6)
     fresh = model(batch.exclude(("agents", "logits"), ("agents", "comm_graph"), ("agents", "magic_noise")))
     assert not torch.equal(fresh["agents", "comm_graph"], batch["agents", "comm_graph"])
+
+
+def pos_spec(features=6):
+    return Composite({"agents": Composite({"observation": Unbounded(shape=(N, features)),
+                                           "pos": Unbounded(shape=(N, 2))}, shape=(N,))})
+
+
+def topology_model(**fields):
+    out = Composite({"agents": Composite({"logits": Unbounded(shape=(N, 3))}, shape=(N,))})
+    return MagicConfig(hidden_size=8, scheduler_encoder_heads=2, **fields).get_model(
+        input_spec=pos_spec(), output_spec=out, agent_group="agents", input_has_agent_dim=True,
+        n_agents=N, centralised=False, share_params=True, device="cpu", action_spec=Composite())
+
+
+def test_topology_from_pos_keeps_the_graphs_within_the_radius():
+    """BenchMARL's GnnConfig fields: ``from_pos`` builds the graph from ``position_key`` at
+    every step; no edge leaves the radius, and an agent outside everyone's range changes no
+    other agent's output (the schedulers' encoder included)."""
+    from tensordict import TensorDict
+
+    torch.manual_seed(0)
+    model = topology_model(topology="from_pos", edge_radius=1.0, position_key="pos",
+                           exclude_pos_from_node_features=True)
+    assert model.net.in_features == 6  # the positions are not node features
+    B = 8
+    pos = torch.rand(B, N, 2) * 2
+    pos[:, N - 1] = 50.0  # the last agent is out of everyone's range
+    obs = torch.randn(B, N, 6)
+
+    def run(o):
+        td = TensorDict({"agents": TensorDict({"observation": o, "pos": pos}, [B, N])}, [B])
+        torch.manual_seed(1)
+        return model(td)
+
+    td = run(obs)
+    g = td["agents", "comm_graph"]  # [B, N(i), L, N(j)]
+    far = torch.cdist(pos, pos) > 1.0  # [B, i, j]
+    assert torch.all(g.transpose(1, 2)[far.unsqueeze(1).expand(B, 2, N, N)] == 0)
+    moved = obs.clone()
+    moved[:, N - 1] += 5.0
+    diff = (run(moved)["agents", "logits"] - td["agents", "logits"]).abs().amax(-1)  # [B, N]
+    assert torch.all(diff[:, : N - 1] < 1e-6) and torch.all(diff[:, N - 1] > 1e-6)
+    # the same model with topology "full" hears the far agent
+    torch.manual_seed(0)
+    full = topology_model(position_key="pos", exclude_pos_from_node_features=True)
+    full.load_state_dict(model.state_dict())
+    a = full(TensorDict({"agents": TensorDict({"observation": obs, "pos": pos}, [B, N])}, [B]))
+    b = full(TensorDict({"agents": TensorDict({"observation": moved, "pos": pos}, [B, N])}, [B]))
+    assert (a["agents", "logits"][:, : N - 1] - b["agents", "logits"][:, : N - 1]).abs().max() > 1e-6
+
+
+def test_topology_empty_and_positions_as_features():
+    from tensordict import TensorDict
+
+    model = topology_model(topology="empty", position_key="pos")
+    assert model.net.in_features == 8  # observation and positions
+    td = TensorDict({"agents": TensorDict({"observation": torch.randn(3, N, 6),
+                                           "pos": torch.randn(3, N, 2)}, [3, N])}, [3])
+    g = model(td)["agents", "comm_graph"]
+    off = ~torch.eye(N, dtype=torch.bool).unsqueeze(1).expand(N, 2, N)
+    assert torch.all(g[:, off] == 0)
+
+
+@pytest.mark.parametrize("fields,match", [
+    (dict(topology="ring"), "topology must be one of"),
+    (dict(topology="from_pos", edge_radius=1.0), "needs position_key"),
+    (dict(topology="from_pos", position_key="pos"), "needs edge_radius > 0"),
+    (dict(topology="from_pos", edge_radius=1.0, position_key="where"), "none of the model's input keys"),
+    (dict(exclude_pos_from_node_features=True), "needs position_key"),
+])
+def test_bad_topology_fields(fields, match):
+    with pytest.raises(ValueError, match=match):
+        topology_model(**fields)

@@ -142,3 +142,41 @@ def test_unseeded_adapters_differ_and_seeded_ones_agree():
     assert not np.array_equal(a.reset()[0], b.reset()[0])
     c, d = from_vmas("balance", 2, seed=4, output="numpy"), from_vmas("balance", 2, seed=4, output="numpy")
     np.testing.assert_array_equal(c.reset()[0], d.reset()[0])
+
+
+def _agent_positions(env):
+    return np.stack([a.state.pos[:, :2].numpy() for a in env._env.agents], axis=1)
+
+
+@pytest.mark.parametrize("output", ["torch", "numpy"])
+def test_positions_are_the_agents_world_positions_and_follow_autoreset(output):
+    env = from_vmas("navigation", 3, seed=0, n_agents=2, max_steps=4, output=output)
+    _, info = env.reset(seed=0)
+    pos = info["positions"]
+    assert isinstance(pos, np.ndarray) and pos.shape == (3, 2, 2) and pos.dtype == np.float32
+    np.testing.assert_array_equal(pos, _agent_positions(env))
+    rng = np.random.default_rng(0)
+    resets = 0
+    for t in range(9):
+        _, _, term, trunc, info = env.step(rng.integers(0, env.num_actions, size=(3, 2)))
+        new = info["positions"]
+        assert isinstance(new, np.ndarray) and new.dtype == np.float32 and new.flags.c_contiguous
+        np.testing.assert_array_equal(new, _agent_positions(env))  # after the resets: the new episode's
+        done = term | trunc
+        if done.any():
+            assert not np.allclose(new[done], pos[done])  # the worlds were reset
+            resets += int(done.sum())
+        pos = new
+    assert resets >= 6  # at steps 4 and 8
+
+
+def test_positions_are_numpy_and_equal_in_both_outputs():
+    a = from_vmas("balance", 2, seed=5, max_steps=6)
+    b = from_vmas("balance", 2, seed=5, max_steps=6, output="numpy")
+    np.testing.assert_array_equal(a.reset(seed=5)[1]["positions"], b.reset(seed=5)[1]["positions"])
+    rng = np.random.default_rng(0)
+    for _ in range(14):
+        act = rng.integers(0, a.num_actions, size=(2, a.num_agents))
+        pa, pb = a.step(torch.as_tensor(act))[4]["positions"], b.step(act)[4]["positions"]
+        assert isinstance(pa, np.ndarray)
+        np.testing.assert_array_equal(pa, pb)

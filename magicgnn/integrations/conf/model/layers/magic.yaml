@@ -23,3 +23,10 @@ comm_cost: 0.0
 target_density: null
 comm_cost_lr: 0.05
 density_control: lambda  # or offset: the schedulers' edge offset holds the target, no loss term
+# who may talk to whom, with the meaning of BenchMARL's GnnConfig: full (every pair), empty (no
+# pair of distinct agents) or from_pos (within edge_radius of each other, from the input key
+# position_key, rebuilt at every step); the schedulers then choose among those pairs
+topology: full
+edge_radius: null
+position_key: null
+exclude_pos_from_node_features: False
