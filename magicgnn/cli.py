@@ -310,14 +310,16 @@ def _report(result: dict, run_dir: str, ctx) -> int:
 # ---------------------------------------------------------------------- eval
 def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[str] = None,
                  imports: Sequence[str] = (), trust_imports: bool = False,
-                 env: Optional[str] = None, env_options: Optional[dict] = None):
+                 env: Optional[str] = None, env_options: Optional[dict] = None,
+                 policy_options: Optional[dict] = None):
     """Rebuild a run's environment (``num_envs`` copies) and policy, load its weights: the
     ``checkpoint`` given, else the run folder's ``checkpoint.pt``, else a model folder's
     ``model.pt`` (``magicgnn export``).
 
     ``env`` evaluates the policy on another environment (transfer, e.g. a ``soccer_3v2``
     policy on ``grf_3v2``) built with ``env_options`` only; without it ``env_options`` are
-    merged over the run's. The policy is built for the run's own environment, so the two must
+    merged over the run's; ``policy_options`` are merged over the run's (options that keep the
+    weights' shapes, such as MAGIC's ``attention_topk``). The policy is built for the run's own environment, so the two must
     agree on the observation size and the number of actions (``CLIError`` otherwise). The
     returned ``spec`` names the environment evaluated.
 
@@ -335,6 +337,8 @@ def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[st
     elif env_options:
         run = dataclasses.replace(run, env_options={**run.env_options, **env_options})
     target = run.make_env(num_envs=num_envs, seed=seed)
+    if policy_options:
+        run = dataclasses.replace(run, policy_options={**run.policy_options, **policy_options})
     policy = run.make_policy(target)
     from .rl.checkpoint import CheckpointError, load_weights
 
@@ -369,6 +373,7 @@ def cmd_eval(args) -> int:
     if not os.path.isdir(args.run_dir):
         raise CLIError(f"eval: no run folder {args.run_dir!r}")
     env_options = _pairs(args.env_opt, "--env-opt")
+    policy_options = _pairs(args.policy_opt, "--policy-opt")
     from .rl.model_folder import WEIGHTS
 
     if (not args.out and os.path.isfile(os.path.join(args.run_dir, WEIGHTS))
@@ -380,13 +385,18 @@ def cmd_eval(args) -> int:
     if (args.env or env_options) and not args.out:  # keep the run's own eval.json
         raise CLIError("eval: --env / --env-opt evaluate elsewhere than the run's environment; "
                        "give --out for the results")
+    if policy_options and not args.out:
+        raise CLIError("eval: --policy-opt evaluates another policy than the run's; give --out "
+                       "for the results")
     check_writable(out_dir, "--out" if args.out else "run folder")  # before minutes of evaluation
     torch.manual_seed(args.seed)
     spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed, args.checkpoint,
                                          args.imports, args.trust_imports, env=args.env,
-                                         env_options=env_options)
+                                         env_options=env_options, policy_options=policy_options)
     report = {"run_dir": args.run_dir, "env": spec["env"], "policy": spec["policy"],
               "update": ck["update"], "global_step": ck["global_step"]}
+    if policy_options:
+        report["policy_options"] = policy_options
     if args.env or env_options:  # a transfer evaluation says what it ran on
         report["env_options"] = spec["env_options"]
     # a bar per evaluation (minutes on a big run); off with --no-progress or when not a terminal
@@ -415,6 +425,9 @@ def cmd_eval(args) -> int:
             fmt = lambda xs: " ".join(f"{d:.3f}" for d in xs)
             print(f"{'':<15}density per round before the {r.event} {fmt(r.density_before)}, "
                   f"from it {fmt(r.density_after)} ({r.event_episodes} episodes with one)")
+        if r.density_candidates:  # a policy on a candidate graph: the share of its edges kept
+            print(f"{'':<15}density per round over the candidate edges "
+                  + " ".join(f"{d:.3f}" for d in r.density_candidates))
         if r.events:  # per-episode counters the env reports (e.g. cars through a junction)
             print(f"{'':<15}per episode: " + ", ".join(f"{k} {v:.2f}" for k, v in r.events.items()))
     for mode in ("stochastic", "deterministic"):
@@ -588,6 +601,9 @@ def build_parser() -> argparse.ArgumentParser:
                                  "size and actions; e.g. grf_3v2 for a soccer_3v2 run); needs --out")
     e.add_argument("--env-opt", nargs="*", action="extend", metavar="KEY=VALUE",
                    help="environment options: merged over the run's, or with --env the only ones; needs --out")
+    e.add_argument("--policy-opt", nargs="*", action="extend", metavar="KEY=VALUE",
+                   help="policy options merged over the run's, keeping its weights (e.g. MAGIC's "
+                        "attention_topk=2); needs --out")
     e.add_argument("--no-media", action="store_true", help="skip the heatmap PNG and the GIF")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     _import_options(e)

@@ -193,6 +193,10 @@ class CommStack(torch.nn.Module):
         self.heads = heads
         self.form = form
         self.scheduler_in_channels = scheduler_in_channels or in_channels
+        # attention pruning (not in the paper; dense form): an edge whose attention is below
+        # this in every head is dropped and the round's attention renormalised without it
+        self.prune_attention = 0.0
+        self.prune_topk = 0  # or: each receiver keeps its k most attended senders
 
         # ---- graph sources: ModuleDict keyed by round; "shared" rounds have no module
         self.graph_kinds = []
@@ -328,6 +332,11 @@ class CommStack(torch.nn.Module):
             graphs.append(adj)
             if return_probs:
                 probs.append(p.to(x.dtype))
+            if (self.prune_attention > 0.0 or self.prune_topk) and kind != "fixed":
+                if self.form != "dense":
+                    raise ValueError("prune_attention: needs CommStack(form='dense')")
+                adj = self._pruned(l, h, adj, mask)
+                graphs[-1] = adj
             if self.form == "dense":
                 # private flag: skips only the conv's range check of adj (a host sync per call)
                 h = self.convs[l](h, adj, mask, _trusted=trusted)
@@ -341,6 +350,20 @@ class CommStack(torch.nn.Module):
         if return_probs:
             return h, torch.stack(graphs), torch.stack(probs)
         return h, torch.stack(graphs)
+
+    def _pruned(self, l: int, h: Tensor, adj: Tensor, mask: Optional[Tensor]) -> Tensor:
+        """Round ``l``'s graph with the edges of low attention dropped (``prune_attention``:
+        below the threshold in every head; ``prune_topk``: outside each receiver's ``k`` most
+        attended senders), as a constant mask, so the kept edges' gradients are unchanged."""
+        score = self.convs[l].attention_weights(h, adj, mask).detach().amax(-1)  # [B, N, N]
+        keep = torch.ones_like(adj, dtype=torch.bool)
+        if self.prune_attention > 0.0:
+            keep &= score >= self.prune_attention
+        if self.prune_topk:
+            k = min(self.prune_topk, adj.size(-1))
+            top = score.topk(k, dim=-1).indices
+            keep &= torch.zeros_like(keep).scatter_(-1, top, True)
+        return adj * keep.to(adj.dtype)
 
     def _forward_candidates(self, x: Tensor, s: Tensor, mask: Optional[Tensor], edge_index: Tensor,
                             deterministic: Optional[bool], return_probs: bool,

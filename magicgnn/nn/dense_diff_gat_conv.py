@@ -78,6 +78,29 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
         """Xavier (Glorot) weights, zero bias."""
         self._reset_gat()
 
+    def attention_weights(self, x: Tensor, adj: Tensor, mask: Optional[Tensor] = None) -> Tensor:
+        r"""The attention :math:`\alpha_{bij}` per head, ``[B, N(i), N(j), H]``, that
+        :meth:`forward` would use (without dropout); ``adj`` as there."""
+        B, N, _ = x.shape
+        adj = check_dense_graph("adj", adj, B, N, check_range=False).to(x.dtype)
+        g = self._weights(adj, check_mask(mask, B, N), N, x)
+        h = self.lin(x).view(B, N, self.heads, self.out_channels)
+        logits = self._gat_logits(x, h) if self.attention == "gat" else self._v2_scores(
+            h.unsqueeze(1), self.lin_dst(x).view(B, N, 1, self.heads, self.out_channels))
+        return weighted_softmax_dense(logits, g.unsqueeze(-1), self.adjacency_grad)
+
+    def _weights(self, adj: Tensor, mask: Optional[Tensor], N: int, x: Tensor) -> Tensor:
+        """``adj`` with the self-loop option and the mask applied: the :math:`g` of the softmax."""
+        g = adj  # [B, N, N]
+        if self.self_loops != "keep":
+            eye = torch.eye(N, dtype=x.dtype, device=x.device)  # [N, N]
+            g = g * (1 - eye)  # [B, N, N]
+            if self.self_loops == "add":
+                g = g + eye  # [B, N, N]
+        if mask is not None:
+            g = g * pair_mask(mask.to(x.dtype))  # zero rows (receivers) and columns (senders)
+        return g
+
     def forward(self, x: Tensor, adj: Tensor, mask: Optional[Tensor] = None, *,
                 _trusted: bool = False, _complete: bool = False) -> Tensor:
         # ``_trusted`` is private: only CommStack / Scheduler internals pass True, for inputs they
@@ -93,15 +116,7 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
         adj = check_dense_graph("adj", adj, B, N, check_range=not _trusted).to(x.dtype)
         mask = check_mask(mask, B, N)
 
-        g = adj  # [B, N, N]
-        if self.self_loops != "keep":
-            eye = torch.eye(N, dtype=x.dtype, device=x.device)  # [N, N]
-            g = g * (1 - eye)  # [B, N, N]
-            if self.self_loops == "add":
-                g = g + eye  # [B, N, N]
-        if mask is not None:
-            g = g * pair_mask(mask.to(x.dtype))  # zero rows (receivers) and columns (senders)
-
+        g = self._weights(adj, mask, N, x)
         H, C = self.heads, self.out_channels
         h = self.lin(x).view(B, N, H, C)  # [B, N, H, C]
         logits = self._gat_logits(x, h) if self.attention == "gat" else self._v2_scores(

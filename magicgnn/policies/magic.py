@@ -145,6 +145,15 @@ class MAGIC(CommPolicy):
             ``candidate_edges`` :math:`(B)` counts the candidate edges (the denominator of the
             density over candidates). The returned ``graphs`` stay dense :math:`(L, B, N, N)`,
             zero off the candidates. (default: :obj:`None`)
+        attention_prune (float, optional): attention pruning (not in the paper), meant for a
+            trained model at evaluation: in every learned, shared and complete round an edge
+            :math:`j \to i` of the scheduler's graph is dropped where every head's attention
+            :math:`\alpha_{ij} < \tau`, and the round's attention is renormalised over the
+            edges kept; ``graphs`` are the graphs actually used. 0 is off. Dense form only.
+            (default: :obj:`0.0`)
+        attention_topk (int, optional): the same pruning by rank: each receiver keeps only the
+            ``k`` senders (itself included) it attends to most in that round (the maximum over
+            heads), so a round's density is at most :math:`k / N`. 0 is off. (default: :obj:`0`)
 
     Shapes:
         - **input:** obs :math:`(B, N, D)`, state ``(h, c)`` each :math:`(B, N, H)`,
@@ -166,7 +175,8 @@ class MAGIC(CommPolicy):
                  head_hidden: Optional[int] = None, value_input: str = "agent",
                  value_hidden: int = 128, adjacency_grad: str = "eq8",
                  edge_gradient: str = "straight_through", send_gate: bool = False,
-                 gate_credit: str = "sender", candidate_graph: Optional[str] = None):
+                 gate_credit: str = "sender", candidate_graph: Optional[str] = None,
+                 attention_prune: float = 0.0, attention_topk: int = 0):
         super().__init__(obs_dim, num_actions)
         self.candidates = None if candidate_graph is None else CandidateGraph(candidate_graph)
         self.hidden_size = positive_int(hidden_size, "hidden_size")
@@ -191,6 +201,16 @@ class MAGIC(CommPolicy):
                               form="dense" if self.candidates is None else "sparse",
                               attention=attention, adjacency_grad=adjacency_grad,
                               edge_gradient=edge_gradient)
+        if not (isinstance(attention_prune, (int, float)) and 0.0 <= attention_prune < 1.0):
+            raise ValueError(f"attention_prune: expected a number in [0, 1), got {attention_prune!r}")
+        if not (isinstance(attention_topk, int) and not isinstance(attention_topk, bool)
+                and attention_topk >= 0):
+            raise ValueError(f"attention_topk: expected an int >= 0, got {attention_topk!r}")
+        if (attention_prune or attention_topk) and self.candidates is not None:
+            raise ValueError("attention_prune / attention_topk: not available with a "
+                             "candidate_graph (dense form only)")
+        self.comm.prune_attention = float(attention_prune)
+        self.comm.prune_topk = attention_topk
         self.send_gate = BinaryGate(hidden_size) if check_bool(send_gate, "send_gate") else None
         if gate_credit not in ("sender", "team"):
             raise ValueError(f"gate_credit: expected 'sender' or 'team', got {gate_credit!r}")
@@ -341,5 +361,7 @@ class MAGIC(CommPolicy):
                 + (", send_gate=True" if self.send_gate is not None else "")
                 + (", gate_credit='team'" if self.gate_credit == "team" else "")
                 + (f", candidate_graph={self.candidates.spec!r}" if self.candidates else "")
+                + (f", attention_prune={self.comm.prune_attention:g}" if self.comm.prune_attention else "")
+                + (f", attention_topk={self.comm.prune_topk}" if self.comm.prune_topk else "")
                 + (f", head_hidden={self.head_trunk[0].out_features}" if self.head_trunk else "")
                 + self.heads.repr_options() + ")")

@@ -68,6 +68,27 @@ def test_eval_on_another_environment(tmp_path, capsys):
         assert message in err and len(err.strip().splitlines()) == 1, err
 
 
+def test_eval_with_policy_options_that_keep_the_weights(tmp_path, capsys):
+    """--policy-opt at eval: MAGIC's attention pruning on a trained run, reported in eval.json;
+    refused without --out, and an option that changes the weights' shapes fails in one line."""
+    run = str(tmp_path / "run")
+    assert cli.main(["train", *SMALL, "--total-steps", "40", "--run-dir", run,
+                     "--set", "tensorboard=false"]) == 0
+    out = str(tmp_path / "pruned")
+    assert cli.main(["eval", run, "--policy-opt", "attention_topk=1", "--episodes", "4",
+                     "--num-envs", "2", "--no-media", "--out", out]) == 0
+    report = json.load(open(os.path.join(out, "eval.json")))
+    assert report["policy_options"] == {"attention_topk": 1}
+    for mode in ("stochastic", "deterministic"):  # at most one sender of 2 per receiver
+        assert all(0 < d <= 0.5 for d in report[mode]["density"]), report[mode]["density"]
+    capsys.readouterr()
+    for argv, message in ((["eval", run, "--policy-opt", "attention_topk=1"], "give --out"),
+                          (["eval", run, "--policy-opt", "hidden_size=8", "--out", out], "")):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_resume_extends_a_finished_run(tmp_path, capsys):
     run = str(tmp_path / "r")
     cli.main(["train", *SMALL, "--total-steps", "40", "--run-dir", run, "--set", "tensorboard=false"])
