@@ -29,7 +29,7 @@ def test_shipped_model_evaluates_to_its_recorded_figure(name, tmp_path):
     with open(os.path.join(model, "eval.json")) as f:
         recorded = json.load(f)["deterministic"]
     env = json.load(open(os.path.join(model, "run.json")))["env"]
-    if name.endswith("_sparse"):  # a budgeted model (issue 42) ships because its graphs are sparse
+    if name.endswith(("_sparse", "_budget")):  # pruned / budgeted (issue 42): shipped as sparse
         assert sum(now["density"]) / len(now["density"]) <= 0.5
     if env.startswith("predator_prey"):  # steps taken: within 5 standard errors of the mean
         se = max(now["steps_taken_stderr"], 0.05)
