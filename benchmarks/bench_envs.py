@@ -10,25 +10,23 @@ the time slices other processes take on a shared machine do not count (their cac
 still does). The two forms run alternately; the speed-up is the median of the ratios of adjacent
 runs, which cancels most of the remaining drift of the machine's load.
 
-    python benchmarks/bench_envs.py                      # all five presets, B in 1, 16, 256
-    python benchmarks/bench_envs.py --presets predator_prey_5 --batch-sizes 256 --seconds 0.5
+    python -m benchmarks.bench_envs                      # all five presets, B in 1, 16, 256
+    python -m benchmarks.bench_envs --presets predator_prey_5 --batch-sizes 256 --seconds 0.5
 """
 from __future__ import annotations
 
 import os
-import sys
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 
 import numpy as np  # noqa: E402
-from _timing import bench_parser, pin_to_core, print_table, timed_rate  # noqa: E402  (this folder)
 
+from benchmarks._timing import bench_parser, pin_to_core, print_table, timed_rate  # noqa: E402
 from magicgnn.envs import make  # noqa: E402
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                                "tests", "envs"))  # the per-agent loop versions: the tests' oracle
-from reference_loop import LoopBatch, LoopPredatorPrey, LoopTrafficJunction  # noqa: E402
+# the per-agent loop versions: the tests' oracle
+from tests.envs.reference_loop import LoopBatch, LoopPredatorPrey, LoopTrafficJunction  # noqa: E402
 
 PRESETS = ("predator_prey_5", "predator_prey_10", "traffic_junction_easy", "traffic_junction_medium",
            "traffic_junction_hard")

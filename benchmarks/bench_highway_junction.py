@@ -3,19 +3,21 @@ speed settings change in the dynamics.
 
 Usage::
 
-    python benchmarks/bench_highway_junction.py            # about 2 minutes on one core
-    python benchmarks/bench_highway_junction.py --seconds 1 --repeats 3 --skip-dynamics
+    python -m benchmarks.bench_highway_junction            # about 2 minutes on one core
+    python -m benchmarks.bench_highway_junction --seconds 1 --repeats 3 --skip-dynamics
 
 Table 1 (speed): env steps per second (median of ``--repeats`` runs of ``--seconds`` each),
 car-steps per second (cars present x steps), simulated seconds per second, mean cars present.
 Random actions everywhere. Every row is measured in the same process, one after another, on one
 core (torch and BLAS at one thread), in this process's CPU time (``time.process_time``), so
 other jobs on a shared machine slow the wall clock but not the figures. The rows ``physics=...``
-compare the vectorised step (``physics="vectorized"``, the default) with the per-object
-highway-env path (``physics="highway_env"``) at the same B and settings, and the ratio of their
-medians is printed (with the per-repeat ratios).
+compare the library's vectorised step (``physics=vectorized``) with highway-env's car objects
+stepped one by one (``physics=highway_env``: the tests' reference,
+``tests/envs/highway_reference.py``) at the same B and settings, and the ratio of their medians
+is printed (with the per-repeat ratios).
 
-Table 2 (dynamics): one car alone, gas all the way, sampled every 0.2 s. For each physics rate:
+Table 2 (dynamics, on the reference's car objects): one car alone, gas all the way, sampled
+every 0.2 s. For each physics rate:
 largest position error against the 15 Hz run at the same instants, largest distance from the
 lane centre, time until it leaves; and the stopping distance when braking from 9 m/s.
 """
@@ -56,12 +58,19 @@ class StockRunner:
 
 
 class OursRunner:
-    """``highway_junction`` with config ``overrides``, B = ``num_envs``, random actions."""
+    """``highway_junction`` with config ``overrides``, B = ``num_envs``, random actions; with
+    ``reference=True`` the tests' per-object reference, which also takes its two speed-ups
+    (``fast_collision_check``, ``fast_lane_lookup``) in ``overrides``."""
 
-    def __init__(self, num_envs: int = 1, **overrides):
+    def __init__(self, num_envs: int = 1, reference: bool = False, **overrides):
         from magicgnn.envs import make
 
-        self.env = make("highway_junction", num_envs=num_envs, seed=0, **overrides)
+        if reference:
+            from tests.envs.highway_reference import make_reference
+
+            self.env = make_reference(num_envs=num_envs, seed=0, **overrides)
+        else:
+            self.env = make("highway_junction", num_envs=num_envs, seed=0, **overrides)
         _, self.info = self.env.reset()
         self.rng = np.random.default_rng(0)
         self.sim_per_step = 1.0 / self.env.config.policy_frequency  # [s]
@@ -79,7 +88,7 @@ class OursRunner:
 
 def speed_table(seconds: float, repeats: int) -> None:
     stock_timing = dict(simulation_frequency=15, policy_frequency=1)
-    obj = dict(physics="highway_env")
+    obj = dict(reference=True)
     no_levers = dict(fast_collision_check=False, fast_lane_lookup=False, **obj)
     rows = [
         ("intersection-v0 defaults (1 car + IDM traffic, 15/1 Hz)",
@@ -135,10 +144,10 @@ SPAWN_POSITION = np.array([2.0, 30.0 + 11.0])  # [m] arm 0, 30 m before the junc
 
 def drive_alone(sim_hz: int, route: int, action: int, speed: float = 9.0):
     """Positions and lateral offsets of one car every 0.2 s until it leaves (or 60 samples, 12 s)."""
-    from magicgnn.envs import make
+    from tests.envs.highway_reference import make_reference
 
-    env = make("highway_junction", seed=0, n_max=1, p_arrive=0.0, max_steps=400,
-               simulation_frequency=sim_hz, policy_frequency=5, physics="highway_env")
+    env = make_reference(seed=0, n_max=1, p_arrive=0.0, max_steps=400,
+                         simulation_frequency=sim_hz, policy_frequency=5)
     env.reset()
     env.place_car(0, arm=0, route=route, distance=30.0, speed=speed)
     positions, lateral, exit_time = [], [], None
@@ -170,13 +179,9 @@ def dynamics_table() -> None:
 
 
 def main() -> None:
-    import os
-    import sys
-
     import torch
 
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from _timing import pin_to_core
+    from benchmarks._timing import pin_to_core
 
     torch.set_num_threads(1)
     print(f"one core ({pin_to_core()}), CPU time of this process")

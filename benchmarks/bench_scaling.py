@@ -146,7 +146,7 @@ def plot(rows, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from magicgnn.rl.plotting import save_figure
+    from magicgnn.runs.plotting import save_figure
 
     fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
     for form, style in (("dense", "o--"), ("sparse", "s-")):

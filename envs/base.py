@@ -71,6 +71,8 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping
 import numpy as np
 from gymnasium import spaces
 
+from .._checks import positive_int
+
 if TYPE_CHECKING:  # pragma: no cover
     from .array_pool import ArrayPool
 
@@ -92,11 +94,10 @@ def configure(config_cls: type, overrides: Mapping[str, Any] | None = None, base
 
 
 def check_count(name: str, value: Any) -> int:
-    """A positive whole number (``int`` or a numpy integer such as ``np.int64(4)``) as ``int``;
-    ``True`` / ``False`` are refused (``num_envs=True`` must not quietly build one env)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name}: expected a positive int, got {value!r}")
-    return int(value)
+    """A count such as ``num_envs``: a positive whole number (``int`` or a numpy integer such as
+    ``np.int64(4)``) as ``int``; ``True`` / ``False`` are refused (``num_envs=True`` must not
+    quietly build one env). The check of every size in the package (``magicgnn._checks``)."""
+    return positive_int(name, value)
 
 
 def check_seed(seed: Any) -> int | None:
@@ -252,10 +253,10 @@ class MultiAgentVectorEnv:
     discrete action; ``render_legend()`` what the colours of ``render("rgb_array")`` mean.
 
     After ``close()``, ``reset`` and ``step`` raise ``RuntimeError``: a closed simulator (an
-    external process, a released pool) used to keep stepping on stale state. Why a class hook
-    (``__init_subclass__`` wraps each subclass's own ``reset`` / ``step`` / ``close``) rather than
-    a check in every ``step``: it holds for every env, including user envs, and costs one
-    attribute look-up per call.
+    external process, a released pool) would otherwise go on stepping on stale state. Why a
+    class hook (``__init_subclass__`` wraps each subclass's own ``reset`` / ``step`` /
+    ``close``) rather than a check in every ``step``: it holds for every env, including user
+    envs, and costs one attribute look-up per call.
     """
 
     def __init_subclass__(cls, **kwargs):

@@ -72,36 +72,15 @@ def _check_positions(env, info, where: str, previous) -> np.ndarray:
 def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
     """Run ``env`` for ``num_steps`` random steps and check the contract. Returns counts
     (``steps``, ``episodes``, ``arrivals``) so a caller can assert that episodes did finish."""
-    B, N = env.num_envs, env.num_agents
-    for attr in ("num_envs", "num_agents", "obs_dim", "num_actions"):
-        value = getattr(env, attr)
-        assert isinstance(value, (int, np.integer)) and value >= 1, f"{attr} must be a positive int, got {value!r}"
-    assert isinstance(env.single_observation_space, spaces.Box), "single_observation_space must be a Box"
-    assert env.single_observation_space.shape == (env.obs_dim,), "single_observation_space shape != (obs_dim,)"
-    assert isinstance(env.single_action_space, spaces.Discrete), "single_action_space must be Discrete"
-    assert env.single_action_space.n == env.num_actions, "single_action_space.n != num_actions"
-
+    B = env.num_envs
+    _check_spaces(env)
     obs, info = env.reset(seed=seed)
     assert isinstance(info, dict) and "alive" in info, "reset() info must hold 'alive'"
     _check_obs(env, obs, info["alive"], "reset")
     has_positions = "positions" in info  # optional; where reset() reports it, every step() must
     if has_positions:
         _check_positions(env, info, "reset", None)
-
-    # bad actions must raise ValueError
-    bad = {
-        "wrong shape": np.zeros((B, N + 1), dtype=np.int64),
-        "float dtype": np.zeros((B, N), dtype=np.float32),
-        "too large": np.full((B, N), env.num_actions, dtype=np.int64),
-        "negative": np.full((B, N), -1, dtype=np.int64),
-    }
-    for what, actions in bad.items():
-        try:
-            env.step(actions)
-        except ValueError:
-            pass
-        else:
-            raise AssertionError(f"step() with actions of {what} must raise ValueError")
+    _check_bad_actions(env)
     obs, info = env.reset(seed=seed)
     prev_alive = info["alive"]
     previous = None
@@ -127,43 +106,93 @@ def check_batched_env(env, num_steps: int = 200, seed: int = 0) -> dict:
             previous = (pos, pos.copy())
         else:
             assert "positions" not in info, f"{where}: step() info has 'positions' but reset() info has not (report it in both)"
-        assert rew.shape == (B, N) and rew.dtype == np.float32, f"{where}: rewards must be float32 [B, N]"
+        assert rew.shape == (B, env.num_agents) and rew.dtype == np.float32, f"{where}: rewards must be float32 [B, N]"
         assert np.isfinite(rew).all(), f"{where}: non-finite rewards"
         absent = ~prev_alive & ~info["final_alive"]  # absent before and after the step
         assert not np.any(rew[absent]), f"{where}: an agent absent before and after a step got a reward"
-        arrived = info["arrived"]
-        assert isinstance(arrived, np.ndarray) and arrived.shape == (B, N) and arrived.dtype == bool, f"{where}: arrived must be bool [B, N]"
-        assert not np.any(arrived & ~info["alive"]), f"{where}: arrived must be a subset of alive"
-        finished = info["episode_done"]
-        assert not np.any(arrived[finished]), f"{where}: arrived must be false in rows that finished (a new episode)"
-        entered = ~prev_alive & info["alive"] & ~finished[:, None]  # an empty slot filled
-        assert not np.any(entered & ~arrived), f"{where}: a slot that was empty and is alive now must be arrived"
-        arrivals += int(arrived.sum())
+        arrivals += _check_arrivals(env, info, prev_alive, where)
         prev_alive = info["alive"]
-        for name, arr in (("terminated", term), ("truncated", trunc)):
-            assert isinstance(arr, np.ndarray) and arr.shape == (B,) and arr.dtype == bool, f"{where}: {name} must be bool [B]"
-        done = info["episode_done"]
-        assert done.dtype == bool and done.shape == (B,), f"{where}: episode_done must be bool [B]"
-        assert np.array_equal(done, term | trunc), f"{where}: episode_done != terminated | truncated"
-        for key, dtype in (("episode_success", np.bool_), ("episode_length", np.int64), ("episode_return", np.float32)):
-            arr = info[key]
-            assert arr.shape == (B,) and arr.dtype == dtype, f"{where}: {key} must be {np.dtype(dtype)} [B], got {arr.dtype} {arr.shape}"
-            assert not np.any(arr[~done]), f"{where}: {key} must be 0 where the episode is not done"
-        not_done = ~done
-        assert np.array_equal(info["final_obs"][not_done], obs[not_done]), f"{where}: final_obs != obs where not done"
-        assert np.array_equal(info["final_alive"][not_done], info["alive"][not_done]), f"{where}: final_alive != alive where not done"
+        done = _check_episode_keys(env, obs, term, trunc, info, where)
         lengths += 1
         returns += rew.sum(axis=1, dtype=np.float64)
         if done.any():
-            assert np.array_equal(info["episode_length"][done], lengths[done]), (
-                f"{where}: episode_length {info['episode_length'][done]} != steps counted {lengths[done]}"
-            )
-            np.testing.assert_allclose(info["episode_return"][done], returns[done], rtol=1e-4, atol=1e-3,
-                                       err_msg=f"{where}: episode_return != summed rewards")
+            _check_finished(info, done, lengths, returns, where)
             episodes += int(done.sum())
             lengths[done] = 0
             returns[done] = 0.0
     return {"steps": num_steps, "episodes": episodes, "arrivals": arrivals}
+
+
+def _check_spaces(env) -> None:
+    """The sizes are positive ints and the spaces a ``Box(obs_dim)`` and a ``Discrete``."""
+    for attr in ("num_envs", "num_agents", "obs_dim", "num_actions"):
+        value = getattr(env, attr)
+        assert isinstance(value, (int, np.integer)) and value >= 1, f"{attr} must be a positive int, got {value!r}"
+    assert isinstance(env.single_observation_space, spaces.Box), "single_observation_space must be a Box"
+    assert env.single_observation_space.shape == (env.obs_dim,), "single_observation_space shape != (obs_dim,)"
+    assert isinstance(env.single_action_space, spaces.Discrete), "single_action_space must be Discrete"
+    assert env.single_action_space.n == env.num_actions, "single_action_space.n != num_actions"
+
+
+def _check_bad_actions(env) -> None:
+    """Actions of the wrong shape, dtype or range must raise ``ValueError``."""
+    B, N = env.num_envs, env.num_agents
+    bad = {
+        "wrong shape": np.zeros((B, N + 1), dtype=np.int64),
+        "float dtype": np.zeros((B, N), dtype=np.float32),
+        "too large": np.full((B, N), env.num_actions, dtype=np.int64),
+        "negative": np.full((B, N), -1, dtype=np.int64),
+    }
+    for what, actions in bad.items():
+        try:
+            env.step(actions)
+        except ValueError:
+            pass
+        else:
+            raise AssertionError(f"step() with actions of {what} must raise ValueError")
+
+
+def _check_arrivals(env, info, prev_alive, where: str) -> int:
+    """``info["arrived"]``: bool [B, N], within ``alive``, false in finished rows, true wherever
+    an empty slot filled. Returns the number of arrivals."""
+    B, N = env.num_envs, env.num_agents
+    arrived = info["arrived"]
+    assert isinstance(arrived, np.ndarray) and arrived.shape == (B, N) and arrived.dtype == bool, f"{where}: arrived must be bool [B, N]"
+    assert not np.any(arrived & ~info["alive"]), f"{where}: arrived must be a subset of alive"
+    finished = info["episode_done"]
+    assert not np.any(arrived[finished]), f"{where}: arrived must be false in rows that finished (a new episode)"
+    entered = ~prev_alive & info["alive"] & ~finished[:, None]  # an empty slot filled
+    assert not np.any(entered & ~arrived), f"{where}: a slot that was empty and is alive now must be arrived"
+    return int(arrived.sum())
+
+
+def _check_episode_keys(env, obs, term, trunc, info, where: str) -> np.ndarray:
+    """``terminated`` / ``truncated`` and the ``episode_*`` and ``final_*`` keys of one step.
+    Returns ``episode_done`` [B]."""
+    B = env.num_envs
+    for name, arr in (("terminated", term), ("truncated", trunc)):
+        assert isinstance(arr, np.ndarray) and arr.shape == (B,) and arr.dtype == bool, f"{where}: {name} must be bool [B]"
+    done = info["episode_done"]
+    assert done.dtype == bool and done.shape == (B,), f"{where}: episode_done must be bool [B]"
+    assert np.array_equal(done, term | trunc), f"{where}: episode_done != terminated | truncated"
+    for key, dtype in (("episode_success", np.bool_), ("episode_length", np.int64), ("episode_return", np.float32)):
+        arr = info[key]
+        assert arr.shape == (B,) and arr.dtype == dtype, f"{where}: {key} must be {np.dtype(dtype)} [B], got {arr.dtype} {arr.shape}"
+        assert not np.any(arr[~done]), f"{where}: {key} must be 0 where the episode is not done"
+    not_done = ~done
+    assert np.array_equal(info["final_obs"][not_done], obs[not_done]), f"{where}: final_obs != obs where not done"
+    assert np.array_equal(info["final_alive"][not_done], info["alive"][not_done]), f"{where}: final_alive != alive where not done"
+    return done
+
+
+def _check_finished(info, done, lengths, returns, where: str) -> None:
+    """The finished rows' ``episode_length`` and ``episode_return`` against the steps and
+    rewards counted since their episode began."""
+    assert np.array_equal(info["episode_length"][done], lengths[done]), (
+        f"{where}: episode_length {info['episode_length'][done]} != steps counted {lengths[done]}"
+    )
+    np.testing.assert_allclose(info["episode_return"][done], returns[done], rtol=1e-4, atol=1e-3,
+                               err_msg=f"{where}: episode_return != summed rewards")
 
 
 def check_seeding(name: str, num_envs: int = 2, num_steps: int = 50, seed: int = 123, **overrides) -> None:

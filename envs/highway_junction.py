@@ -60,7 +60,7 @@ episode, so a policy that keeps every car waiting fails as surely as one that cr
 timed out, ``info["exits"]`` [B] the cars that left through their exit (the throughput).
 
 **Positions.** ``info["positions"]`` (float32 [B, N, 2], in the info of ``reset()`` and of every
-``step()``, either physics): each car's ``(x, y)`` in metres in highway-env's world frame (the
+``step()``): each car's ``(x, y)`` in metres in highway-env's world frame (the
 junction's centre at the origin; ``car_state()["position"]``, the ego ``x / 100, y / 100`` of the
 observation), where the cars are in the returned observation: after the step's moves, exits,
 crashes and arrivals, and in a row that finished in the step, the new episode's first cars.
@@ -72,20 +72,19 @@ colliding cars are removed from the road at the end of the step of the crash (pe
 in the grid they drive on and are penalised every step they overlap); arrivals need a clear
 entry; a freed slot waits one step.
 
-**Physics.** ``physics="vectorized"`` (default) steps highway-env's kinematic bicycle model,
-lane-following and speed controllers and rectangle collision test for all cars of all B
-junctions at once in numpy (:class:`~magicgnn.envs.highway_sim.VectorJunctionPhysics`, lane
-geometry read from highway-env's road network); ``physics="highway_env"`` steps highway-env's
-own car objects one by one (the reference: a test checks that both give the same trajectories,
-crashes, arrivals and observations over 1,000 random steps). Rendering uses highway-env's
-graphics either way (the vectorised path copies its arrays into car objects for a frame only).
-The vectorised path requires cars to leave before the end of their exit lane (``exit_distance``
-at most 100 m - 2.5 m - one decision's travel).
+**Physics.** highway-env's kinematic bicycle model, lane-following and speed controllers and
+rectangle collision test, stepped for all cars of all B junctions at once in numpy
+(:class:`~magicgnn.envs.highway_sim.VectorJunctionPhysics`, lane geometry read from
+highway-env's road network). The tests check it against highway-env's own car objects stepped
+one by one (``tests/envs/highway_reference.py``): the same trajectories, crashes, arrivals and
+observations over 1,000 random steps. Rendering uses highway-env's graphics (the arrays are
+copied into car objects for a frame only). Cars must leave before the end of their exit lane
+(``exit_distance`` at most 100 m - 2.5 m - one decision's travel): the physics follows a car's
+route lanes only.
 
 **Speed settings** (see docs/envs/highway_junction.md for measurements). Defaults differ from
 highway-env's ``intersection-v0`` (15 Hz physics, 1 Hz decisions): 10 Hz physics and 2 Hz
-decisions; with ``physics="highway_env"``, two bookkeeping speed-ups (``fast_collision_check``,
-``fast_lane_lookup``) leave trajectories bit-identical.
+decisions.
 
 Version history: v2 (``turn_signals=True``; off by default, so v1 is unchanged): neighbours'
 routes in the observation. v1: cars time out (``max_trip_steps``, ``timeout_penalty``) and
@@ -110,7 +109,7 @@ ACCESS_LENGTH = 100.0  # [m] length of highway-env's incoming and exit lanes
 POSITION_SCALE = 100.0  # [m] divides absolute ego positions in the observation
 EGO_FEATURES = 6
 NEIGHBOUR_FEATURES = 7
-PHYSICS = ("vectorized", "highway_env")
+PHYSICS = ("vectorized",)
 
 
 @dataclass(frozen=True)
@@ -134,10 +133,8 @@ class HighwayJunctionConfig:
     vision_count: int = 6  # K: nearest cars in the observation
     vision_radius: float = 40.0  # [m] R: farther cars are not observed
     turn_signals: bool = False  # v2: each neighbour row also shows onehot(its route) (3)
-    fast_collision_check: bool = True  # numpy pre-filter of collision pairs (same results)
-    fast_lane_lookup: bool = True  # lane lookup on the car's own route only (same results)
     render_size: int = 600  # [px] side of RGB frames
-    physics: str = "vectorized"  # "vectorized" (numpy, all cars at once) or "highway_env" (objects)
+    physics: str = "vectorized"  # the one physics (numpy, all cars at once); see __post_init__
 
     def __post_init__(self):
         def need(ok: bool, name: str, expected: str):
@@ -175,24 +172,25 @@ class HighwayJunctionConfig:
         need(self.vision_radius > 0.0, "vision_radius", "a distance > 0 m")
         need(isinstance(self.turn_signals, (bool, np.bool_)), "turn_signals", "a bool")
         need(is_int(self.render_size) and self.render_size >= 64, "render_size", "an int >= 64 px")
-        need(self.physics in PHYSICS, "physics", f"one of {PHYSICS}")
-        if self.physics == "vectorized":
-            # The vectorised path follows a car's route (entry, connector, exit lane) only: a car
-            # must leave before the end of its exit lane, where highway-env would pick a next road.
-            reach = max(speeds + (self.entry_speed,)) / self.policy_frequency  # [m] per decision
-            limit = ACCESS_LENGTH - CAR_LENGTH / 2 - reach
-            need(self.exit_distance <= limit, "exit_distance",
-                 f"at most {limit:g} m with physics='vectorized' (end of the exit lane minus one "
-                 f"decision's travel); use physics='highway_env' beyond")
+        # "physics" names the back end so that a run.json may state it; highway-env's per-object
+        # stepping is the tests' reference (tests/envs/highway_reference.py), not a back end.
+        need(self.physics in PHYSICS, "physics",
+             "'vectorized' (highway-env's car objects, stepped one by one, are the test reference "
+             "tests/envs/highway_reference.py, which the vectorised physics matches)")
+        # The physics follows a car's route (entry, connector, exit lane) only: a car must leave
+        # before the end of its exit lane, where highway-env would pick a next road.
+        reach = max(speeds + (self.entry_speed,)) / self.policy_frequency  # [m] per decision
+        limit = ACCESS_LENGTH - CAR_LENGTH / 2 - reach
+        need(self.exit_distance <= limit, "exit_distance",
+             f"at most {limit:g} m (the end of the exit lane minus one decision's travel)")
 
 
 class HighwayJunctionEnv(MultiAgentVectorEnv):
-    """B highway-env intersections, stepped at once (``physics="vectorized"``) or one after
-    another with highway-env's car objects (``physics="highway_env"``).
+    """B highway-env intersections, all cars stepped at once in numpy.
 
     See the module docstring for the task. Per-car state (slot mask, time since entry, route,
     last action, exit-lane geometry) is kept in numpy arrays [B, N]; so are the cars' physical
-    states with the vectorised physics (``car_state()`` reads them for either path).
+    states (:class:`~magicgnn.envs.highway_sim.VectorJunctionPhysics`, read by ``car_state()``).
 
     Args:
         config (HighwayJunctionConfig): settings (default: :obj:`HighwayJunctionConfig()`).
@@ -213,11 +211,9 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
             raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
         # lazy: highway-env and pygame only when this env is built; one line if it is missing
         require("highway_env", "highway", "highway_junction (highway-env's road network)")
-        from . import highway_sim
-
         self.config = cfg = config if config is not None else HighwayJunctionConfig()
-        self.num_envs = B = int(num_envs)
-        self.num_agents = N = cfg.n_max
+        self.num_envs = int(num_envs)
+        self.num_agents = cfg.n_max
         self.num_actions = A = len(cfg.action_speeds)
         # a neighbour's row: 7 kinematic features, then its route onehot with turn signals (v2)
         self._neighbour_features = NEIGHBOUR_FEATURES + len(ROUTE_NAMES) * bool(cfg.turn_signals)
@@ -228,44 +224,40 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
             self.action_names = tuple(f"target_{v:g}_mps" for v in cfg.action_speeds)
         self._speeds = np.asarray(cfg.action_speeds)
         self._speed_scale = max(cfg.action_speeds + (cfg.entry_speed,)) or 1.0
-        self._vector = cfg.physics == "vectorized"
         self._trip_scale = float(cfg.max_trip_steps or cfg.max_steps)  # divides tau in obs
-
-        def new_sim():
-            return highway_sim.JunctionSim(
-                simulation_frequency=cfg.simulation_frequency,
-                policy_frequency=cfg.policy_frequency,
-                fast_collision_check=cfg.fast_collision_check,
-                fast_lane_lookup=cfg.fast_lane_lookup,
-                render_size=cfg.render_size,
-                render_extent=2.0 * (cfg.spawn_distance + JUNCTION_HALF_WIDTH + CAR_LENGTH),
-            )
-
-        if self._vector:
-            # One highway-env scene gives the road network (lane geometry) and draws frames.
-            self.sims = []
-            self._render_sim = new_sim()
-            self._render_sim.reset(seed=0)
-            lanes = highway_sim.LaneTable(self._render_sim.road.network)
-            self._phys = highway_sim.VectorJunctionPhysics(lanes, B, N)
-            sim = self._render_sim
-            # rows of the lane table: [arm, route, (entry, connector, exit)]
-            self._route_rows = np.array([[[lanes.index[k] for k in sim.route_lane_indexes(a, r)]
-                                          for r in range(len(ROUTE_NAMES))]
-                                         for a in range(NUM_ARMS)])
-            entry = self._route_rows[:, 0, 0]  # [4]
-            self._entry_start, self._entry_dir = lanes.start[entry], lanes.direction[entry]
-            self._entry_lat, self._entry_length = lanes.lateral[entry], lanes.length[entry]
-            self._entry_width = np.array([sim.road.network.get_lane(sim.entry_lane_index(a)).width
-                                          for a in range(NUM_ARMS)])
-        else:
-            self.sims = [new_sim() for _ in range(B)]
-            self._render_sim = None
-            self._phys = None
+        self._build_scene()
         self._seed = seed
         self._rngs: list[np.random.Generator] | None = None
-        # per-slot state
-        self.vehicles: list[list] = [[None] * N for _ in range(B)]
+        self._init_state()
+
+    def _build_scene(self) -> None:
+        """One highway-env intersection: its road network gives the physics' lane table and the
+        entries' geometry, and it draws the frames."""
+        from . import highway_sim
+
+        cfg = self.config
+        self._render_sim = sim = highway_sim.JunctionSim(
+            simulation_frequency=cfg.simulation_frequency,
+            policy_frequency=cfg.policy_frequency,
+            render_size=cfg.render_size,
+            render_extent=2.0 * (cfg.spawn_distance + JUNCTION_HALF_WIDTH + CAR_LENGTH),
+        )
+        sim.reset(seed=0)
+        lanes = highway_sim.LaneTable(sim.road.network)
+        self._phys = highway_sim.VectorJunctionPhysics(lanes, self.num_envs, self.num_agents)
+        # rows of the lane table: [arm, route, (entry, connector, exit)]
+        self._route_rows = np.array([[[lanes.index[k] for k in sim.route_lane_indexes(a, r)]
+                                      for r in range(len(ROUTE_NAMES))]
+                                     for a in range(NUM_ARMS)])
+        entry = self._route_rows[:, 0, 0]  # [4]
+        self._entry_start, self._entry_dir = lanes.start[entry], lanes.direction[entry]
+        self._entry_lat, self._entry_length = lanes.lateral[entry], lanes.length[entry]
+        self._entry_width = np.array([sim.road.network.get_lane(sim.entry_lane_index(a)).width
+                                      for a in range(NUM_ARMS)])
+
+    def _init_state(self) -> None:
+        """Per-slot and per-episode state arrays, empty."""
+        B, N = self.num_envs, self.num_agents
         self.alive = np.zeros((B, N), dtype=bool)
         self.tau = np.zeros((B, N), dtype=np.int64)  # steps since entry
         self.route = np.zeros((B, N), dtype=np.int64)
@@ -274,7 +266,6 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         self._exit_start = np.zeros((B, N, 2))
         self._exit_dir = np.zeros((B, N, 2))
         self._exit_lat = np.zeros((B, N, 2))
-        # per-episode state
         self.t = np.zeros(B, dtype=np.int64)
         self._ep_return = np.zeros(B, dtype=np.float64)
         self._ep_collided = np.zeros(B, dtype=bool)
@@ -288,10 +279,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
     def reset(self, seed: int | None = None):
         if seed is not None or self._rngs is None:
             self._seed_all(seed if seed is not None else self._seed)
-        if self._vector:
-            self._reset_envs(np.arange(self.num_envs))
-        for b in range(self.num_envs if not self._vector else 0):
-            self._reset_env(b)
+        self._reset_envs(np.arange(self.num_envs))
         obs = self._observe_all()
         B = self.num_envs
         info = {
@@ -309,16 +297,8 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         }
         return obs, info
 
-    def _reset_env(self, b: int) -> None:
-        if self._vector:
-            return self._reset_envs(np.array([b]))
-        self.sims[b].reset(seed=int(self._rngs[b].integers(2**31 - 1)))
-        self.vehicles[b] = [None] * self.num_agents
-        self._clear_episodes(b)
-        self._arrivals(b, blocked=np.zeros(self.num_agents, dtype=bool))
-
     def _clear_episodes(self, rows) -> None:
-        """Empty slots and zeroed episode counters for environments ``rows`` (both physics)."""
+        """Empty slots and zeroed episode counters for environments ``rows``."""
         self.alive[rows] = False
         self.tau[rows] = 0
         self.last_action[rows] = -1
@@ -326,38 +306,6 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         self._ep_return[rows] = 0.0
         self._ep_collided[rows] = False
         self._ep_timed_out[rows] = False
-
-    def _arrivals(self, b: int, blocked: np.ndarray) -> None:
-        """One arrival round: each entry gets a car with probability p_arrive if a slot is free
-        (and was not freed in this step) and the entry is clear."""
-        cfg, sim, rng = self.config, self.sims[b], self._rngs[b]
-        arrive = rng.random(NUM_ARMS) < cfg.p_arrive  # drawn every step: a fixed RNG stream
-        routes = rng.integers(0, len(ROUTE_NAMES), size=NUM_ARMS)
-        for arm in np.flatnonzero(arrive):
-            free = np.flatnonzero(~self.alive[b] & ~blocked)
-            if free.size == 0:
-                return
-            if sim.entry_is_free(arm, cfg.spawn_distance, cfg.spawn_clearance):
-                self._add_car(b, int(free[0]), int(arm), int(routes[arm]),
-                              cfg.spawn_distance, cfg.entry_speed)
-
-    def _add_car(self, b: int, slot: int, arm: int, route: int, distance: float,
-                 speed: float) -> None:
-        if self._vector:
-            return self._add_cars(np.array([b]), np.array([slot]), np.array([arm]),
-                                  np.array([route]), distance, speed)
-        sim = self.sims[b]
-        vehicle = sim.spawn(arm, route, distance, speed)
-        exit_lane = sim.road.network.get_lane(vehicle.route_lane_indexes[-1])
-        self.vehicles[b][slot] = vehicle
-        self.alive[b, slot] = True
-        self.tau[b, slot] = 0
-        self.route[b, slot] = route
-        self.arm[b, slot] = arm
-        self.last_action[b, slot] = -1
-        self._exit_start[b, slot] = exit_lane.start
-        self._exit_dir[b, slot] = exit_lane.direction
-        self._exit_lat[b, slot] = exit_lane.direction_lateral
 
     def place_car(self, index: int, arm: int, route: int, distance: float | None = None,
                   speed: float | None = None, slot: int | None = None) -> int:
@@ -387,57 +335,16 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
             raise ValueError(f"slot: expected a free slot of {free.tolist()}, got {slot}")
         distance = cfg.spawn_distance if distance is None else float(distance)
         speed = cfg.entry_speed if speed is None else float(speed)
-        self._add_car(index, slot, arm, route, distance, speed)
+        self._add_cars(np.array([index]), np.array([slot]), np.array([arm]), np.array([route]),
+                       distance, speed)
         return slot
 
     # --- stepping ----------------------------------------------------------------------------
     def step(self, actions):
-        cfg = self.config
-        B, N = self.num_envs, self.num_agents
-        actions = check_actions(actions, B, N, self.num_actions)
+        actions = check_actions(actions, self.num_envs, self.num_agents, self.num_actions)
         if self._rngs is None:
             raise RuntimeError("step: call reset() before the first step")
-        if self._vector:
-            return self._step_vectorized(actions)
-        rewards = np.zeros((B, N), dtype=np.float32)
-        collisions = np.zeros(B, dtype=np.int64)
-        exits = np.zeros(B, dtype=np.int64)
-        was_alive = self.alive.copy()  # a freed slot is refilled a step later at the earliest
-        for b in range(B):
-            sim, cars = self.sims[b], self.vehicles[b]
-            idx = np.flatnonzero(self.alive[b])
-            targets = self._speeds[actions[b, idx]]
-            for i, target in zip(idx, targets):  # one attribute per highway-env car object
-                cars[i].target_speed = float(target)
-            self.last_action[b, idx] = actions[b, idx]
-            sim.simulate()
-            self.tau[b, idx] += 1
-            crashed = np.array([cars[i].crashed for i in idx], dtype=bool)
-            exited = self._exited(b, idx) & ~crashed
-            rewards[b, idx] = (-cfg.time_penalty * self.tau[b, idx]
-                               - cfg.collision_penalty * crashed)
-            gone = idx[crashed | exited]
-            for i in gone:
-                sim.remove(cars[i])
-                cars[i] = None
-            self.alive[b, gone] = False
-            collisions[b], exits[b] = crashed.sum(), exited.sum()
-            self.t[b] += 1
-            if self.t[b] < cfg.max_steps:
-                blocked = np.zeros(N, dtype=bool)
-                blocked[gone] = True
-                self._arrivals(b, blocked)
-        return self._end_step(rewards, collisions, exits, was_alive)
-
-    def _exited(self, b: int, idx: np.ndarray) -> np.ndarray:
-        """Cars ``idx`` that are at least exit_distance down their exit lane."""
-        if idx.size == 0:
-            return np.zeros(0, dtype=bool)
-        pos = np.array([self.vehicles[b][i].position for i in idx])  # [n, 2]
-        delta = pos - self._exit_start[b, idx]  # [n, 2]
-        s = np.einsum("nd,nd->n", delta, self._exit_dir[b, idx])
-        lat = np.einsum("nd,nd->n", delta, self._exit_lat[b, idx])
-        return (s >= self.config.exit_distance) & (np.abs(lat) < LANE_WIDTH)
+        return self._end_step(*self._move_cars(actions))
 
     # --- observations ------------------------------------------------------------------------
     def observe(self):
@@ -445,71 +352,14 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         return self._observe_all(), self.alive.copy()
 
     def _observe_all(self) -> np.ndarray:
-        if self._vector:
-            return self._observe_rows(np.arange(self.num_envs))
-        return np.stack([self._observe(b) for b in range(self.num_envs)])
+        return self._observe_rows(np.arange(self.num_envs))
 
-    def _observe(self, b: int) -> np.ndarray:
-        cfg = self.config
-        N, A, K, R = self.num_agents, self.num_actions, cfg.vision_count, cfg.vision_radius
-        out = np.zeros((N, self.obs_dim), dtype=np.float32)
-        idx = np.flatnonzero(self.alive[b])
-        if idx.size == 0:
-            return out
-        road_cars = self.sims[b].road.vehicles
-        where = {id(v): k for k, v in enumerate(road_cars)}
-        ego = np.array([where[id(self.vehicles[b][i])] for i in idx])  # [n] rows of road_cars
-        pos = np.array([v.position for v in road_cars])  # [M, 2]
-        head = np.array([v.heading for v in road_cars])  # [M]
-        speed = np.array([v.speed for v in road_cars])  # [M]
-        vel = speed[:, None] * np.stack([np.cos(head), np.sin(head)], axis=1)  # [M, 2]
-
-        c, s = np.cos(head[ego])[:, None], np.sin(head[ego])[:, None]  # [n, 1]
-        ego_feat = np.stack([speed[ego] / self._speed_scale, pos[ego, 0] / POSITION_SCALE,
-                             pos[ego, 1] / POSITION_SCALE, c[:, 0], s[:, 0],
-                             self.tau[b, idx] / self._trip_scale], axis=1)  # [n, 6]
-        col = 0
-        out[idx, col:col + EGO_FEATURES] = ego_feat
-        col += EGO_FEATURES
-        out[idx, col + self.route[b, idx]] = 1.0
-        col += len(ROUTE_NAMES)
-        acted = self.last_action[b, idx] >= 0
-        out[idx[acted], col + self.last_action[b, idx[acted]]] = 1.0
-        col += A
-        if K == 0 or len(road_cars) < 2:
-            return out
-
-        d = pos[None, :, :] - pos[ego][:, None, :]  # [n, M, 2]
-        dv = vel[None, :, :] - vel[ego][:, None, :]  # [n, M, 2]
-        rel = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
-        rel_v = np.stack([c * dv[..., 0] + s * dv[..., 1], -s * dv[..., 0] + c * dv[..., 1]], -1)
-        dh = head[None, :] - head[ego][:, None]  # [n, M]
-        dist = np.linalg.norm(d, axis=-1)  # [n, M]
-        dist[np.arange(idx.size), ego] = np.inf  # not oneself
-        dist[dist > R] = np.inf
-        k = min(K, len(road_cars) - 1)
-        near = np.argsort(dist, axis=1, kind="stable")[:, :k]  # [n, k] nearest first
-        rows = np.arange(idx.size)[:, None]
-        present = np.isfinite(dist[rows, near])  # [n, k]
-        parts = [
-            present[..., None].astype(np.float64),
-            rel[rows, near] / R,
-            rel_v[rows, near] / self._speed_scale,
-            np.cos(dh[rows, near])[..., None],
-            np.sin(dh[rows, near])[..., None],
-        ]
-        if cfg.turn_signals:
-            route_of = np.full(len(road_cars), -1)  # road car -> its slot's route
-            route_of[ego] = self.route[b, idx]
-            parts.append(np.eye(len(ROUTE_NAMES) + 1)[route_of[near], :-1])  # -1: zeros
-        feat = np.concatenate(parts, axis=-1) * present[..., None]  # [n, k, F]
-        out[idx, col:col + self._neighbour_features * k] = feat.reshape(idx.size, -1)
-        return out
-
-    # --- vectorised path (physics="vectorized"): every env and car at once -------------------
+    # --- episodes, arrivals and moves: every env and car at once -----------------------------
     def _reset_envs(self, rows: np.ndarray) -> None:
         """Empty environments ``rows`` and run their first arrival round."""
-        for b in rows:  # the per-object path seeds its highway-env scene here: same stream
+        # one draw per reset: the seed of highway-env's scene in the tests' per-object reference
+        # (tests/envs/highway_reference.py), so that both give the same episodes from a seed
+        for b in rows:
             self._rngs[b].integers(2**31 - 1)
         self._phys.clear(rows)
         self._clear_episodes(rows)
@@ -517,14 +367,14 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
 
     def _arrivals_rows(self, rows: np.ndarray, blocked: np.ndarray) -> None:
         """One arrival round in environments ``rows`` (``blocked`` [len(rows), N]: slots freed
-        in this step), as :meth:`_arrivals`: entries in arm order, each taking the first free
-        slot, if its draw says so and no car is within the clearance of its spawn point."""
+        in this step): each entry gets a car with probability p_arrive, in arm order, each taking
+        the first free slot, if no car is within the clearance of its spawn point."""
         if len(rows) == 0:
             return
         cfg, phys = self.config, self._phys
         arrive = np.empty((len(rows), NUM_ARMS), dtype=bool)
         routes = np.empty((len(rows), NUM_ARMS), dtype=np.int64)
-        for k, b in enumerate(rows):  # each env's own stream, drawn as the per-object path does
+        for k, b in enumerate(rows):  # each env's own stream, drawn every step: a fixed stream
             rng = self._rngs[b]
             arrive[k] = rng.random(NUM_ARMS) < cfg.p_arrive
             routes[k] = rng.integers(0, len(ROUTE_NAMES), size=NUM_ARMS)
@@ -564,7 +414,9 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         self._exit_dir[b, slot] = lanes.direction[exit_rows]
         self._exit_lat[b, slot] = lanes.lateral[exit_rows]
 
-    def _step_vectorized(self, actions: np.ndarray):
+    def _move_cars(self, actions: np.ndarray):
+        """Actions in, physics, exits and crashes out, arrivals: ``(rewards [B, N], collisions
+        [B], exits [B], was_alive [B, N])`` for :meth:`_end_step`."""
         cfg, phys = self.config, self._phys
         B, N = self.num_envs, self.num_agents
         alive = self.alive
@@ -587,12 +439,12 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         self.t += 1
         rows = np.flatnonzero(self.t < cfg.max_steps)
         self._arrivals_rows(rows, gone[rows])
-        return self._end_step(rewards, crashed.sum(axis=1).astype(np.int64),
-                              exited.sum(axis=1).astype(np.int64), was_alive)
+        return (rewards, crashed.sum(axis=1).astype(np.int64),
+                exited.sum(axis=1).astype(np.int64), was_alive)
 
     def _end_step(self, rewards, collisions, exits, was_alive):
-        """What both physics share after the cars moved, left and arrived: timeouts, episode
-        bookkeeping, the info dict and the same-step autoreset of finished environments.
+        """What follows the cars' moves, exits and arrivals: timeouts, episode bookkeeping, the
+        info dict and the same-step autoreset of finished environments.
 
         A car times out in the step in which it has been on the road ``max_trip_steps`` steps
         (it stays on the road); it loses ``timeout_penalty`` once. Success = no crash and no
@@ -618,26 +470,17 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         info["arrived"] = self.alive & ~was_alive & ~done[:, None]  # (before the resets below)
         finished = np.flatnonzero(done)
         if finished.size:  # same-step autoreset
-            if self._vector:
-                self._reset_envs(finished)
-                obs[finished] = self._observe_rows(finished)
-            else:
-                for b in finished:
-                    self._reset_env(b)
-                    obs[b] = self._observe(b)
+            self._reset_envs(finished)
+            obs[finished] = self._observe_rows(finished)
         info["alive"] = self.alive.copy()
         info["positions"] = self._positions()  # after the resets: those of the returned obs
         return obs, rewards, terminated, truncated, info
 
     def _positions(self) -> np.ndarray:
         """``info["positions"]``: the cars' ``(x, y)`` [B, N, 2] [m] as a new float32 array, 0 in
-        empty slots (the vectorised physics' array, cast; the car objects' positions otherwise)."""
+        empty slots (the physics' array, cast)."""
         out = np.zeros((self.num_envs, self.num_agents, 2), dtype=np.float32)
-        if self._vector:
-            np.copyto(out, self._phys.pos, where=self.alive[..., None])  # (float64 cast to float32)
-        else:  # one highway-env object per car: this physics steps them one by one anyway
-            for b, i in zip(*np.nonzero(self.alive)):
-                out[b, i] = self.vehicles[b][i].position
+        np.copyto(out, self._phys.pos, where=self.alive[..., None])  # (float64 cast to float32)
         return out
 
     def _observe_rows(self, rows: np.ndarray) -> np.ndarray:
@@ -695,26 +538,17 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         return out
 
     def car_state(self) -> dict:
-        """Where the cars are, for both physics: ``position`` [B, N, 2] [m], ``heading`` [B, N]
-        [rad], ``speed`` [B, N] [m/s] (float64, zeros in empty slots), ``crashed`` [B, N]."""
-        B, N = self.num_envs, self.num_agents
-        if self._vector:
-            m = self.alive
-            return {"position": np.where(m[..., None], self._phys.pos, 0.0),
-                    "heading": np.where(m, self._phys.heading, 0.0),
-                    "speed": np.where(m, self._phys.speed, 0.0),
-                    "crashed": self._phys.crashed & m}
-        out = {"position": np.zeros((B, N, 2)), "heading": np.zeros((B, N)),
-               "speed": np.zeros((B, N)), "crashed": np.zeros((B, N), dtype=bool)}
-        for b, i in zip(*np.nonzero(self.alive)):
-            v = self.vehicles[b][i]
-            out["position"][b, i] = v.position
-            out["heading"][b, i], out["speed"][b, i], out["crashed"][b, i] = v.heading, v.speed, v.crashed
-        return out
+        """Where the cars are: ``position`` [B, N, 2] [m], ``heading`` [B, N] [rad], ``speed``
+        [B, N] [m/s] (float64, zeros in empty slots), ``crashed`` [B, N]."""
+        m = self.alive
+        return {"position": np.where(m[..., None], self._phys.pos, 0.0),
+                "heading": np.where(m, self._phys.heading, 0.0),
+                "speed": np.where(m, self._phys.speed, 0.0),
+                "crashed": self._phys.crashed & m}
 
-    def _sync_render_sim(self, index: int):
+    def _scene(self, index: int):
         """The highway-env scene of environment ``index``, rebuilt from the arrays (rendering
-        only: the vectorised path keeps no car objects)."""
+        only: the physics keeps no car objects)."""
         from highway_env.vehicle.kinematics import Vehicle
 
         from .highway_sim import ROUTE_COLOURS
@@ -735,9 +569,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
         if not 0 <= index < self.num_envs:
             raise ValueError(f"index: expected 0 <= index < {self.num_envs}, got {index}")
         if mode == "rgb_array":
-            if self._vector:
-                return self._sync_render_sim(index).render_rgb()
-            return self.sims[index].render_rgb()
+            return self._scene(index).render_rgb()
         if mode == "ansi":
             lines = [f"highway_junction env {index}: step {self.t[index]}/{self.config.max_steps}"]
             state = self.car_state()
@@ -771,8 +603,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
                      for name, colour in zip(ROUTE_NAMES, ROUTE_COLOURS))
 
     def close(self) -> None:
-        for sim in self.sims + ([self._render_sim] if self._render_sim is not None else []):
-            sim.close()
+        self._render_sim.close()
 
 
 def make_highway_junction(num_envs: int = 1, seed: int | None = None, **overrides):

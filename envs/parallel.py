@@ -14,7 +14,7 @@ The adapter relies only on the contract of ``magicgnn.envs.base``:
   and ``episode_return``, and ``env.agents`` becomes empty. The batched env has already reset
   itself (same-step autoreset); ``reset()`` resets it again with the given seed.
 * every agent that is alive in the last observation needs an action: one left out of the dict
-  raises ``ValueError`` naming it (it used to count as action 0, a silent "up" or "gas"). An
+  raises ``ValueError`` naming it (a default action would be a silent "up" or "gas"). An
   absent agent's action may be left out (it is ignored).
 * ``render()`` returns ``env.render(render_mode)`` (``"ansi"`` or ``"rgb_array"``).
 """

@@ -279,7 +279,21 @@ class TrafficJunctionEnv(NumpyRNGState, MultiAgentVectorEnv):
         self.num_agents = config.max_cars
         self.num_actions = 2
         dim, v = config.dim, config.vision
-        routes, per_arrival, road = build_routes(config.difficulty, dim)
+        self._build_routes()
+        n_loc = {"easy": 2 * dim - 1, "medium": 4 * dim + 1, "hard": 8 * dim + 1}[config.difficulty]
+        self.n_loc = n_loc
+        self.vocab = n_loc + 2
+        self.outside_index, self.car_index = n_loc, n_loc + 1
+        self.window = 2 * v + 1
+        self.obs_dim = 2 + self.window ** 2 * self.vocab
+        self._build_cell_tables()
+        self._rng = np.random.default_rng(seed)
+        self._init_state()
+
+    def _build_routes(self) -> None:
+        """The routes of the difficulty, and the ones starting at each arrival point."""
+        config = self.config
+        routes, per_arrival, road = build_routes(config.difficulty, config.dim)
         self.routes, self.arrival_routes, self.road = routes, per_arrival, road
         self.num_routes = len(routes)
         counts = {len(ids) for ids in per_arrival}
@@ -288,13 +302,12 @@ class TrafficJunctionEnv(NumpyRNGState, MultiAgentVectorEnv):
         self._routes_per_arrival = counts.pop()
         self._arrival_first = np.array([ids[0] for ids in per_arrival], dtype=np.int64)  # [P]
         self.num_arrivals = len(per_arrival)
-        n_loc = {"easy": 2 * dim - 1, "medium": 4 * dim + 1, "hard": 8 * dim + 1}[config.difficulty]
-        self.n_loc = n_loc
-        self.vocab = n_loc + 2
-        self.outside_index, self.car_index = n_loc, n_loc + 1
-        self.window = 2 * v + 1
-        self.obs_dim = 2 + self.window ** 2 * self.vocab
-        side = dim + 2 * v
+
+    def _build_cell_tables(self) -> None:
+        """Lookup tables on the grid padded by ``vision`` cells: route cells, cell classes,
+        window offsets, static observation columns and cell positions."""
+        routes, road, v = self.routes, self.road, self.config.vision
+        side = self.config.dim + 2 * v
         self._side = side
         # route cells as flat indices into the padded grid, [R, Lmax]
         self.route_len = np.array([len(r) for r in routes], dtype=np.int64)
@@ -325,7 +338,9 @@ class TrafficJunctionEnv(NumpyRNGState, MultiAgentVectorEnv):
         road_number = np.full(side * side, -1, dtype=np.int64)
         road_number[road_padded] = np.arange(rr.size)
         self._route_road = road_number[self._route_cell]  # [R, Lmax] road-cell number
-        self._rng = np.random.default_rng(seed)
+
+    def _init_state(self) -> None:
+        """Per-slot and per-episode state arrays, empty, and the observation pool."""
         B, N = self.num_envs, self.num_agents
         self._pool = ArrayPool((B, N, self.obs_dim))  # the per-step obs and final_obs arrays
         self.alive = np.zeros((B, N), dtype=bool)

@@ -42,7 +42,7 @@ from benchmarl.models import GnnConfig, MlpConfig, SequenceModelConfig
 
 from magicgnn.integrations.benchmarl import MagicConfig, MagicGraphLogger
 from magicgnn.rl.checkpoint import write_atomic
-from magicgnn.rl.plotting import save_figure
+from magicgnn.runs.plotting import save_figure
 
 ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
 ap.add_argument("--minutes", type=float, default=10.0, help="wall time per model")

@@ -97,19 +97,22 @@ if "knn_gated_gat" not in available():
 
 
 def main(argv=None):
-    from magicgnn import cli
+    import subprocess
+    import sys
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--total-steps", default="1e5")
     ap.add_argument("--run-dir", default="runs/example_custom_policy")
     ap.add_argument("--num-envs", default="64")
     args = ap.parse_args(argv)
-    # the command line's own entry point; --import makes eval/resume find the policy again
-    return cli.main(["train", "predator_prey", "--policy", "knn_gated_gat", "--import", __file__,
-                     "--env-opt", "dim=5", "n_predators=3", "vision=1", "max_steps=20",
-                     "--policy-opt", "hidden_size=32", "k=2",
-                     "--rollout-steps", "20", "--lr", "5e-3", "--total-steps", args.total_steps, "--num-envs", args.num_envs,
-                     "--run-dir", args.run_dir, "--force"])  # an example starts over in its folder
+    # the command line itself; --import makes it (and eval / resume later) find the policy
+    return subprocess.call([sys.executable, "-m", "magicgnn", "train", "predator_prey",
+                            "--policy", "knn_gated_gat", "--import", __file__,
+                            "--env-opt", "dim=5", "n_predators=3", "vision=1", "max_steps=20",
+                            "--policy-opt", "hidden_size=32", "k=2",
+                            "--rollout-steps", "20", "--lr", "5e-3", "--total-steps", args.total_steps,
+                            "--num-envs", args.num_envs,
+                            "--run-dir", args.run_dir, "--force"])  # an example starts over in its folder
 
 
 if __name__ == "__main__":

@@ -30,7 +30,8 @@ import time
 import numpy as np
 import torch
 
-from magicgnn.rl import comparison_line, example_parser, from_preset, train_and_compare
+from magicgnn.runs import comparison_line, from_preset, train_and_compare
+from magicgnn.runs._examples import example_parser  # the examples' shared options
 from magicgnn.rl.evaluate import evaluate
 from magicgnn.rl.logger import read_metrics
 
@@ -48,7 +49,8 @@ def graph_gif(policy, path: str, seed: int, round_: int, env_options: dict) -> N
     from PIL import Image, ImageDraw
 
     from magicgnn.envs import make
-    from magicgnn.rl.evaluate import record_episode, save_gif
+    from magicgnn.rl.evaluate import record_episode
+    from magicgnn.runs.plotting import save_gif
 
     env = make("highway_junction", num_envs=1, seed=seed, **{**env_options, "render_size": 300})
     pixels = []  # car centres of each frame, taken as record_episode renders it
@@ -81,7 +83,7 @@ def graph_gif(policy, path: str, seed: int, round_: int, env_options: dict) -> N
 
 
 if args.gif_from:
-    from magicgnn.cli import load_trained
+    from magicgnn.runs import load_trained
 
     if not args.gif:
         ap.error("--gif-from needs --gif PATH")

@@ -19,7 +19,9 @@ to ``--run-dir`` (``magicgnn eval RUN_DIR`` works on it).
 import torch
 
 from magicgnn import envs, policies
-from magicgnn.rl import TrainConfig, comparison_line, evaluate, example_parser, train_and_compare
+from magicgnn.rl import TrainConfig, evaluate
+from magicgnn.runs import comparison_line, train_and_compare
+from magicgnn.runs._examples import example_parser  # the examples' shared options
 
 ap = example_parser(__doc__.split("\n")[0], total_steps=1.5e5, run_dir="runs/example_large_team",
                     num_envs=32, eval_episodes=200)

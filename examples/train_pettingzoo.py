@@ -29,8 +29,10 @@ import os
 import torch
 
 from magicgnn import envs, policies
-from magicgnn.rl import TrainConfig, comparison_line, example_parser, train_and_compare
-from magicgnn.rl.plotting import plot_learning_curves
+from magicgnn.rl import TrainConfig
+from magicgnn.runs import comparison_line, train_and_compare
+from magicgnn.runs._examples import example_parser  # the examples' shared options
+from magicgnn.runs.plotting import plot_learning_curves
 
 ENV = "pettingzoo:pettingzoo.sisl.pursuit_v6"
 SMALL = dict(x_size=8, y_size=8, n_pursuers=4, n_evaders=8, surround=False, max_cycles=100)

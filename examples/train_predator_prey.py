@@ -14,7 +14,9 @@ on it; the policy there is MAGIC with ``hidden_size=32``).
 import torch
 
 from magicgnn import envs, policies
-from magicgnn.rl import TrainConfig, comparison_line, example_parser, train_and_compare
+from magicgnn.rl import TrainConfig
+from magicgnn.runs import comparison_line, train_and_compare
+from magicgnn.runs._examples import example_parser  # the examples' shared options
 
 ap = example_parser(__doc__.split("\n")[0], total_steps=2e5, run_dir="runs/example_pp", num_envs=64,
                     eval_episodes=200)

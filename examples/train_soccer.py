@@ -7,7 +7,8 @@ The same run from the command line: ``magicgnn train --preset soccer --total-ste
 """
 import torch
 
-from magicgnn.rl import comparison_line, example_parser, from_preset, train_and_compare
+from magicgnn.runs import comparison_line, from_preset, train_and_compare
+from magicgnn.runs._examples import example_parser  # the examples' shared options
 
 args = example_parser(__doc__.split("\n")[0], total_steps=3e5, run_dir="runs/example_soccer",
                       num_envs=64, eval_episodes=100).parse_args()

@@ -13,7 +13,8 @@ exploration floor ``min_action_prob=0.05`` and a tanh layer before the heads
 """
 import torch
 
-from magicgnn.rl import comparison_line, example_parser, from_preset, train_and_compare
+from magicgnn.runs import comparison_line, from_preset, train_and_compare
+from magicgnn.runs._examples import example_parser  # the examples' shared options
 
 ap = example_parser(__doc__.split("\n")[0], total_steps=3e5, run_dir="runs/example_tj", num_envs=64,
                     eval_episodes=100)

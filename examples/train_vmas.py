@@ -22,7 +22,9 @@ The same run from the command line::
 import torch
 
 from magicgnn import envs, policies
-from magicgnn.rl import TrainConfig, comparison_line, example_parser, train_and_compare
+from magicgnn.rl import TrainConfig
+from magicgnn.runs import comparison_line, train_and_compare
+from magicgnn.runs._examples import example_parser  # the examples' shared options
 
 ap = example_parser(__doc__.split("\n")[0], total_steps=1e7, run_dir="runs/example_vmas", num_envs=64,
                     eval_episodes=100)  # --total-steps: at most; --num-envs: worlds simulated together

@@ -39,7 +39,7 @@ def _mean(xs) -> float:
 def evaluate_folder(folder: str, settings: list, episodes: int, seed: int) -> list:
     import torch
 
-    from magicgnn.cli import load_trained
+    from magicgnn.runs import load_trained
     from magicgnn.rl.evaluate import evaluate
 
     torch.set_num_threads(1)

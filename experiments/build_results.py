@@ -1,8 +1,8 @@
 """Tables and figures of docs/results.md from the run folders of experiments/reproduce.py.
 
-    python experiments/build_results.py                # every experiment found under $MAGICGNN_RUNS
-    python experiments/build_results.py pp5 table4     # some of them
-    python experiments/build_results.py tj_easy --keep-csv --figure tj_easy_hidden_head_curves
+    python -m experiments.build_results                # every experiment found under $MAGICGNN_RUNS
+    python -m experiments.build_results pp5 table4     # some of them
+    python -m experiments.build_results tj_easy --keep-csv --figure tj_easy_hidden_head_curves
 
 ``--keep-csv`` keeps the rows of an existing ``docs/results/<exp>_runs.csv`` whose run folder is
 no longer under ``$MAGICGNN_RUNS`` (their numbers stay in the tables; their curves are gone, so
@@ -36,7 +36,7 @@ success or steps with and without messages; ``table4`` /
 docs/results/. After rebuilding the experiments it names, the script rewrites every such block
 from the CSVs (``--no-page`` skips that); ``--page-only`` rewrites the blocks and nothing else:
 
-    python experiments/build_results.py --page-only
+    python -m experiments.build_results --page-only
 """
 from __future__ import annotations
 
@@ -51,11 +51,8 @@ from collections import defaultdict
 
 import numpy as np
 
-if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): the repository root
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # on the path
-
-from experiments.common import REPO, RUNS, metric_of  # noqa: E402
-from experiments.reproduce import INIT_RECORD, VARIANTS  # noqa: E402
+from experiments.common import REPO, RUNS, metric_of
+from experiments.reproduce import INIT_RECORD, VARIANTS
 
 DOCS = os.path.join(REPO, "docs")
 # run folders are named by reproduce.run_name; longest variant first ("paper_floor" before "paper")
@@ -264,7 +261,7 @@ def plot(exp: str, rows: list, name: str = None) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from magicgnn.rl.plotting import save_figure
+    from magicgnn.runs.plotting import save_figure
 
     rows = [r for r in rows if "_metrics" in r]  # rows kept from an earlier CSV have no curve
     metric = rows[0]["metric"]

@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     from magicgnn import envs, policies
     from magicgnn.rl import losses as L
     from magicgnn.rl.config import from_dict
-    from magicgnn.rl.presets import get
+    from magicgnn.runs.presets import get
     from magicgnn.rl.trainer import Trainer
 
     torch.set_num_threads(1)

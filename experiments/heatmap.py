@@ -117,7 +117,7 @@ def _plot(ep: _Episodes, blocked: _Episodes, out: str, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from magicgnn.rl.plotting import save_figure
+    from magicgnn.runs.plotting import save_figure
 
     R, N = ep.R, ep.N
     panels = []
@@ -224,7 +224,7 @@ def main(argv=None) -> int:
             raise SystemExit(f"heatmap: --{name.replace('_', '-')}: expected an int >= {least}, "
                              f"got {getattr(args, name)}")
     torch.set_num_threads(1)
-    from magicgnn.cli import load_trained
+    from magicgnn.runs import load_trained
     from magicgnn.rl.checkpoint import write_atomic
 
     spec, env, policy, ck = load_trained(args.run_dir, args.num_envs, args.seed)

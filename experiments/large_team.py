@@ -64,7 +64,7 @@ def evaluate_run(path: str, episodes: int) -> dict:
     """The final checkpoint's return with and without messages, on the same episodes."""
     import torch
 
-    from magicgnn.cli import load_trained
+    from magicgnn.runs import load_trained
     from magicgnn.rl.evaluate import evaluate
 
     torch.set_num_threads(1)

@@ -22,7 +22,7 @@ import sys
 
 import numpy as np
 
-from magicgnn.rl.plotting import save_figure  # the installed package (pip install -e .)
+from magicgnn.runs.plotting import save_figure  # the installed package (pip install -e .)
 
 # the paper's Table 4 (density, improvement): MAGIC, GA-Comm, IC3Net, CommNet, TarMAC-IC3Net
 PAPER = {"magic": (0.644, 7.562), "gacomm": (0.514, 5.868), "ic3net": (0.638, 6.421),

@@ -5,14 +5,14 @@ Every run is ``python -m magicgnn train ...`` under a **wall-time budget** (the 
 the same command again continues each unfinished run from its checkpoint (``--resume``) until
 its budget is spent, and skips finished ones. So a long experiment can be split across sittings::
 
-    python experiments/reproduce.py list
-    python experiments/reproduce.py pp5                       # MAGIC, CommNet, IC3Net, 3 seeds
-    python experiments/reproduce.py pp5 --methods magic --seeds 0 --jobs 1
-    python experiments/reproduce.py pp5 --variant paper       # the paper's algorithm unchanged
-    python experiments/reproduce.py table4 --jobs 2
-    python experiments/reproduce.py eval pp5                  # magicgnn eval on every finished run
-    python experiments/reproduce.py pp5 --dry-run             # print the commands only
-    python experiments/reproduce.py pp10_curriculum --seeds 0 # pp10_small (10x10) first, then 20x20
+    python -m experiments.reproduce list
+    python -m experiments.reproduce pp5                       # MAGIC, CommNet, IC3Net, 3 seeds
+    python -m experiments.reproduce pp5 --methods magic --seeds 0 --jobs 1
+    python -m experiments.reproduce pp5 --variant paper       # the paper's algorithm unchanged
+    python -m experiments.reproduce table4 --jobs 2
+    python -m experiments.reproduce eval pp5                  # magicgnn eval on every finished run
+    python -m experiments.reproduce pp5 --dry-run             # print the commands only
+    python -m experiments.reproduce pp10_curriculum --seeds 0 # pp10_small (10x10) first, then 20x20
 
 Run folders: ``$MAGICGNN_RUNS`` (default ``runs/``) ``/<experiment>/<method>_<variant>_seed<S>``.
 Each holds the trainer's ``run.json``, ``metrics.csv``, ``checkpoint.pt`` and ``sessions.jsonl``
@@ -71,11 +71,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
 
-if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): the repository root
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # on the path
-
-from experiments.common import REPO, RUNS, machine_description  # noqa: E402
-from magicgnn.rl.checkpoint import write_atomic  # noqa: E402
+from experiments.common import REPO, RUNS, machine_description
+from magicgnn.rl.checkpoint import write_atomic
 
 PYTHON = sys.executable
 # in a curriculum stage's run folder: its source run (relative to $MAGICGNN_RUNS) and that run's
@@ -715,16 +712,30 @@ def cmd_eval(args) -> int:
             continue
         # the heatmap and GIF of one MAGIC run per experiment (the first seed found)
         media = name.startswith("magic_") and not media_done
-        cmd = [PYTHON, "-m", "magicgnn", "eval", path, "--episodes", str(args.episodes or e.eval_episodes),
-               "--num-envs", "100"] + ([] if media else ["--no-media"])
         t0 = time.time()
-        with open(os.path.join(path, "eval.log"), "w") as log:
-            log.write(f"# {shlex.join(cmd)}\n")
-            log.flush()
-            rc = subprocess.call(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
-                                 env={**os.environ, "OMP_NUM_THREADS": "1"})
+        rc = _evaluate(path, args.episodes or e.eval_episodes, media)
         media_done = media_done or (media and rc == 0)
         print(f"[{_now()}] eval {args.experiment}/{name}: rc {rc}, {time.time() - t0:.0f}s", flush=True)
+    return 0
+
+
+def _evaluate(path: str, episodes: int, media: bool) -> int:
+    """``magicgnn eval``'s procedure on one run, in this process (one torch start-up for all),
+    its output in ``RUN/eval.log``; 0, or 1 where it failed (the error is in the log)."""
+    import contextlib
+    import traceback
+
+    from magicgnn.runs import evaluate_run
+
+    with open(os.path.join(path, "eval.log"), "w") as log:
+        log.write(f"# evaluate_run({path!r}, episodes={episodes}, num_envs=100, media={media})\n")
+        log.flush()
+        with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+            try:
+                evaluate_run(path, episodes=episodes, num_envs=100, media=media, progress=False)
+            except Exception:  # one broken run must not stop the others
+                traceback.print_exc()
+                return 1
     return 0
 
 

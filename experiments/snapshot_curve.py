@@ -10,7 +10,7 @@ with ``magicgnn eval`` (skipping snapshots that already have an ``eval.json``), 
 Markdown table per run (env steps against deterministic success or steps, with and without
 communication) and plots them, one line per run::
 
-    python experiments/snapshot_curve.py runs/snap6/tj_easy --episodes 500 \\
+    python -m experiments.snapshot_curve runs/snap6/tj_easy --episodes 500 \\
         --out docs/figures/tj_easy_hidden_head_snapshots.png
 
 """
@@ -23,24 +23,18 @@ import json
 import os
 import sys
 
-if __package__ in (None, ""):  # run as a script (python experiments/NAME.py): the repository root
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # on the path
-
-from experiments.common import metric_of  # noqa: E402
+from experiments.common import metric_of
 
 
 def evaluate(snapshot: str, episodes: int, num_envs: int) -> dict:
-    """``magicgnn eval`` on one snapshot folder, once (in this process: no torch start-up per
-    snapshot); its ``eval.json``."""
+    """``magicgnn eval``'s evaluation of one snapshot folder, once (in this process: no torch
+    start-up per snapshot); its ``eval.json``."""
     path = os.path.join(snapshot, "eval.json")
     if not os.path.isfile(path):
-        from magicgnn.cli import main as magicgnn_main
+        from magicgnn.runs.evaluation import evaluate_run
 
         with contextlib.redirect_stdout(io.StringIO()):
-            rc = magicgnn_main(["eval", snapshot, "--episodes", str(episodes),
-                                "--num-envs", str(num_envs), "--no-media"])
-        if rc:
-            raise RuntimeError(f"magicgnn eval {snapshot} failed (exit status {rc})")
+            evaluate_run(snapshot, episodes=episodes, num_envs=num_envs, media=False)
     with open(path) as f:
         return json.load(f)
 
@@ -80,7 +74,7 @@ def plot(curves: dict, out: str, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from magicgnn.rl.plotting import save_figure
+    from magicgnn.runs.plotting import save_figure
 
     fig, ax = plt.subplots(figsize=(6, 3.4))
     key = next(iter(curves.values()))[0][3]

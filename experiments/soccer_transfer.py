@@ -46,7 +46,7 @@ REASONS = {1: "goal", 2: "out", 3: "possession", 4: "cap"}
 
 
 def _target(name: str):
-    """``(env, env_options)`` for ``magicgnn.cli.load_trained``; ``(None, None)``: the run's."""
+    """``(env, env_options)`` for ``magicgnn.runs.load_trained``; ``(None, None)``: the run's."""
     if name == "sim":
         return None, None
     if name == "v0":
@@ -63,7 +63,7 @@ def _target(name: str):
 def evaluate_on(run_dir: str, env_name: str, episodes: int, num_envs: int, seed: int) -> dict:
     """Sampled and greedy evaluations of ``run_dir``'s policy on ``env_name`` (see ``ENVS``)
     with the end reasons of the finished episodes."""
-    from magicgnn.cli import load_trained
+    from magicgnn.runs import load_trained
     from magicgnn.rl.evaluate import evaluate
 
     env, options = _target(env_name)
@@ -132,7 +132,7 @@ def plot(sim: str, grf: str, evals, out: str) -> str:
     import matplotlib.pyplot as plt
 
     from magicgnn.rl.logger import read_metrics
-    from magicgnn.rl.plotting import save_figure
+    from magicgnn.runs.plotting import save_figure
 
     fig, ax = plt.subplots(figsize=(7, 4))
     end = {}  # trainer minutes at the end of each run: where its evaluations are drawn
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
     if a.cmd == "eval":
         import torch
 
-        from magicgnn.rl.run_spec import RunSpec
+        from magicgnn.runs import RunSpec
 
         torch.set_num_threads(1)
         trained_on = RunSpec.load(a.run_dir).env

@@ -144,7 +144,7 @@ def _load(run_dir: str, num_envs: int, seed: int):
     """A trained run's environment (``num_envs`` copies) and policy in eval mode, one thread."""
     import torch
 
-    from magicgnn.cli import load_trained
+    from magicgnn.runs import load_trained
 
     torch.set_num_threads(1)
     torch.manual_seed(seed)

@@ -71,7 +71,7 @@ def test_a_curriculum_stage_counts_its_first_stage_in_the_headline_and_draws_it(
     assert line.startswith("| magic (mappo) | 1 | 2.00M | 180 min (first stage 35.00 min) |"), line
     png = build_results.plot("pp10_curriculum", [row])
     assert os.path.getsize(png) > 1000
-    from magicgnn.rl import plotting
+    from magicgnn.runs import plotting
     figures = []
     monkeypatch.setattr(plotting, "save_figure", lambda fig, path, dpi: figures.append(fig) or path)
     build_results.plot("pp10_curriculum", [row])
@@ -228,11 +228,11 @@ def test_results_page_tables_are_the_generated_ones_and_the_page_is_short():
     text = (root / "results.md").read_text(encoding="utf-8")
     new, n = build_results.render_page(text, str(root / "results"))
     assert n >= 6  # PP-5, TJ easy, TJ medium, PP-10, soccer, Table 4
-    assert new == text, "docs/results.md is out of date: run python experiments/build_results.py --page-only"
+    assert new == text, "docs/results.md is out of date: run python -m experiments.build_results --page-only"
     assert len(text.splitlines()) <= 400
     notes = (root / "results" / "notes.md").read_text(encoding="utf-8")
     new, n = build_results.render_page(notes, str(root / "results"))
-    assert n >= 1 and new == notes, "docs/results/notes.md is out of date: run build_results.py --page-only"
+    assert n >= 1 and new == notes, "docs/results/notes.md is out of date: run python -m experiments.build_results --page-only"
 
 
 def test_soccer_transfer_evaluates_one_policy_on_other_settings_and_tables_it(tmp_path, capsys):

@@ -77,10 +77,11 @@ def test_envs_use_no_torch_and_no_learning_code():
         for mod in imported_modules(path, "magicgnn.envs"):
             if mod in lazy:
                 continue
-            # (magicgnn._optional: the standard-library helper that names a missing extra)
+            # (magicgnn._optional and magicgnn._checks: the standard-library helpers that name a
+            # missing extra and check sizes, shared with the learning code)
             if any(mod == f or mod.startswith(f + ".") for f in ("torch", "torch_geometric", "magicgnn")) \
                     and not (mod == "magicgnn.envs" or mod.startswith("magicgnn.envs.")
-                             or mod == "magicgnn._optional"):
+                             or mod in ("magicgnn._optional", "magicgnn._checks")):
                 bad.append(f"{rel} imports {mod}")
         eager = imported_modules(path, "magicgnn.envs") - lazy_imports(path, "magicgnn.envs")
         bad += [f"{rel} imports {mod} at module level (allowed inside a function only)"
@@ -149,3 +150,64 @@ def test_public_api(name):
     import magicgnn
 
     assert name in magicgnn.__all__ and hasattr(magicgnn, name)
+
+
+def _imports_with_names(path: pathlib.Path, package: str) -> set[str]:
+    """As :func:`imported_modules`, plus ``pkg.name`` for each ``from pkg import name`` (so
+    ``from magicgnn import cli`` counts as importing ``magicgnn.cli``)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names = _names(tree, package)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names.update(f"{node.module}.{alias.name}" for alias in node.names)
+    return names
+
+
+def test_experiments_and_examples_never_import_the_cli():
+    """The command line parses arguments; what a script needs from it (loading a trained run,
+    evaluating one, launching a training) is in ``magicgnn.runs``."""
+    bad = [f"{path.relative_to(ROOT)} imports {mod}"
+           for folder in ("experiments", "examples") for path in files(folder)
+           for mod in _imports_with_names(path, folder)
+           if mod == "magicgnn.cli" or mod.startswith("magicgnn.cli.")]
+    assert not bad, "\n".join(bad)
+
+
+def test_runs_sit_between_the_cli_and_the_trainer():
+    """``magicgnn.runs`` never imports the command line, and the trainer never imports
+    ``magicgnn.runs`` (its deprecated aliases of moved names resolve them only when read, in a
+    module ``__getattr__``, through ``importlib``)."""
+    _check("magicgnn/runs", "magicgnn.runs", ["magicgnn.cli"])
+    _check("magicgnn/rl", "magicgnn.rl", ["magicgnn.runs"])
+
+
+# the size rule: the command line stays a parser, and no function outgrows one screen
+CLI_MAX_LINES = 300
+FUNCTION_MAX_LINES = 60
+SIZE_CHECKED = ("magicgnn/cli.py", "magicgnn/runs", "magicgnn/rl")
+SIZE_EXEMPT = {"magicgnn/rl/rollout.py"}
+
+
+def _function_lengths(path: pathlib.Path):
+    """``(name, lines)`` of every function in ``path``, its docstring left out."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for fn in ast.walk(tree):
+        if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = fn.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(getattr(body[0], "value", None), ast.Constant) \
+                    and isinstance(body[0].value.value, str):
+                body = body[1:]
+            if body:
+                yield fn.name, body[-1].end_lineno - body[0].lineno + 1
+
+
+def test_the_cli_is_short_and_no_function_is_over_60_lines():
+    assert len((ROOT / "magicgnn/cli.py").read_text().splitlines()) <= CLI_MAX_LINES
+    paths = []
+    for item in SIZE_CHECKED:
+        p = ROOT / item
+        paths += [p] if p.is_file() else sorted(p.rglob("*.py"))
+    long = [f"{path.relative_to(ROOT)}:{name} has {n} lines" for path in paths
+            if str(path.relative_to(ROOT)) not in SIZE_EXEMPT
+            for name, n in _function_lengths(path) if n > FUNCTION_MAX_LINES]
+    assert not long, "\n".join(long)

@@ -73,3 +73,20 @@ def test_every_source_file_compiles_without_syntax_warnings():
             except (SyntaxError, SyntaxWarning, DeprecationWarning) as err:
                 bad.append(f"{path.relative_to(root)}: {err}")
     assert not bad, "\n".join(bad)
+
+
+def test_every_subpackage_is_listed_for_the_wheel():
+    """pyproject's explicit ``packages`` list is what the wheel ships: a subpackage missing there
+    works from the repository and fails for every user who installs the wheel."""
+    import pathlib
+    import tomllib
+    root = pathlib.Path(__file__).resolve().parent.parent
+    setup = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    where = {name: root / path for name, path in setup["package-dir"].items()}
+    found = set()
+    for name, path in where.items():
+        for init in path.rglob("__init__.py"):
+            rel = init.parent.relative_to(path)
+            found.add(".".join((name, *rel.parts)) if rel.parts else name)
+    missing = sorted(found - set(setup["packages"]))
+    assert not missing, f"add to pyproject.toml [tool.setuptools] packages: {missing}"

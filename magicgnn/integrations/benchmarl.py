@@ -1,6 +1,6 @@
 r"""MAGIC's communication stack as a BenchMARL model (``pip install "magicgnn[benchmarl]"``).
 
-:class:`MagicConfig` is a BenchMARL ``ModelConfig``; its model, :class:`Magic`, runs
+:class:`MagicConfig` is a BenchMARL ``ModelConfig``; its model, :class:`MagicModel`, runs
 :class:`magicgnn.integrations.torchrl.MagicComm` (encoder -> learned Scheduler + DiffGAT rounds
 -> head, the formula is in that module) over one agent group. Select it like any BenchMARL
 model::
@@ -42,7 +42,8 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, fields
 from typing import Optional, Sequence
 
 import torch
@@ -63,6 +64,7 @@ from benchmarl.models import model_config_registry
 from benchmarl.models.common import Model, ModelConfig, parse_model_config
 from benchmarl.utils import _read_yaml_config
 
+from ..nn.magic_options import MagicCommOptions
 from ..nn.noise_tape import NoiseTape
 from .torchrl import MagicComm, graphs_deterministic
 
@@ -70,10 +72,7 @@ from .torchrl import MagicComm, graphs_deterministic
 CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 YAML_PATH = os.path.join(CONF_DIR, "model", "layers", "magic.yaml")
 
-_FIELDS = ("hidden_size", "recurrent", "rounds", "gat_hidden_size", "heads", "graphs",
-           "scheduler_encoder", "scheduler_encoder_channels", "scheduler_encoder_heads",
-           "directed", "self_loops", "tau", "attention", "adjacency_grad", "comm_cost", "target_density",
-           "comm_cost_lr", "density_control")
+_FIELDS = tuple(f.name for f in fields(MagicCommOptions))  # MagicComm's options
 # who may talk to whom: BenchMARL's GnnConfig fields, with their meaning
 _TOPOLOGY_FIELDS = ("topology", "edge_radius", "position_key", "exclude_pos_from_node_features")
 _TOPOLOGIES = ("full", "empty", "from_pos")
@@ -97,7 +96,7 @@ def _candidate_graph(topology, edge_radius, position_key, exclude_pos_from_node_
     return None if topology == "full" else "empty"
 
 
-class Magic(Model):
+class MagicModel(Model):
     """The BenchMARL model of :class:`MagicConfig` (built by BenchMARL, not by hand).
 
     Reads the concatenated input keys ``[*batch, N, F]``, writes ``out_key``
@@ -233,25 +232,16 @@ def _leaf(key) -> str:
 
 
 @dataclass
-class MagicConfig(ModelConfig):
-    """BenchMARL ``ModelConfig`` of :class:`Magic`; the defaults are the paper's (and those of
+class MagicConfig(ModelConfig, MagicCommOptions):
+    """BenchMARL ``ModelConfig`` of :class:`MagicModel`; the defaults are the paper's (and those of
     ``conf/model/layers/magic.yaml``, read by :meth:`get_from_yaml`).
 
-    Fields: ``hidden_size`` (encoder / LSTM / message size, 128), ``recurrent`` (LSTM core,
-    False), ``rounds`` (2), ``gat_hidden_size`` (per-head size of intermediate rounds, 32),
-    ``heads`` (per round, ``None`` = (4, 1)), ``graphs`` (per round ``"learned"`` /
-    ``"shared"`` / ``"complete"``, ``None`` = all learned), ``scheduler_encoder`` (True),
-    ``scheduler_encoder_channels`` (32), ``scheduler_encoder_heads`` (8), ``directed`` (True),
-    ``self_loops`` (``"keep"``), ``tau`` (Gumbel temperature, 1.0), ``attention``
-    (``"gat"`` or ``"gatv2"``), ``adjacency_grad`` (``"eq8"``, or ``"reference"``: the original
-    code's gradient of the adjacency); see :class:`magicgnn.nn.CommStack`. A communication budget
-    (not in the paper; :mod:`magicgnn.nn.comm_budget`): ``comm_cost`` (λ, 0 = none),
-    ``target_density`` (adapt λ by dual ascent to this mean edge probability, ``None`` = fixed
-    λ), ``comm_cost_lr`` (the controller's step, 0.05), ``density_control`` (``"lambda"``: dual
-    ascent on λ; ``"offset"``: the schedulers' edge offset, no loss term); the cost's gradient is added to every backward
-    pass through the model's output, so it works with any BenchMARL algorithm, and λ is a
-    buffer of the model (in BenchMARL's checkpoints). :class:`MagicGraphLogger` logs λ and the
-    mean edge probability.
+    The fields of :class:`~magicgnn.nn.magic_options.MagicCommOptions` (the options of
+    :class:`magicgnn.integrations.torchrl.MagicComm`: the stack's, ``recurrent`` and the
+    communication budget, not in the paper; :mod:`magicgnn.nn.comm_budget`), then BenchMARL's
+    topology fields. The budget's gradient is added to every backward pass through the model's
+    output, so it works with any BenchMARL algorithm, and λ is a buffer of the model (in
+    BenchMARL's checkpoints). :class:`MagicGraphLogger` logs λ and the mean edge probability.
 
     Who may talk to whom, with the meaning of BenchMARL's ``GnnConfig``: ``topology``
     (``"full"``: every pair, the paper's; ``"empty"``: no pair of distinct agents;
@@ -262,24 +252,6 @@ class MagicConfig(ModelConfig):
     (:class:`~magicgnn.nn.CandidateGraph`, the dense form's ``candidates``).
     """
 
-    hidden_size: int = 128
-    recurrent: bool = False
-    rounds: int = 2
-    gat_hidden_size: int = 32
-    heads: Optional[Sequence[int]] = None
-    graphs: Optional[Sequence[str]] = None
-    scheduler_encoder: bool = True
-    scheduler_encoder_channels: int = 32
-    scheduler_encoder_heads: int = 8
-    directed: bool = True
-    self_loops: str = "keep"
-    tau: float = 1.0
-    attention: str = "gat"
-    adjacency_grad: str = "eq8"
-    comm_cost: float = 0.0
-    target_density: Optional[float] = None
-    comm_cost_lr: float = 0.05
-    density_control: str = "lambda"
     topology: str = "full"
     edge_radius: Optional[float] = None
     position_key: Optional[str] = None
@@ -287,7 +259,7 @@ class MagicConfig(ModelConfig):
 
     @staticmethod
     def associated_class():
-        return Magic
+        return MagicModel
 
     @property
     def is_rnn(self) -> bool:
@@ -325,7 +297,7 @@ class MagicGraphLogger(Callback):
         # the actor is found in the group's policy, a critic in the loss
         found = {id(m): m for where in (self.experiment.group_policies[group],
                                         self.experiment.losses[group])
-                 for m in where.modules() if isinstance(m, Magic)}
+                 for m in where.modules() if isinstance(m, MagicModel)}
         for m in found.values():
             if m.net.budget.active:
                 who = f"train/{group}/" + ("critic_" if m.critic else "")
@@ -390,7 +362,15 @@ def hydra_argv(args: Sequence[str], override: str) -> list:
     return overrides + [override] + flags
 
 
-__all__ = ["MagicConfig", "Magic", "MagicGraphLogger", "register", "hydra_argv", "CONF_DIR",
+def __getattr__(name: str):
+    if name == "Magic":  # deprecated alias, for one release
+        warnings.warn("magicgnn.integrations.benchmarl.Magic is deprecated and goes in the next "
+                      "release; use MagicModel (the policy is MAGIC)", DeprecationWarning, stacklevel=2)
+        return MagicModel
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["MagicConfig", "MagicModel", "MagicGraphLogger", "register", "hydra_argv", "CONF_DIR",
            "YAML_PATH"]
 
 if __name__ == "__main__":

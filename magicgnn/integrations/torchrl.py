@@ -30,10 +30,11 @@ samples; under a deterministic exploration type (``ExplorationType.DETERMINISTIC
 from __future__ import annotations
 
 import math
-from typing import Optional, Sequence, Tuple, Union
+from typing import Optional, Sequence, Tuple
 
 import torch
 
+from .._checks import MUST_BE, positive_int
 from .._optional import require_all
 
 # one line naming the extra, not a raw import error (python -m: that line and exit status 2)
@@ -47,15 +48,10 @@ from torch import Tensor, nn
 from ..nn import CandidateGraph, CommStack
 from ..nn.comm_budget import CommBudget, add_loss_gradient
 from ..nn.comm_stack import round_defaults
+from ..nn.magic_options import MagicCommOptions, build, takes
 
 State = Tuple[Tensor, Tensor]
 _DETERMINISTIC_TYPES = ("deterministic", "mode", "mean", "median")
-
-
-def _positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return int(value)
 
 
 def graphs_deterministic() -> bool:
@@ -148,50 +144,47 @@ class MagicComm(nn.Module):
           step 0 :math:`(B, N, H)` or ``None``.
     """
 
+    @takes(MagicCommOptions, keyword_only=True)
     def __init__(self, in_features: int, out_features: int, n_agents: Optional[int] = None, *,
-                 hidden_size: int = 128, recurrent: bool = False, rounds: int = 2,
-                 gat_hidden_size: int = 32, heads: Union[int, Sequence[int], None] = None,
-                 graphs: Optional[Sequence] = None, scheduler_encoder: bool = True,
-                 scheduler_encoder_channels: int = 32, scheduler_encoder_heads: int = 8,
-                 directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
-                 attention: str = "gat", adjacency_grad: str = "eq8", comm_cost: float = 0.0,
-                 target_density: Optional[float] = None, comm_cost_lr: float = 0.05,
-                 density_control: str = "lambda", share_params: bool = True, centralised: bool = False,
-                 candidate_graph: Optional[str] = None):
+                 share_params: bool = True, centralised: bool = False,
+                 candidate_graph: Optional[str] = None, **options):
+        """``options``: :class:`~magicgnn.nn.magic_options.MagicCommOptions`' fields (above)."""
         super().__init__()
+        o = build(MagicCommOptions, "MagicComm", **options)
         self.candidates = None if candidate_graph is None else CandidateGraph(candidate_graph)
-        self.in_features = _positive_int("in_features", in_features)
-        self.out_features = _positive_int("out_features", out_features)
-        self.hidden_size = H = _positive_int("hidden_size", hidden_size)
-        rounds = _positive_int("rounds", rounds)
+        self.in_features = positive_int("in_features", in_features, message=MUST_BE)
+        self.out_features = positive_int("out_features", out_features, message=MUST_BE)
+        self.hidden_size = H = positive_int("hidden_size", o.hidden_size, message=MUST_BE)
+        rounds = positive_int("rounds", o.rounds, message=MUST_BE)
         if not share_params:
             if n_agents is None:
                 raise ValueError("n_agents must be given when share_params is False "
                                  "(one set of weights per agent)")
-            n_agents = _positive_int("n_agents", n_agents)
+            n_agents = positive_int("n_agents", n_agents, message=MUST_BE)
         self.n_agents = n_agents
-        self.recurrent = bool(recurrent)
+        self.recurrent = bool(o.recurrent)
         self.share_params = bool(share_params)
         self.centralised = bool(centralised)
         groups = 1 if share_params else n_agents
-        heads, graphs = round_defaults(rounds, heads, graphs)
+        heads, graphs = round_defaults(rounds, o.heads, o.graphs)
         self.encoder = AgentLinear(self.in_features, H, groups)
         if self.recurrent:  # LSTM cell, weights per group: gates = W_ih x + W_hh h + b
             self.cell_ih = AgentLinear(H, 4 * H, groups)
             self.cell_hh = AgentLinear(H, 4 * H, groups, bias=False)
-        self.comm = CommStack(H, H, rounds=rounds, hidden_channels=gat_hidden_size, heads=heads,
-                              graphs=graphs, scheduler_encoder=scheduler_encoder,
-                              scheduler_encoder_channels=scheduler_encoder_channels,
-                              scheduler_encoder_heads=scheduler_encoder_heads, directed=directed,
-                              self_loops=self_loops, tau=tau, activation="elu", form="dense",
-                              attention=attention, adjacency_grad=adjacency_grad)
+        self.comm = CommStack(H, H, rounds=rounds, hidden_channels=o.gat_hidden_size, heads=heads,
+                              graphs=graphs, scheduler_encoder=o.scheduler_encoder,
+                              scheduler_encoder_channels=o.scheduler_encoder_channels,
+                              scheduler_encoder_heads=o.scheduler_encoder_heads,
+                              directed=o.directed, self_loops=o.self_loops, tau=o.tau,
+                              activation="elu", form="dense", attention=o.attention,
+                              adjacency_grad=o.adjacency_grad)
         self._register_shared_encoder_once()
-        self.budget = CommBudget(comm_cost, target_density, comm_cost_lr, density_control)
+        self.budget = CommBudget(o.comm_cost, o.target_density, o.comm_cost_lr, o.density_control)
         self.budget.attach(self.comm)
         if self.budget.active and self.comm._first_learned is None:
             raise ValueError("comm_cost / target_density: no round has a learned graph "
                              "(graphs=...), so there are no edge probabilities to budget")
-        if self.budget.active:  # (no buffer without a budget: the state dict stays as it was)
+        if self.budget.active:  # (a model without a budget has no such key in its state dict)
             self.register_buffer("comm_lambda", torch.tensor(self.budget.lam, dtype=torch.float64))
         self.last_edge_prob = math.nan  # mean p_ij of the last pass with gradient (for logging)
         # The schedulers draw Gumbel noise: TorchRL's value estimators vmap the value network

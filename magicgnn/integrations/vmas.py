@@ -147,6 +147,22 @@ def _flat_obs(obs) -> torch.Tensor:
     raise ValueError(f"vmas: expected an agent observation tensor or dict of tensors, got {type(obs).__name__}")
 
 
+def _check_adapter_options(output: str, success: Optional[str], scenario_kwargs: dict) -> None:
+    """The adapter's own options, and no VMAS option that the adapter sets itself (a given
+    ``continuous_actions=False`` is dropped from ``scenario_kwargs``)."""
+    if output not in _OUTPUTS:
+        raise ValueError(f"output: expected one of {_OUTPUTS}, got {output!r}")
+    if success not in _SUCCESS:
+        raise ValueError(f"success: expected one of {_SUCCESS}, got {success!r}")
+    if scenario_kwargs.pop("continuous_actions", False):
+        raise ValueError("continuous_actions: expected False; magicgnn's policies pick one of A "
+                         "discrete actions, so from_vmas builds VMAS with continuous_actions=False")
+    for flag in ("multidiscrete_actions", "dict_spaces", "terminated_truncated", "wrapper"):
+        if flag in scenario_kwargs:
+            raise ValueError(f"{flag}: set by from_vmas itself (Discrete actions, tuple spaces, "
+                             f"terminated and truncated flags); leave it out")
+
+
 class VmasVectorEnv(MultiAgentVectorEnv):
     """A VMAS ``Environment`` under the batched contract; see the module docstring.
 
@@ -169,17 +185,7 @@ class VmasVectorEnv(MultiAgentVectorEnv):
         seed = check_seed(seed)
         if max_steps is not None:
             max_steps = check_count("max_steps", max_steps)
-        if output not in _OUTPUTS:
-            raise ValueError(f"output: expected one of {_OUTPUTS}, got {output!r}")
-        if success not in _SUCCESS:
-            raise ValueError(f"success: expected one of {_SUCCESS}, got {success!r}")
-        if scenario_kwargs.pop("continuous_actions", False):
-            raise ValueError("continuous_actions: expected False; magicgnn's policies pick one of A "
-                             "discrete actions, so from_vmas builds VMAS with continuous_actions=False")
-        for flag in ("multidiscrete_actions", "dict_spaces", "terminated_truncated", "wrapper"):
-            if flag in scenario_kwargs:
-                raise ValueError(f"{flag}: set by from_vmas itself (Discrete actions, tuple spaces, "
-                                 f"terminated and truncated flags); leave it out")
+        _check_adapter_options(output, success, scenario_kwargs)
         vmas = _import_vmas()
         scen = _load_scenario(scenario)
         label = scenario if isinstance(scenario, str) else type(scen).__name__
@@ -209,18 +215,9 @@ class VmasVectorEnv(MultiAgentVectorEnv):
         self.max_steps, self.output, self.success = max_steps, output, success
         self.torch_native = output == "torch"
         agents = self._env.agents
-        acts = list(self._env.action_space.spaces)
-        for agent, space in zip(agents, acts):
-            # VMAS builds its spaces with gym, not gymnasium: check the kind by name
-            if type(space).__name__ != "Discrete" or getattr(space, "start", 0) != 0:
-                raise ValueError(f"action_space({agent.name!r}): expected a Discrete space, got {space!r}")
-        sizes = {int(s.n) for s in acts}
-        if len(sizes) != 1:
-            raise ValueError("action_space: expected the same Discrete(n) for every agent, got "
-                             + ", ".join(f"{a.name}: {s!r}" for a, s in zip(agents, acts)))
+        self.num_actions = self._discrete_actions()
         self.agent_names = tuple(a.name for a in agents)
         self.num_agents = len(agents)
-        self.num_actions = sizes.pop()
         first = self._observe()
         self.obs_dim = int(first.shape[-1])
         self.metadata = {"render_modes": ["rgb_array"], "name": self.name}
@@ -230,6 +227,20 @@ class VmasVectorEnv(MultiAgentVectorEnv):
         self._no_arrivals = np.zeros((B, N), dtype=bool)
 
     # ------------------------------------------------------------------ helpers
+    def _discrete_actions(self) -> int:
+        """The ``n`` of the agents' ``Discrete(n)`` action spaces (the same for all, from 0)."""
+        agents = self._env.agents
+        acts = list(self._env.action_space.spaces)
+        for agent, space in zip(agents, acts):
+            # VMAS builds its spaces with gym, not gymnasium: check the kind by name
+            if type(space).__name__ != "Discrete" or getattr(space, "start", 0) != 0:
+                raise ValueError(f"action_space({agent.name!r}): expected a Discrete space, got {space!r}")
+        sizes = {int(s.n) for s in acts}
+        if len(sizes) != 1:
+            raise ValueError("action_space: expected the same Discrete(n) for every agent, got "
+                             + ", ".join(f"{a.name}: {s!r}" for a, s in zip(agents, acts)))
+        return sizes.pop()
+
     @contextlib.contextmanager
     def _own_rng(self):
         """This adapter's random state in VMAS's process-wide slot for the duration of a call

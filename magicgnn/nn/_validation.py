@@ -1,13 +1,15 @@
-"""Input checks shared by the layers: each raises a ``ValueError`` naming the argument and shapes.
+"""Tensor checks shared by the layers and the policies (features, masks, graphs, recurrent
+states) and the layers' option checks: each raises a ``ValueError`` naming the argument and
+shapes. Sizes and switches are checked by ``magicgnn._checks`` (the layers in its ``MUST_BE``
+wording), which the simulators share.
 
 Value checks (finite features, graph weights in [0, 1]) cost a host sync each; the private
 ``_trusted=True`` of the layers' ``forward`` skips them for inputs the library built itself (the
-policies' hot path), the same switch that already skipped the range check of their own graphs.
+policies' hot path), as it skips the range check of the graphs they built.
 Dtype and shape checks are free and always run.
 """
 from __future__ import annotations
 
-import numbers
 from typing import Optional, Sequence
 
 import torch
@@ -46,17 +48,10 @@ def check_adjacency_grad(adjacency_grad: str) -> str:
     return adjacency_grad
 
 
-def check_size(name: str, value) -> int:
-    """A layer size: a positive whole number (``int`` or a numpy integer), not a bool or float."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return int(value)
-
-
 def check_features(name: str, x: Tensor, module: torch.nn.Module, trusted: bool = False) -> None:
-    """``x`` must be floating point, of the dtype of ``module``'s parameters (a float64 or int
-    input used to fail inside a matmul with "expected m1 and m2 to have the same dtype"), and
-    finite unless ``trusted`` (NaN or inf features gave NaN 0/1 graphs without a word)."""
+    """``x`` must be floating point, of the dtype of ``module``'s parameters (otherwise the
+    first matmul fails with "expected m1 and m2 to have the same dtype", naming neither), and
+    finite unless ``trusted`` (NaN or inf features give NaN 0/1 graphs without an error)."""
     if not torch.is_floating_point(x):
         raise ValueError(f"{name} must be a floating-point tensor, got dtype {x.dtype} "
                          f"(convert it with {name}.float())")
@@ -94,8 +89,8 @@ def check_unit_interval(name: str, t: Tensor) -> None:
 
 
 def check_mask(mask: Optional[Tensor], batch: int, num_nodes: int) -> Optional[Tensor]:
-    """Returns the mask as bool [B, N] (or None). A non-bool mask must hold only 0 and 1 (0.5
-    used to count as alive)."""
+    """Returns the mask as bool [B, N] (or None). A non-bool mask must hold only 0 and 1: a
+    value such as 0.5 has no meaning as present or absent, so it is refused, not rounded."""
     if mask is None:
         return None
     check_rank("mask", mask, 2, "[B, N]")
@@ -138,3 +133,16 @@ def check_per_round(name: str, value, rounds: int) -> Sequence:
         raise ValueError(
             f"{name} must have length rounds={rounds}, got length {len(value)}: {value!r}")
     return value
+
+
+def check_state(state, batch_size: int, num_agents: int, shapes, name: str = "state") -> None:
+    """Raise ``ValueError`` unless ``state`` (a policy's recurrent state) is a tuple whose
+    tensors start with ``[B, N]`` and have the trailing ``shapes`` (one tuple per entry)."""
+    if not isinstance(state, (tuple, list)) or len(state) != len(shapes):
+        raise ValueError(f"{name}: expected a tuple of {len(shapes)} tensors, got {type(state).__name__}"
+                         f" of length {len(state) if isinstance(state, (tuple, list)) else '?'}")
+    for k, (s, tail) in enumerate(zip(state, shapes)):
+        want = [batch_size, num_agents, *tail]
+        if not isinstance(s, Tensor) or list(s.shape) != want:
+            got = list(s.shape) if isinstance(s, Tensor) else type(s).__name__
+            raise ValueError(f"{name}[{k}]: expected shape {want}, got {got}")

@@ -7,8 +7,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from .._checks import MUST_BE, positive_int
 from ._validation import (check_adjacency_grad, check_attention, check_edge_gradient, check_features,
-                          check_mask, check_per_round, check_rank, check_self_loops, check_size)
+                          check_mask, check_per_round, check_rank, check_self_loops)
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .diff_gat_conv import DiffGATConv
 from .graph_schedulers import CompleteScheduler, FixedScheduler
@@ -55,6 +56,31 @@ def alive_edges(mask: Optional[Tensor], batch: int, num_nodes: int,
     pairs = valid.nonzero(as_tuple=True)  # (b, i, j)
     b, i, j = pairs
     return pairs, torch.stack([b * N + j, b * N + i])
+
+
+def _activation(activation: Union[str, Callable, None]) -> Callable:
+    """The activation between rounds: a name of ``_ACTIVATIONS`` (``None``: none) or a callable."""
+    if activation is None:
+        activation = "none"
+    if isinstance(activation, str):
+        if activation not in _ACTIVATIONS:
+            raise ValueError(f"activation must be one of {tuple(_ACTIVATIONS)} or a callable, "
+                             f"got {activation!r}")
+        return _ACTIVATIONS[activation]
+    if callable(activation):
+        return activation
+    raise ValueError(f"activation must be a str or callable, got {activation!r}")
+
+
+def _as_graph(l: int, kind):
+    """``graphs[l]`` with a matrix given as nested lists (JSON: CLI, run.json) made a tensor."""
+    if not isinstance(kind, (list, tuple)):
+        return kind
+    try:
+        return torch.tensor(kind, dtype=torch.float32)
+    except (TypeError, ValueError):
+        raise ValueError(f"graphs[{l}] must be one of {_GRAPH_KINDS}, a tensor or an "
+                         f"[N, N] matrix of numbers (nested lists), got {kind!r}") from None
 
 
 class CommStack(torch.nn.Module):
@@ -157,9 +183,9 @@ class CommStack(torch.nn.Module):
                  attention: str = "gat", adjacency_grad: str = "eq8",
                  edge_gradient: str = "straight_through"):
         super().__init__()
-        in_channels = check_size("in_channels", in_channels)
-        out_channels = check_size("out_channels", out_channels)
-        hidden_channels = check_size("hidden_channels", hidden_channels)
+        in_channels = positive_int("in_channels", in_channels, message=MUST_BE)
+        out_channels = positive_int("out_channels", out_channels, message=MUST_BE)
+        hidden_channels = positive_int("hidden_channels", hidden_channels, message=MUST_BE)
         if not isinstance(rounds, int) or rounds < 1:
             raise ValueError(f"rounds must be an int >= 1, got {rounds!r}")
         if form not in ("dense", "sparse"):
@@ -174,42 +200,38 @@ class CommStack(torch.nn.Module):
         self.attention = check_attention(attention)
         self.adjacency_grad = check_adjacency_grad(adjacency_grad)
         self.edge_gradient = check_edge_gradient(edge_gradient)
-        if activation is None:
-            activation = "none"
-        if isinstance(activation, str):
-            if activation not in _ACTIVATIONS:
-                raise ValueError(f"activation must be one of {tuple(_ACTIVATIONS)} or a callable, "
-                                 f"got {activation!r}")
-            self._act = _ACTIVATIONS[activation]
-        elif callable(activation):
-            self._act = activation
-        else:
-            raise ValueError(f"activation must be a str or callable, got {activation!r}")
-
-        self.in_channels = in_channels
-        self.out_channels = out_channels
-        self.rounds = rounds
-        self.hidden_channels = hidden_channels
-        self.heads = heads
-        self.form = form
+        self._act = _activation(activation)
+        self.in_channels, self.out_channels, self.rounds = in_channels, out_channels, rounds
+        self.hidden_channels, self.heads, self.form = hidden_channels, heads, form
         self.scheduler_in_channels = scheduler_in_channels or in_channels
         # attention pruning (not in the paper; dense form): an edge whose attention is below
         # this in every head is dropped and the round's attention renormalised without it
         self.prune_attention = 0.0
         self.prune_topk = 0  # or: each receiver keeps its k most attended senders
+        self._build_graph_sources(graphs, self_loops, dict(
+            use_encoder=scheduler_encoder, encoder_channels=scheduler_encoder_channels,
+            encoder_heads=scheduler_encoder_heads, directed=directed, self_loops=self_loops,
+            tau=tau, edge_gradient=edge_gradient))
+        conv_cls = DenseDiffGATConv if form == "dense" else DiffGATConv
+        self.convs = torch.nn.ModuleList()  # the processors
+        dim = in_channels
+        for l in range(rounds):
+            last = l == rounds - 1
+            out = out_channels if last else hidden_channels
+            self.convs.append(conv_cls(dim, out, heads=heads[l], concat=not last,
+                                       dropout=dropout, attention=attention,
+                                       adjacency_grad=adjacency_grad))
+            dim = out if last else out * heads[l]
 
-        # ---- graph sources: ModuleDict keyed by round; "shared" rounds have no module
+    def _build_graph_sources(self, graphs: Sequence, self_loops: str, scheduler_options: dict):
+        """``self.schedulers``, a ``ModuleDict`` keyed by round (``"shared"`` rounds have no
+        module), and ``self.graph_kinds``; every learned head after the first is given the
+        first one's encoder."""
         self.graph_kinds = []
         self.schedulers = torch.nn.ModuleDict()
-        first_learned: Optional[Scheduler] = None
         self._first_learned: Optional[str] = None  # key of the scheduler owning the encoder
         for l, kind in enumerate(graphs):
-            if isinstance(kind, (list, tuple)):  # a matrix as nested lists (JSON: CLI, run.json)
-                try:
-                    kind = torch.tensor(kind, dtype=torch.float32)
-                except (TypeError, ValueError):
-                    raise ValueError(f"graphs[{l}] must be one of {_GRAPH_KINDS}, a tensor or an "
-                                     f"[N, N] matrix of numbers (nested lists), got {kind!r}") from None
+            kind = _as_graph(l, kind)
             if isinstance(kind, torch.Tensor):
                 self.graph_kinds.append("fixed")
                 self.schedulers[str(l)] = FixedScheduler(kind, name=f"graphs[{l}]")
@@ -222,32 +244,17 @@ class CommStack(torch.nn.Module):
                 self.schedulers[str(l)] = CompleteScheduler(self_loops=self_loops)
             elif kind == "learned":
                 self.graph_kinds.append("learned")
-                shared_enc = first_learned.encoder if first_learned is not None else None
+                first = self._first_learned
+                shared_enc = self.schedulers[first].encoder if first is not None else None
                 # the sparse form's schedulers encode and score on edges (same parameters)
-                sched_cls = Scheduler if form == "dense" else SparseScheduler
-                sched = sched_cls(self.scheduler_in_channels, use_encoder=scheduler_encoder,
-                                  encoder_channels=scheduler_encoder_channels,
-                                  encoder_heads=scheduler_encoder_heads, directed=directed,
-                                  self_loops=self_loops, tau=tau, encoder=shared_enc,
-                                  edge_gradient=edge_gradient)
-                self.schedulers[str(l)] = sched
-                if first_learned is None:
-                    first_learned, self._first_learned = sched, str(l)
+                sched_cls = Scheduler if self.form == "dense" else SparseScheduler
+                self.schedulers[str(l)] = sched_cls(self.scheduler_in_channels, encoder=shared_enc,
+                                                    **scheduler_options)
+                if first is None:
+                    self._first_learned = str(l)
             else:
                 raise ValueError(f"graphs[{l}] must be one of {_GRAPH_KINDS} or a tensor, "
                                  f"got {kind!r}")
-
-        # ---- processors
-        conv_cls = DenseDiffGATConv if form == "dense" else DiffGATConv
-        self.convs = torch.nn.ModuleList()
-        dim = in_channels
-        for l in range(rounds):
-            last = l == rounds - 1
-            out = out_channels if last else hidden_channels
-            self.convs.append(conv_cls(dim, out, heads=heads[l], concat=not last,
-                                       dropout=dropout, attention=attention,
-                                       adjacency_grad=adjacency_grad))
-            dim = out if last else out * heads[l]
 
     def reset_parameters(self):
         for conv in self.convs:
@@ -261,68 +268,32 @@ class CommStack(torch.nn.Module):
                 deterministic: Optional[bool] = None, *, edge_index: Optional[Tensor] = None,
                 candidates: Optional[Tensor] = None, return_probs: bool = False, sender_gate: Optional[Tensor] = None,
                 _trusted: bool = False):
+        """The rounds on ``x`` (see the class docstring): ``(out, graphs)``, or
+        ``(out, graphs, probs)`` with ``return_probs``."""
         # ``_trusted`` is private (the policies pass it for inputs they built): skips the
         # finiteness checks of ``x`` and ``scheduler_input`` (a host sync each)
-        check_rank("x", x, 3, "[B, N, C]")
-        B, N, C = x.shape
-        if C != self.in_channels:
-            raise ValueError(f"x must have shape [B, N, {self.in_channels}] (in_channels), "
-                             f"got {tuple(x.shape)}")
-        check_features("x", x, self, trusted=_trusted)
-        mask = check_mask(mask, B, N)
-        s = x if scheduler_input is None else scheduler_input
-        check_rank("scheduler_input", s, 3, "[B, N, C_s]")
-        if s.shape[:2] != (B, N) or s.size(-1) != self.scheduler_in_channels:
-            raise ValueError(f"scheduler_input must have shape [B, N, C_s] = "
-                             f"{(B, N, self.scheduler_in_channels)} (from x {tuple(x.shape)}), "
-                             f"got {tuple(s.shape)}")
-        if scheduler_input is not None:
-            check_features("scheduler_input", s, self, trusted=_trusted)
-        if sender_gate is not None:
-            if tuple(sender_gate.shape) != (B, N):
-                raise ValueError(f"sender_gate must have shape [B, N] = {(B, N)} (from x), "
-                                 f"got {tuple(sender_gate.shape)}")
-            sender_gate = sender_gate.to(x.dtype)
+        mask, s, sender_gate = self._check_inputs(x, mask, scheduler_input, sender_gate, _trusted)
         if edge_index is not None:
             return self._forward_candidates(x, s, mask, edge_index, deterministic, return_probs,
                                             sender_gate, _trusted)
         if sender_gate is not None:
             sender_gate = sender_gate.unsqueeze(1)  # [B, 1(i), N(j)]
         if candidates is not None:
-            if self.form != "dense":
-                raise ValueError("candidates: a dense candidate mask needs CommStack(form='dense'); "
-                                 "the sparse form takes the candidate edges as edge_index")
-            if tuple(candidates.shape) != (B, N, N) or candidates.dtype != torch.bool:
-                raise ValueError(f"candidates must be a bool tensor of shape [B, N, N] = "
-                                 f"{(B, N, N)} (from x), got {tuple(candidates.shape)} of dtype "
-                                 f"{candidates.dtype}")
-            candidates = candidates.to(x.dtype)
-
-        graphs, probs = [], []
+            candidates = self._check_candidates(candidates, x)
+        B, N, _ = x.shape
         pairs = edge_index = None
-        z = None  # the shared encoder output, computed once for all learned heads
         if self.form == "sparse":
             # every alive (receiver, sender) pair is an edge, also where g = 0 (it has a gradient)
             pairs, edge_index = alive_edges(mask, B, N, x.device)
-            if self._first_learned is not None:
-                enc = self.schedulers[self._first_learned]
-                z = enc.encode_sparse(s.reshape(B * N, -1), edge_index, _trusted=True).view(B, N, -1)
-        elif self._first_learned is not None:
-            z = self.schedulers[self._first_learned].encode(s, mask, graph=candidates, _trusted=True)
+        z = self._encode(s, mask, candidates, edge_index)
+        graphs, probs = [], []
         h = x
         trusted = False  # graph built by our own schedulers (already in [0, 1]), not user-given
         for l, kind in enumerate(self.graph_kinds):
             if kind != "shared":
                 trusted = kind in ("learned", "complete")
-            if kind == "shared":
-                adj, p = graphs[-1], probs[-1] if return_probs else None
-            elif kind == "learned":
-                adj = self.schedulers[str(l)].forward_from_encoding(
-                    z, mask, deterministic, return_probs=return_probs, _trusted=True)
-                adj, p = adj if return_probs else (adj, None)
-            else:
-                adj = self.schedulers[str(l)](s, mask)
-                p = adj.detach() if return_probs else None
+            adj, p = self._round_graph(l, kind, z, s, mask, deterministic, return_probs,
+                                       graphs, probs)
             adj = adj.to(x.dtype)
             if candidates is not None and kind != "shared":  # nothing off the candidate pairs
                 adj = adj * candidates
@@ -337,19 +308,89 @@ class CommStack(torch.nn.Module):
                     raise ValueError("prune_attention: needs CommStack(form='dense')")
                 adj = self._pruned(l, h, adj, mask)
                 graphs[-1] = adj
-            if self.form == "dense":
-                # private flag: skips only the conv's range check of adj (a host sync per call)
-                h = self.convs[l](h, adj, mask, _trusted=trusted)
-            else:
-                h = self.convs[l](h.reshape(B * N, -1), edge_index, adj[pairs],
-                                  _trusted=trusted).view(B, N, -1)
-                if mask is not None:
-                    h = h * mask.unsqueeze(-1).to(h.dtype)  # as dense: masked rows are zero
+            h = self._process(l, h, adj, mask, trusted, pairs, edge_index)
             if l < self.rounds - 1:
                 h = self._act(h)
         if return_probs:
             return h, torch.stack(graphs), torch.stack(probs)
         return h, torch.stack(graphs)
+
+    def _check_inputs(self, x: Tensor, mask: Optional[Tensor], scheduler_input: Optional[Tensor],
+                      sender_gate: Optional[Tensor], trusted: bool):
+        """The checked ``mask``, the scheduler input ``s`` (``x`` by default) and ``sender_gate``
+        in ``x``'s dtype."""
+        check_rank("x", x, 3, "[B, N, C]")
+        B, N, C = x.shape
+        if C != self.in_channels:
+            raise ValueError(f"x must have shape [B, N, {self.in_channels}] (in_channels), "
+                             f"got {tuple(x.shape)}")
+        check_features("x", x, self, trusted=trusted)
+        mask = check_mask(mask, B, N)
+        s = x if scheduler_input is None else scheduler_input
+        check_rank("scheduler_input", s, 3, "[B, N, C_s]")
+        if s.shape[:2] != (B, N) or s.size(-1) != self.scheduler_in_channels:
+            raise ValueError(f"scheduler_input must have shape [B, N, C_s] = "
+                             f"{(B, N, self.scheduler_in_channels)} (from x {tuple(x.shape)}), "
+                             f"got {tuple(s.shape)}")
+        if scheduler_input is not None:
+            check_features("scheduler_input", s, self, trusted=trusted)
+        if sender_gate is not None:
+            if tuple(sender_gate.shape) != (B, N):
+                raise ValueError(f"sender_gate must have shape [B, N] = {(B, N)} (from x), "
+                                 f"got {tuple(sender_gate.shape)}")
+            sender_gate = sender_gate.to(x.dtype)
+        return mask, s, sender_gate
+
+    def _check_candidates(self, candidates: Tensor, x: Tensor) -> Tensor:
+        """The dense candidate mask ``[B, N, N]`` (bool) checked, in ``x``'s dtype."""
+        B, N, _ = x.shape
+        if self.form != "dense":
+            raise ValueError("candidates: a dense candidate mask needs CommStack(form='dense'); "
+                             "the sparse form takes the candidate edges as edge_index")
+        if tuple(candidates.shape) != (B, N, N) or candidates.dtype != torch.bool:
+            raise ValueError(f"candidates must be a bool tensor of shape [B, N, N] = "
+                             f"{(B, N, N)} (from x), got {tuple(candidates.shape)} of dtype "
+                             f"{candidates.dtype}")
+        return candidates.to(x.dtype)
+
+    def _encode(self, s: Tensor, mask: Optional[Tensor], candidates: Optional[Tensor],
+                edge_index: Optional[Tensor]) -> Optional[Tensor]:
+        """The shared scheduler encoder's output ``[B, N, C_enc]``, computed once for all
+        learned heads (``None`` without a learned round)."""
+        if self._first_learned is None:
+            return None
+        enc = self.schedulers[self._first_learned]
+        if self.form == "sparse":
+            B, N, _ = s.shape
+            return enc.encode_sparse(s.reshape(B * N, -1), edge_index, _trusted=True).view(B, N, -1)
+        return enc.encode(s, mask, graph=candidates, _trusted=True)
+
+    def _round_graph(self, l: int, kind: str, z: Optional[Tensor], s: Tensor,
+                     mask: Optional[Tensor], deterministic: Optional[bool], return_probs: bool,
+                     graphs: list, probs: list):
+        """Round ``l``'s dense graph and its edge probabilities (``None`` without
+        ``return_probs``); a shared round's are the previous round's."""
+        if kind == "shared":
+            return graphs[-1], probs[-1] if return_probs else None
+        if kind == "learned":
+            adj = self.schedulers[str(l)].forward_from_encoding(
+                z, mask, deterministic, return_probs=return_probs, _trusted=True)
+            return adj if return_probs else (adj, None)
+        adj = self.schedulers[str(l)](s, mask)
+        return adj, adj.detach() if return_probs else None
+
+    def _process(self, l: int, h: Tensor, adj: Tensor, mask: Optional[Tensor], trusted: bool,
+                 pairs, edge_index: Optional[Tensor]) -> Tensor:
+        """Round ``l``'s GAT layer on the messages ``h`` ``[B, N, C]`` over ``adj``."""
+        if self.form == "dense":
+            # private flag: skips only the conv's range check of adj (a host sync per call)
+            return self.convs[l](h, adj, mask, _trusted=trusted)
+        B, N, _ = h.shape
+        h = self.convs[l](h.reshape(B * N, -1), edge_index, adj[pairs],
+                          _trusted=trusted).view(B, N, -1)
+        if mask is not None:
+            h = h * mask.unsqueeze(-1).to(h.dtype)  # as dense: masked rows are zero
+        return h
 
     def _pruned(self, l: int, h: Tensor, adj: Tensor, mask: Optional[Tensor]) -> Tensor:
         """Round ``l``'s graph with the edges of low attention dropped (``prune_attention``:
@@ -371,18 +412,7 @@ class CommStack(torch.nn.Module):
         """The rounds on a candidate graph: every scheduler, encoder and processor sees only
         its edges (among alive agents); graphs are returned as edge weights ``[L, E]``."""
         B, N, _ = x.shape
-        if self.form != "sparse":
-            raise ValueError("edge_index: a candidate graph needs CommStack(form='sparse')")
-        if (not isinstance(edge_index, Tensor) or edge_index.dim() != 2 or edge_index.size(0) != 2
-                or edge_index.dtype != torch.long):
-            shape = tuple(edge_index.shape) if isinstance(edge_index, Tensor) else type(edge_index).__name__
-            raise ValueError(f"edge_index must be a long tensor of shape [2, E], got {shape}"
-                             + (f" of dtype {edge_index.dtype}" if isinstance(edge_index, Tensor) else ""))
-        if not trusted and edge_index.numel() and (int(edge_index.min()) < 0
-                                                   or int(edge_index.max()) >= B * N):
-            raise ValueError(f"edge_index must index the B * N = {B * N} flattened agents "
-                             f"(node b * N + i), got values in [{int(edge_index.min())}, "
-                             f"{int(edge_index.max())}]")
+        self._check_edge_index(edge_index, B * N, trusted)
         E = edge_index.size(1)
         keep = None
         ei = edge_index
@@ -390,8 +420,6 @@ class CommStack(torch.nn.Module):
             alive = mask.reshape(-1)
             keep = alive[edge_index[0]] & alive[edge_index[1]]
             ei = edge_index[:, keep]
-        src, dst = ei
-        loops = src == dst
         z = None
         if self._first_learned is not None:
             z = self.schedulers[self._first_learned].encode_sparse(
@@ -403,28 +431,9 @@ class CommStack(torch.nn.Module):
             if kind == "shared":
                 w, p = weights[-1], probs[-1]
             else:
-                if kind == "learned":
-                    w, p = self.schedulers[str(l)].sample_edges(z, ei, deterministic,
-                                                                return_probs=True)
-                elif kind == "complete":
-                    w = h.new_ones(ei.size(1))
-                    if self.schedulers[str(l)].self_loops == "remove":
-                        w = w.masked_fill(loops, 0.0)
-                    p = w
-                else:  # fixed [N, N] or [B, N, N]: its entry (receiver i, sender j) per edge
-                    adj = self.schedulers[str(l)].adj.to(x.dtype)
-                    if adj.size(-1) != N:
-                        raise ValueError(f"x must have N = {adj.size(-1)} agents (from the fixed "
-                                         f"graphs[{l}] of shape {tuple(adj.shape)}), got {N}")
-                    if adj.dim() == 3 and adj.size(0) not in (1, B):
-                        raise ValueError(f"graphs[{l}] must have batch size 1 or B = {B} (from "
-                                         f"x), got {tuple(adj.shape)}")
-                    b = dst // N if adj.dim() == 3 and adj.size(0) == B else torch.zeros_like(dst)
-                    w = adj.reshape(-1, N, N)[b, dst % N, src % N]
-                    p = w
-                w = w.to(x.dtype)
+                w, p = self._edge_weights(l, kind, z, ei, h, deterministic, B, N, x.dtype)
                 if sender_gate is not None and kind in ("learned", "complete"):
-                    w = w * sender_gate.reshape(-1)[src]  # closed senders' edges zeroed
+                    w = w * sender_gate.reshape(-1)[ei[0]]  # closed senders' edges zeroed
             weights.append(w)
             probs.append(p.to(x.dtype))
             h = self.convs[l](h, ei, w, _trusted=True)
@@ -438,6 +447,47 @@ class CommStack(torch.nn.Module):
             graphs = graphs.new_zeros(self.rounds, E).index_copy(1, keep.nonzero().view(-1), graphs)
             probs = probs.new_zeros(self.rounds, E).index_copy(1, keep.nonzero().view(-1), probs)
         return (out, graphs, probs) if return_probs else (out, graphs)
+
+    def _check_edge_index(self, edge_index, num_nodes: int, trusted: bool) -> None:
+        """``edge_index`` is a long ``[2, E]`` over the ``num_nodes = B * N`` flattened agents."""
+        if self.form != "sparse":
+            raise ValueError("edge_index: a candidate graph needs CommStack(form='sparse')")
+        if (not isinstance(edge_index, Tensor) or edge_index.dim() != 2 or edge_index.size(0) != 2
+                or edge_index.dtype != torch.long):
+            shape = tuple(edge_index.shape) if isinstance(edge_index, Tensor) else type(edge_index).__name__
+            raise ValueError(f"edge_index must be a long tensor of shape [2, E], got {shape}"
+                             + (f" of dtype {edge_index.dtype}" if isinstance(edge_index, Tensor) else ""))
+        if not trusted and edge_index.numel() and (int(edge_index.min()) < 0
+                                                   or int(edge_index.max()) >= num_nodes):
+            raise ValueError(f"edge_index must index the B * N = {num_nodes} flattened agents "
+                             f"(node b * N + i), got values in [{int(edge_index.min())}, "
+                             f"{int(edge_index.max())}]")
+
+    def _edge_weights(self, l: int, kind: str, z: Optional[Tensor], ei: Tensor, h: Tensor,
+                      deterministic: Optional[bool], B: int, N: int, dtype: torch.dtype):
+        """Round ``l``'s graph (not shared) as weights ``[E']`` on the edges ``ei`` (row 0 =
+        sender ``bN + j``), in ``dtype``, and its edge probabilities (``h``: the messages, whose
+        dtype and device a complete graph's unit weights take)."""
+        src, dst = ei
+        if kind == "learned":
+            w, p = self.schedulers[str(l)].sample_edges(z, ei, deterministic, return_probs=True)
+        elif kind == "complete":
+            w = h.new_ones(ei.size(1))
+            if self.schedulers[str(l)].self_loops == "remove":
+                w = w.masked_fill(src == dst, 0.0)
+            p = w
+        else:  # fixed [N, N] or [B, N, N]: its entry (receiver i, sender j) per edge
+            adj = self.schedulers[str(l)].adj.to(dtype)
+            if adj.size(-1) != N:
+                raise ValueError(f"x must have N = {adj.size(-1)} agents (from the fixed "
+                                 f"graphs[{l}] of shape {tuple(adj.shape)}), got {N}")
+            if adj.dim() == 3 and adj.size(0) not in (1, B):
+                raise ValueError(f"graphs[{l}] must have batch size 1 or B = {B} (from "
+                                 f"x), got {tuple(adj.shape)}")
+            b = dst // N if adj.dim() == 3 and adj.size(0) == B else torch.zeros_like(dst)
+            w = adj.reshape(-1, N, N)[b, dst % N, src % N]
+            p = w
+        return w.to(dtype), p
 
     def __repr__(self) -> str:
         return (f"{self.__class__.__name__}({self.in_channels}, {self.out_channels}, "

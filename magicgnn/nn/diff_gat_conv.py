@@ -13,8 +13,9 @@ from torch_geometric.nn.inits import glorot, zeros
 from torch_geometric.utils import add_self_loops, remove_self_loops, scatter
 from torch_geometric.utils import softmax as group_softmax
 
+from .._checks import MUST_BE, positive_int
 from ._validation import (check_adjacency_grad, check_attention, check_features, check_rank,
-                          check_self_loops, check_size, check_unit_interval)
+                          check_self_loops, check_unit_interval)
 from .reference_attention import reference_attention, with_reference_grad
 
 # Exponents above this are clamped. They only occur on zero-weight edges whose logit exceeds every
@@ -87,9 +88,9 @@ class GATParameters:
     def _init_gat(self, in_channels: int, out_channels: int, heads: int, concat: bool,
                   negative_slope: float, dropout: float, bias: bool, self_loops: str,
                   attention: str = "gat", adjacency_grad: str = "eq8") -> None:
-        in_channels = check_size("in_channels", in_channels)
-        out_channels = check_size("out_channels", out_channels)
-        heads = check_size("heads", heads)
+        in_channels = positive_int("in_channels", in_channels, message=MUST_BE)
+        out_channels = positive_int("out_channels", out_channels, message=MUST_BE)
+        heads = positive_int("heads", heads, message=MUST_BE)
         self.in_channels = in_channels
         self.out_channels = out_channels
         self.heads = heads
@@ -222,35 +223,8 @@ class DiffGATConv(GATParameters, MessagePassing):
         ``edge_weight``, also where a weight is 0."""
         # ``_trusted`` is private (CommStack passes it for inputs it built): skips the value
         # checks (finite x, edge weights in [0, 1]), which cost a host sync each
-        check_rank("x", x, 2, "[N, F]")
-        if x.size(-1) != self.in_channels:
-            raise ValueError(
-                f"x must have shape [N, {self.in_channels}] (in_channels), got {tuple(x.shape)}")
-        check_features("x", x, self, trusted=_trusted)
+        edge_weight = self._check_graph(x, edge_index, edge_weight, _trusted)
         num_nodes = x.size(0)
-        check_rank("edge_index", edge_index, 2, "[2, E]")
-        if edge_index.size(0) != 2 or edge_index.dtype != torch.long:
-            raise ValueError(
-                f"edge_index must be a long tensor of shape [2, E], got shape "
-                f"{tuple(edge_index.shape)} and dtype {edge_index.dtype}")
-        if edge_index.numel() > 0:
-            lo, hi = int(edge_index.min()), int(edge_index.max())
-            if lo < 0 or hi >= num_nodes:
-                raise ValueError(
-                    f"edge_index must index nodes in [0, N) with N = {num_nodes} (from x of shape "
-                    f"{tuple(x.shape)}), got values in [{lo}, {hi}]")
-        if edge_weight is None:
-            edge_weight = x.new_ones(edge_index.size(1))
-        else:
-            check_rank("edge_weight", edge_weight, 1, "[E]")
-            if edge_weight.size(0) != edge_index.size(1):
-                raise ValueError(
-                    f"edge_weight must have shape [E] = [{edge_index.size(1)}] (from edge_index "
-                    f"of shape {tuple(edge_index.shape)}), got {tuple(edge_weight.shape)}")
-            if not _trusted:
-                check_unit_interval("edge_weight", edge_weight)
-            edge_weight = edge_weight.to(x.dtype)
-
         if self.self_loops != "keep":
             edge_index, edge_weight = remove_self_loops(edge_index, edge_weight)
             if self.self_loops == "add":
@@ -276,6 +250,38 @@ class DiffGATConv(GATParameters, MessagePassing):
         if self.bias is not None:
             out = out + self.bias
         return out
+
+    def _check_graph(self, x: Tensor, edge_index: Tensor, edge_weight: Optional[Tensor],
+                     trusted: bool) -> Tensor:
+        """Checks ``forward``'s inputs; returns the edge weights ``[E]`` in ``x``'s dtype (all
+        1 when ``None``)."""
+        check_rank("x", x, 2, "[N, F]")
+        if x.size(-1) != self.in_channels:
+            raise ValueError(
+                f"x must have shape [N, {self.in_channels}] (in_channels), got {tuple(x.shape)}")
+        check_features("x", x, self, trusted=trusted)
+        num_nodes = x.size(0)
+        check_rank("edge_index", edge_index, 2, "[2, E]")
+        if edge_index.size(0) != 2 or edge_index.dtype != torch.long:
+            raise ValueError(
+                f"edge_index must be a long tensor of shape [2, E], got shape "
+                f"{tuple(edge_index.shape)} and dtype {edge_index.dtype}")
+        if edge_index.numel() > 0:
+            lo, hi = int(edge_index.min()), int(edge_index.max())
+            if lo < 0 or hi >= num_nodes:
+                raise ValueError(
+                    f"edge_index must index nodes in [0, N) with N = {num_nodes} (from x of shape "
+                    f"{tuple(x.shape)}), got values in [{lo}, {hi}]")
+        if edge_weight is None:
+            return x.new_ones(edge_index.size(1))
+        check_rank("edge_weight", edge_weight, 1, "[E]")
+        if edge_weight.size(0) != edge_index.size(1):
+            raise ValueError(
+                f"edge_weight must have shape [E] = [{edge_index.size(1)}] (from edge_index "
+                f"of shape {tuple(edge_index.shape)}), got {tuple(edge_weight.shape)}")
+        if not trusted:
+            check_unit_interval("edge_weight", edge_weight)
+        return edge_weight.to(x.dtype)
 
     def message(self, x_j: Tensor, alpha: Tensor) -> Tensor:
         return alpha.unsqueeze(-1) * x_j  # [E, H, C]

@@ -7,8 +7,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from .._checks import MUST_BE, positive_int
 from ._validation import (check_edge_gradient, check_features, check_mask, check_rank,
-                          check_self_loops, check_size)
+                          check_self_loops)
 from .dense_diff_gat_conv import DenseDiffGATConv
 from .gumbel import gumbel_edge, sample_gumbel
 from .masks import pair_mask
@@ -111,7 +112,7 @@ class Scheduler(torch.nn.Module):
                  hard: bool = True, encoder: Optional[torch.nn.Module] = None,
                  edge_gradient: str = "straight_through"):
         super().__init__()
-        in_channels = check_size("in_channels", in_channels)
+        in_channels = positive_int("in_channels", in_channels, message=MUST_BE)
         if not tau > 0:
             raise ValueError(f"tau must be > 0, got {tau}")
         self.in_channels = in_channels

@@ -37,7 +37,7 @@ from typing import List, Optional, Tuple
 import torch
 from torch import Tensor, nn
 
-from .encoders import check_state
+from ..nn._validation import check_state
 
 State = Tuple[Tensor, ...]
 

@@ -1,6 +1,6 @@
-"""Small communication operations shared by the baselines: graph masks, masked softmax and
-IC3Net's learned send gate (the straight-through binary Gumbel sample is the layers' one,
-``magicgnn.nn.gumbel_edge``).
+"""Small communication operations shared by the baselines: masked softmax and IC3Net's learned
+send gate (the graph masks are the layers' ``magicgnn.nn.pair_mask``, the straight-through binary
+Gumbel sample is ``magicgnn.nn.gumbel_edge``).
 
 Graphs follow the package convention: ``g[b, i, j] = 1`` means agent ``j`` sends to agent ``i``
 (row = receiver, column = sender).
@@ -11,22 +11,6 @@ from typing import Optional, Tuple
 
 import torch
 from torch import Tensor, nn
-
-from ..nn.masks import pair_mask as receiver_sender_mask
-
-
-def pair_mask(senders: Tensor, receivers: Tensor, self_loops: bool) -> Tensor:
-    r"""Graph :math:`g_{ij} = r_i\, s_j` (row = receiver, column = sender), with the diagonal
-    removed unless ``self_loops``.
-
-    Shapes:
-        senders, receivers :math:`(B, N)` float -> :math:`(B, N, N)`
-    """
-    g = receiver_sender_mask(receivers, senders)  # [B, N, N]
-    if not self_loops:
-        n = g.shape[-1]
-        g = g * (1.0 - torch.eye(n, dtype=g.dtype, device=g.device))
-    return g
 
 
 def masked_softmax(scores: Tensor, mask: Tensor, dim: int = -1) -> Tensor:
@@ -42,7 +26,6 @@ def masked_softmax(scores: Tensor, mask: Tensor, dim: int = -1) -> Tensor:
     m = torch.where(torch.isfinite(m), m, torch.zeros_like(m))
     e = torch.exp(scores - m) * keep.to(scores.dtype)  # exp(-inf) = 0 on masked entries
     return e / e.sum(dim=dim, keepdim=True).clamp_min(torch.finfo(scores.dtype).tiny)
-
 
 
 class BinaryGate(nn.Module):

@@ -14,8 +14,11 @@ from torch import Tensor, nn
 
 from . import register
 from .base import CommPolicy, PolicyOutput, State
-from .comm_ops import pair_mask
-from .encoders import ActorCriticHeads, RecurrentEncoder, check_state, positive_int
+from ..nn.masks import pair_mask
+from .._checks import positive_int
+from ..nn._validation import check_state
+from .encoders import RecurrentEncoder
+from .heads import ActorCriticHeads
 
 
 @register("commnet")
@@ -42,7 +45,7 @@ class CommNet(CommPolicy):
         comm_passes (int, optional): communication passes per step. (default: :obj:`1`)
         value_input (str, optional): ``"agent"``, the value head on the agent's own features (the
             paper's), or ``"mean"``, a centralised critic that also reads the mean over the agents
-            present (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper).
+            present (:class:`~magicgnn.policies.heads.ActorCriticHeads`; not in the paper).
             (default: :obj:`"agent"`)
         value_hidden (int, optional): the ``"mean"`` critic's hidden size. (default: :obj:`128`)
 
@@ -55,8 +58,8 @@ class CommNet(CommPolicy):
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,
                  comm_passes: int = 1, value_input: str = "agent", value_hidden: int = 128):
         super().__init__(obs_dim, num_actions)
-        self.hidden_size = positive_int(hidden_size, "hidden_size")
-        self.comm_passes = positive_int(comm_passes, "comm_passes")
+        self.hidden_size = positive_int("hidden_size", hidden_size)
+        self.comm_passes = positive_int("comm_passes", comm_passes)
         self.core = RecurrentEncoder(obs_dim, hidden_size)
         self.comm_proj = nn.ModuleList(nn.Linear(hidden_size, hidden_size) for _ in range(comm_passes))
         self.heads = ActorCriticHeads(hidden_size, num_actions, value_input=value_input,
@@ -69,7 +72,7 @@ class CommNet(CommPolicy):
 
     def _combine(self, h: Tensor, senders: Tensor, alive: Tensor) -> Tuple[Tensor, Tensor]:
         """Messages received by each agent and the graph they travelled on."""
-        g = pair_mask(senders, alive, self_loops=False)  # [B, N, N]
+        g = pair_mask(alive, senders, self_loops=False)  # [B, N, N]
         # IC3Net's "avg" mode: divide by the number of other alive agents (silent ones count).
         denom = (alive.sum(-1) - 1.0).clamp_min(1.0).view(-1, 1, 1)  # [B, 1, 1]
         return torch.bmm(g, h) / denom, g  # [B, N, H], [B, N, N]

@@ -1,8 +1,10 @@
-"""Building blocks shared by the policies: the per-agent recurrent encoder and the action heads.
+"""The per-agent recurrent encoder shared by the policies (:class:`RecurrentEncoder`).
 
 Every policy of the paper (MAGIC and its baselines) starts the same way: an observation encoder
 :math:`e(o_i)` (one ``Linear``) feeding an ``LSTMCell`` whose parameters are shared by all agents.
-These helpers run that core on ``[B, N, ...]`` tensors by folding agents into the batch.
+:class:`RecurrentEncoder` runs that core on ``[B, N, ...]`` tensors by folding agents into the
+batch, mostly-zero observations through the sparse products of ``sparse_input.py``. The action
+and value heads are in ``heads.py``.
 """
 from __future__ import annotations
 
@@ -10,109 +12,9 @@ from contextlib import contextmanager
 from typing import Optional, Tuple
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
-# Observations denser than this go through the dense GEMM (see ``sparse_linear``).
-_SPARSE_MAX_DENSITY = 0.05
-
-
-def _nonzeros(flat: Tensor) -> Tensor:
-    """Indices of the nonzero entries of a contiguous 1-D float tensor, in increasing order
-    (``flat.nonzero().squeeze(1)``), found in two passes: first the nonzero 64-bit words (two
-    float32 or one float64 per word, so half the entries for float32; a scan that is ~2x faster
-    than the float one at PP's sizes), then the entries of those words. A word with bits set
-    but values equal to zero (``-0.0``) is dropped by the second pass, so the result is exactly
-    that of ``flat.nonzero()``."""
-    per_word = 8 // flat.element_size()
-    if (per_word < 1 or flat.numel() % per_word or flat.storage_offset() % per_word
-            or not flat.is_contiguous()):
-        return flat.nonzero().squeeze(1)
-    words = flat.view(torch.int64).nonzero().squeeze(1)  # words holding a nonzero bit pattern
-    if per_word == 1:
-        sub = flat.index_select(0, words).nonzero().squeeze(1)
-        return words.index_select(0, sub)
-    pairs = flat.view(-1, per_word).index_select(0, words)  # [k, per_word]
-    k, j = pairs.nonzero(as_tuple=True)  # row-major: increasing word, then position
-    return words.index_select(0, k) * per_word + j
-
-
-class _SparseInputLinear(torch.autograd.Function):
-    """``x @ W^T + b`` for a mostly-zero ``x`` without gradient, from its nonzeros.
-
-    The predator-prey observations are ~1% ones (one-hot grids of ~900 entries): the dense GEMM
-    and its weight-gradient GEMM spend ~99% of their FLOPs on zeros. The forward product is an
-    ``embedding_bag`` (per row, the sum of ``vals * W^T[cols]``; ~5x faster than a COO matmul
-    here), the weight gradient a COO matmul ``x^T grad``. Same function up to float32 summation
-    order; no gradient w.r.t. ``x``. ``weight_t`` is ``W^T`` ``[d, out]``, contiguous.
-    """
-
-    @staticmethod
-    def forward(ctx, rows: Tensor, cols: Tensor, vals: Tensor, n: int, weight_t: Tensor,
-                bias: Optional[Tensor]) -> Tensor:
-        d = weight_t.size(0)
-        # bag b = the nonzeros of row b (``rows`` is sorted: nonzero() lists them row-major)
-        counts = torch.bincount(rows, minlength=n)
-        offsets = torch.cumsum(counts, 0) - counts
-        out = F.embedding_bag(cols, weight_t, offsets, mode="sum", per_sample_weights=vals)
-        if bias is not None:
-            out.add_(bias)  # in place: a second output-sized tensor costs its page faults
-        ctx.save_for_backward(rows, cols, vals)
-        ctx.shape = (n, d)
-        return out
-
-    @staticmethod
-    def backward(ctx, grad: Tensor):
-        rows, cols, vals = ctx.saved_tensors
-        n, d = ctx.shape
-        grad_w = grad_b = None
-        if ctx.needs_input_grad[4]:
-            # d(W^T) = x^T grad, with x^T as a sparse [d, n] matrix
-            xt = torch.sparse_coo_tensor(torch.stack([cols, rows]), vals, (d, n),
-                                         check_invariants=False)
-            grad_w = torch.sparse.mm(xt, grad)
-        if ctx.needs_input_grad[5]:
-            grad_b = grad.sum(0)
-        return None, None, None, None, grad_w, grad_b
-
-
-def _sparse_eligible(x: Tensor, w: Tensor) -> bool:
-    """Whether ``x @ w^T`` may take the sparse path: CPU, ``w``'s float dtype, no gradient
-    wanted for ``x``, strided, not empty, no autocast."""
-    return not (x.device.type != "cpu" or w.device.type != "cpu" or x.dtype != w.dtype
-                or x.requires_grad or x.layout != torch.strided or x.numel() == 0
-                or torch.is_autocast_enabled("cpu"))
-
-
-def _sparse_parts(x: Tensor, steps: int = 1):
-    """``(rows, cols, vals, n)`` of ``x`` viewed as ``[n, d]``, or ``None`` when more than
-    ``_SPARSE_MAX_DENSITY`` of its entries are nonzero; with ``steps > 1`` (``x`` a sequence
-    ``[steps, ...]``), when more than that share of some step's entries are."""
-    flat = x.reshape(-1)
-    idx = _nonzeros(flat)  # on CPU no device sync is involved
-    per_step = flat.numel() // steps
-    most = idx.numel() if steps == 1 else int(torch.bincount(idx // per_step, minlength=steps).max())
-    if most > _SPARSE_MAX_DENSITY * per_step:
-        return None
-    d = x.size(-1)
-    return idx // d, idx % d, flat.index_select(0, idx), flat.numel() // d
-
-
-def sparse_linear(lin: nn.Linear, x: Tensor) -> Optional[Tensor]:
-    """``lin(x)`` computed from the nonzeros of ``x`` (see :class:`_SparseInputLinear`) when
-    ``x`` is on CPU, has the weight's float dtype, no gradient, and at most
-    ``_SPARSE_MAX_DENSITY`` nonzeros; ``None`` when ``x`` has more nonzeros (the caller then uses
-    the dense ``lin(x)``); ``lin(x)`` itself in the other cases."""
-    w = lin.weight
-    if not _sparse_eligible(x, w):
-        return lin(x)
-    parts = _sparse_parts(x)
-    if parts is None:
-        return None
-    rows, cols, vals, n = parts
-    # a contiguous W^T (a copy that is part of the graph, so the gradient reaches W)
-    out = _SparseInputLinear.apply(rows, cols, vals, n, w.t().contiguous(), lin.bias)
-    return out.view(*x.shape[:-1], w.size(0))
+from .sparse_input import _SparseInputLinear, _sparse_eligible, _sparse_parts, sparse_linear
 
 
 class _InputSequence:
@@ -208,19 +110,6 @@ class _FoldCache:
 
     def __setstate__(self, state):
         self.clear()
-
-
-def check_state(state, batch_size: int, num_agents: int, shapes, name: str = "state") -> None:
-    """Raise ``ValueError`` unless ``state`` is a tuple whose tensors start with ``[B, N]`` and
-    have the trailing ``shapes`` (one tuple per entry)."""
-    if not isinstance(state, (tuple, list)) or len(state) != len(shapes):
-        raise ValueError(f"{name}: expected a tuple of {len(shapes)} tensors, got {type(state).__name__}"
-                         f" of length {len(state) if isinstance(state, (tuple, list)) else '?'}")
-    for k, (s, tail) in enumerate(zip(state, shapes)):
-        want = [batch_size, num_agents, *tail]
-        if not isinstance(s, Tensor) or list(s.shape) != want:
-            got = list(s.shape) if isinstance(s, Tensor) else type(s).__name__
-            raise ValueError(f"{name}[{k}]: expected shape {want}, got {got}")
 
 
 class RecurrentEncoder(nn.Module):
@@ -329,72 +218,3 @@ class RecurrentEncoder(nn.Module):
             # once a backward pass went through the folded weight, its graph is freed: fold anew
             wt.register_hook(cache.clear)
         return wt, b
-
-
-VALUE_INPUTS = ("agent", "mean")  # what ActorCriticHeads' value head reads
-
-
-class ActorCriticHeads(nn.Module):
-    r"""Policy and value heads on a per-agent feature :math:`z_i`:
-    :math:`\text{logits}_i = W_\pi z_i + b_\pi` and, with ``value_input="agent"`` (the paper's),
-    :math:`V_i = w_V^\top z_i + b_V`. With ``value_input="mean"`` the value is a centralised
-    critic (as in MAPPO, Yu et al. 2022; not in the paper) that also reads the mean feature of
-    the agents present:
-
-    .. math::
-        \bar z = \frac{\sum_j \text{alive}_j z_j}{\max(1, \sum_j \text{alive}_j)}, \qquad
-        V_i = w_V^\top \tanh(W_c [z_i \| \bar z] + b_c) + b_V
-
-    with a hidden layer of ``value_hidden`` units, so the value can depend on how agent
-    :math:`i`'s state relates to the others' (a linear term in :math:`\bar z` could only add
-    the same offset to every agent). The actions never read :math:`\bar z`, so the policy runs
-    decentralised; in training the value loss does reach every agent's features through it.
-
-    Shapes:
-        z :math:`(B, N, F)`, alive :math:`(B, N)` bool or :obj:`None` (all present)
-        -> logits :math:`(B, N, A)`, value :math:`(B, N)`
-    """
-
-    def __init__(self, in_features: int, num_actions: int, value_input: str = "agent",
-                 value_hidden: int = 128):
-        super().__init__()
-        if value_input not in VALUE_INPUTS:
-            raise ValueError(f"value_input: expected one of {VALUE_INPUTS}, got {value_input!r}")
-        self.value_input = value_input
-        self.value_hidden = positive_int(value_hidden, "value_hidden")
-        self.policy_head = nn.Linear(in_features, num_actions)
-        self.critic_trunk = None
-        if value_input == "mean":
-            self.critic_trunk = nn.Sequential(nn.Linear(2 * in_features, value_hidden), nn.Tanh())
-            in_features = value_hidden
-        self.value_head = nn.Linear(in_features, 1)
-
-    def repr_options(self) -> str:
-        """``", value_input='mean', value_hidden=K"`` for the centralised critic, else empty."""
-        if self.critic_trunk is None:
-            return ""
-        return f", value_input='mean', value_hidden={self.value_hidden}"
-
-    def forward(self, z: Tensor, alive: Optional[Tensor] = None) -> Tuple[Tensor, Tensor]:
-        logits = self.policy_head(z)
-        if self.critic_trunk is None:
-            return logits, self.value_head(z).squeeze(-1)
-        if alive is None:
-            z_bar = z.mean(dim=1, keepdim=True)  # [B, 1, F]
-        else:
-            a = alive.to(z.dtype).unsqueeze(-1)  # [B, N, 1]
-            z_bar = (z * a).sum(dim=1, keepdim=True) / a.sum(dim=1, keepdim=True).clamp_min(1.0)
-        u = self.critic_trunk(torch.cat([z, z_bar.expand_as(z)], dim=-1))
-        return logits, self.value_head(u).squeeze(-1)
-
-
-def check_bool(value, name: str) -> bool:
-    if not isinstance(value, bool):
-        raise ValueError(f"{name}: expected a bool, got {value!r}")
-    return value
-
-
-def positive_int(value, name: str) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-        raise ValueError(f"{name}: expected a positive int, got {value!r}")
-    return value

@@ -22,7 +22,9 @@ from .base import CommPolicy, PolicyOutput, State
 from ..nn.gumbel import gumbel_edge
 from ..nn.masks import pair_mask
 from .comm_ops import masked_softmax
-from .encoders import ActorCriticHeads, RecurrentEncoder, positive_int
+from .._checks import positive_int
+from .encoders import RecurrentEncoder
+from .heads import ActorCriticHeads
 
 
 @register("gacomm")
@@ -65,10 +67,10 @@ class GAComm(CommPolicy):
                  key_channels: int = 16, hard_hidden_size: Optional[int] = None, tau: float = 1.0,
                  value_input: str = "agent", value_hidden: int = 128):
         super().__init__(obs_dim, num_actions)
-        self.hidden_size = positive_int(hidden_size, "hidden_size")
-        self.key_channels = positive_int(key_channels, "key_channels")
-        self.hard_hidden_size = positive_int(2 * hidden_size if hard_hidden_size is None
-                                             else hard_hidden_size, "hard_hidden_size")
+        self.hidden_size = positive_int("hidden_size", hidden_size)
+        self.key_channels = positive_int("key_channels", key_channels)
+        self.hard_hidden_size = positive_int("hard_hidden_size", 2 * hidden_size
+                                             if hard_hidden_size is None else hard_hidden_size)
         if not isinstance(tau, (int, float)) or isinstance(tau, bool) or not tau > 0:
             raise ValueError(f"tau: expected a positive float, got {tau!r}")
         self.tau = float(tau)

@@ -17,7 +17,7 @@ from . import register
 from .base import State
 from .comm_ops import BinaryGate
 from .commnet import CommNet
-from .encoders import check_bool
+from .._checks import check_bool
 
 
 @register("ic3net")
@@ -55,7 +55,7 @@ class IC3Net(CommNet):
                  value_hidden: int = 128):
         super().__init__(obs_dim, num_actions, hidden_size=hidden_size, comm_passes=comm_passes,
                          value_input=value_input, value_hidden=value_hidden)
-        self.force_gate = check_bool(force_gate, "force_gate")
+        self.force_gate = check_bool("force_gate", force_gate)
         self.gate = None if force_gate else BinaryGate(hidden_size)
 
     def state_shapes(self):

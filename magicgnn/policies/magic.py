@@ -9,7 +9,7 @@ the scheduler end to end (paper eq. 8).
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Optional, Sequence, Union
+from typing import Optional
 
 import torch
 from torch import Tensor, nn
@@ -18,10 +18,14 @@ from ..nn import CommStack
 from ..nn.candidate_graphs import CandidateGraph, to_dense
 from ..nn.comm_stack import round_defaults
 from ..nn.gumbel import edge_entropy, edge_log_prob
+from ..nn.magic_options import MagicOptions, build, takes
 from . import register
 from .base import CommPolicy, PolicyOutput, State
 from .comm_ops import BinaryGate
-from .encoders import ActorCriticHeads, RecurrentEncoder, check_bool, check_state, positive_int
+from .._checks import check_bool, positive_int
+from ..nn._validation import check_state
+from .encoders import RecurrentEncoder
+from .heads import ActorCriticHeads
 
 _SCHEDULER_INPUTS = ("message", "hidden")
 
@@ -100,7 +104,7 @@ class MAGIC(CommPolicy):
             head input (:math:`[h_i \| m_i]`, or :math:`z_i` with ``head_hidden``; the paper's) or
             ``"mean"``, a centralised critic that also reads its mean over the agents present,
             through a hidden layer of ``value_hidden`` units
-            (:class:`~magicgnn.policies.encoders.ActorCriticHeads`; not in the paper). The actions
+            (:class:`~magicgnn.policies.heads.ActorCriticHeads`; not in the paper). The actions
             are the same function of the agent's own inputs either way. (default: :obj:`"agent"`)
         value_hidden (int, optional): the centralised critic's hidden size. (default: :obj:`128`)
         adjacency_grad (str, optional): ``"eq8"`` (the exact gradient of the paper's eq. 8) or
@@ -165,42 +169,56 @@ class MAGIC(CommPolicy):
 
     splits_readout = True  # the LSTM reads the observation only: recur + readout (CommPolicy)
 
-    def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128, rounds: int = 2,
-                 gat_hidden_size: int = 32, heads: Union[int, Sequence[int], None] = None,
-                 graphs: Optional[Sequence] = None, scheduler_encoder: bool = True,
-                 scheduler_encoder_channels: int = 32, scheduler_encoder_heads: int = 8,
-                 directed: bool = True, self_loops: str = "keep", tau: float = 1.0,
-                 message_encoder: bool = False, message_decoder: bool = False,
-                 scheduler_input: str = "message", attention: str = "gat",
-                 head_hidden: Optional[int] = None, value_input: str = "agent",
-                 value_hidden: int = 128, adjacency_grad: str = "eq8",
-                 edge_gradient: str = "straight_through", send_gate: bool = False,
-                 gate_credit: str = "sender", candidate_graph: Optional[str] = None,
-                 attention_prune: float = 0.0, attention_topk: int = 0):
+    @takes(MagicOptions)
+    def __init__(self, obs_dim: int, num_actions: int, *args, **kwargs):
+        """The options are :class:`~magicgnn.nn.magic_options.MagicOptions`' fields (above)."""
         super().__init__(obs_dim, num_actions)
-        self.candidates = None if candidate_graph is None else CandidateGraph(candidate_graph)
-        self.hidden_size = positive_int(hidden_size, "hidden_size")
-        positive_int(rounds, "rounds")
-        positive_int(gat_hidden_size, "gat_hidden_size")
-        heads, graphs = round_defaults(rounds, heads, graphs)
-        if scheduler_input not in _SCHEDULER_INPUTS:
-            raise ValueError(f"scheduler_input: expected one of {_SCHEDULER_INPUTS}, got {scheduler_input!r}")
-        self.scheduler_input = scheduler_input
-        self.core = RecurrentEncoder(obs_dim, hidden_size)
-        self.message_encoder = (nn.Linear(hidden_size, hidden_size)
-                                if check_bool(message_encoder, "message_encoder") else None)
-        self.message_decoder = (nn.Linear(hidden_size, hidden_size)
-                                if check_bool(message_decoder, "message_decoder") else None)
-        self.comm = CommStack(hidden_size, hidden_size, rounds=rounds, hidden_channels=gat_hidden_size,
-                              heads=heads, graphs=graphs,
-                              scheduler_encoder=check_bool(scheduler_encoder, "scheduler_encoder"),
-                              scheduler_encoder_channels=scheduler_encoder_channels,
-                              scheduler_encoder_heads=scheduler_encoder_heads,
-                              directed=check_bool(directed, "directed"), self_loops=self_loops,
-                              tau=tau, activation="elu", dropout=0.0,
-                              form="dense" if self.candidates is None else "sparse",
-                              attention=attention, adjacency_grad=adjacency_grad,
-                              edge_gradient=edge_gradient)
+        o = build(MagicOptions, "MAGIC", *args, **kwargs)
+        self.candidates = None if o.candidate_graph is None else CandidateGraph(o.candidate_graph)
+        self.hidden_size = H = positive_int("hidden_size", o.hidden_size)
+        positive_int("rounds", o.rounds)
+        positive_int("gat_hidden_size", o.gat_hidden_size)
+        heads, graphs = round_defaults(o.rounds, o.heads, o.graphs)
+        if o.scheduler_input not in _SCHEDULER_INPUTS:
+            raise ValueError(f"scheduler_input: expected one of {_SCHEDULER_INPUTS}, "
+                             f"got {o.scheduler_input!r}")
+        self.scheduler_input = o.scheduler_input
+        self.core = RecurrentEncoder(obs_dim, H)
+        self.message_encoder = nn.Linear(H, H) if check_bool("message_encoder", o.message_encoder) else None
+        self.message_decoder = nn.Linear(H, H) if check_bool("message_decoder", o.message_decoder) else None
+        self.comm = self._comm_stack(o, heads, graphs)
+        self._set_pruning(o.attention_prune, o.attention_topk)
+        self.send_gate = BinaryGate(H) if check_bool("send_gate", o.send_gate) else None
+        if o.gate_credit not in ("sender", "team"):
+            raise ValueError(f"gate_credit: expected 'sender' or 'team', got {o.gate_credit!r}")
+        self.gate_credit = o.gate_credit
+        if self.send_gate is not None and self.comm.edge_gradient == "reinforce":
+            # the edges' REINFORCE term would need the graphs before the gate: not offered
+            raise ValueError("send_gate: not available with edge_gradient='reinforce' "
+                             "(use the straight-through edges)")
+        self.head_trunk = None
+        if o.head_hidden is not None:
+            self.head_trunk = nn.Sequential(
+                nn.Linear(2 * H, positive_int("head_hidden", o.head_hidden)), nn.Tanh())
+        self.heads = ActorCriticHeads(2 * H if o.head_hidden is None else o.head_hidden,
+                                      num_actions, value_input=o.value_input,
+                                      value_hidden=o.value_hidden)
+
+    def _comm_stack(self, o: MagicOptions, heads, graphs) -> CommStack:
+        """The rounds: dense, or sparse on the candidate edges when a ``candidate_graph`` is set."""
+        return CommStack(o.hidden_size, o.hidden_size, rounds=o.rounds,
+                         hidden_channels=o.gat_hidden_size, heads=heads, graphs=graphs,
+                         scheduler_encoder=check_bool("scheduler_encoder", o.scheduler_encoder),
+                         scheduler_encoder_channels=o.scheduler_encoder_channels,
+                         scheduler_encoder_heads=o.scheduler_encoder_heads,
+                         directed=check_bool("directed", o.directed), self_loops=o.self_loops,
+                         tau=o.tau, activation="elu", dropout=0.0,
+                         form="dense" if self.candidates is None else "sparse",
+                         attention=o.attention, adjacency_grad=o.adjacency_grad,
+                         edge_gradient=o.edge_gradient)
+
+    def _set_pruning(self, attention_prune, attention_topk) -> None:
+        """Checks the attention-pruning options and hands them to the stack (dense form only)."""
         if not (isinstance(attention_prune, (int, float)) and 0.0 <= attention_prune < 1.0):
             raise ValueError(f"attention_prune: expected a number in [0, 1), got {attention_prune!r}")
         if not (isinstance(attention_topk, int) and not isinstance(attention_topk, bool)
@@ -211,21 +229,6 @@ class MAGIC(CommPolicy):
                              "candidate_graph (dense form only)")
         self.comm.prune_attention = float(attention_prune)
         self.comm.prune_topk = attention_topk
-        self.send_gate = BinaryGate(hidden_size) if check_bool(send_gate, "send_gate") else None
-        if gate_credit not in ("sender", "team"):
-            raise ValueError(f"gate_credit: expected 'sender' or 'team', got {gate_credit!r}")
-        self.gate_credit = gate_credit
-        if self.send_gate is not None and self.comm.edge_gradient == "reinforce":
-            # the edges' REINFORCE term would need the graphs before the gate: not offered
-            raise ValueError("send_gate: not available with edge_gradient='reinforce' "
-                             "(use the straight-through edges)")
-        self.head_trunk = None
-        if head_hidden is not None:
-            self.head_trunk = nn.Sequential(
-                nn.Linear(2 * hidden_size, positive_int(head_hidden, "head_hidden")), nn.Tanh())
-        self.heads = ActorCriticHeads(2 * hidden_size if head_hidden is None else head_hidden,
-                                      num_actions, value_input=value_input,
-                                      value_hidden=value_hidden)
 
     @property
     def rounds(self) -> int:
@@ -277,6 +280,7 @@ class MAGIC(CommPolicy):
 
     def readout(self, h: Tensor, alive: Tensor, aux_actions: Optional[Tensor] = None,
                 positions: Optional[Tensor] = None) -> PolicyOutput:
+        """The send gate, the rounds and the heads on the LSTM output ``h`` :math:`(B, N, H)`."""
         B, N, _ = h.shape
         candidates = edge_index = None
         if self.candidates is not None and not self.comm_blocked:
@@ -291,39 +295,57 @@ class MAGIC(CommPolicy):
             m = torch.zeros_like(h)
             graphs = probs = h.new_zeros(self.rounds, B, N, N)
         else:
-            m0 = h if self.message_encoder is None else self.message_encoder(h)
-            # everyone alive (always in Predator-Prey): no mask, so the stack skips its masking
-            # multiplies (by ones: the same values and gradients); one host sync on CPU
-            mask = None if bool(alive.all()) else alive
-            a = None if mask is None else alive.to(h.dtype).unsqueeze(-1)  # [B, N, 1]
-            if mask is not None:
-                m0 = m0 * a  # absent agents send nothing
-            sched_in = None
-            if self.scheduler_input == "hidden":
-                sched_in = h if mask is None else h * a
-            # absent agents receive nothing: the stack's last (dense) GAT round already zeroes
-            # their output rows, so no extra ``m * a`` multiply (and its backward) is needed
-            # (_trusted: m0 and sched_in are this policy's own activations; the hot path skips
-            # the layers' finiteness checks, a host sync each)
-            m, graphs, probs = self.comm(m0, mask=mask, scheduler_input=sched_in,
-                                         deterministic=not self.training, return_probs=True,
-                                         sender_gate=gate, edge_index=edge_index,
-                                         _trusted=True)  # [B, N, H], [L, B, N, N] x 2
-            if edge_index is not None:  # edge weights [L, E]: dense for the trainer's statistics
-                graphs, probs = to_dense(graphs, edge_index, B, N), to_dense(probs, edge_index, B, N)
-            if gate is not None:
-                # P(message sent) = P(edge) P(gate open), with gradient into both
-                p_send = torch.softmax(self.send_gate.head(h), dim=-1)[..., 1] * alive.to(h.dtype)
-                gated = [l for l, k in enumerate(self.comm.graph_kinds) if k != "fixed"]
-                scale = h.new_ones(self.rounds, B, 1, N)
-                scale[gated] = p_send.unsqueeze(1)
-                probs = probs * scale
+            m, graphs, probs = self._communicate(h, alive, gate, edge_index)
         if self.message_decoder is not None:
             m = self.message_decoder(m)
         z = torch.cat([h, m], dim=-1)  # [B, N, 2H]
         if self.head_trunk is not None:
             z = self.head_trunk(z)  # [B, N, head_hidden]
         logits, value = self.heads(z, alive)
+        aux_log_prob, aux_entropy = self._aux_terms(graphs, probs, alive.to(h.dtype),
+                                                    gate_log_prob, gate_entropy)
+        return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs,
+                            edge_probs=probs, aux_log_prob=aux_log_prob, aux_entropy=aux_entropy,
+                            aux_actions=gate_actions, candidate_edges=candidates)
+
+    def _communicate(self, h: Tensor, alive: Tensor, gate: Optional[Tensor],
+                     edge_index: Optional[Tensor]):
+        r"""The received messages :math:`m^{(L)}` :math:`(B, N, H)`, the graphs and the edge
+        probabilities (dense :math:`(L, B, N, N)`; with a send gate :math:`p_{ij} P(\gamma_j = 1)`)."""
+        B, N, _ = h.shape
+        m0 = h if self.message_encoder is None else self.message_encoder(h)
+        # everyone alive (always in Predator-Prey): no mask, so the stack skips its masking
+        # multiplies (by ones: the same values and gradients); one host sync on CPU
+        mask = None if bool(alive.all()) else alive
+        a = None if mask is None else alive.to(h.dtype).unsqueeze(-1)  # [B, N, 1]
+        if mask is not None:
+            m0 = m0 * a  # absent agents send nothing
+        sched_in = None
+        if self.scheduler_input == "hidden":
+            sched_in = h if mask is None else h * a
+        # absent agents receive nothing: the stack's last (dense) GAT round already zeroes
+        # their output rows, so no extra ``m * a`` multiply (and its backward) is needed
+        # (_trusted: m0 and sched_in are this policy's own activations; the hot path skips
+        # the layers' finiteness checks, a host sync each)
+        m, graphs, probs = self.comm(m0, mask=mask, scheduler_input=sched_in,
+                                     deterministic=not self.training, return_probs=True,
+                                     sender_gate=gate, edge_index=edge_index,
+                                     _trusted=True)  # [B, N, H], [L, B, N, N] x 2
+        if edge_index is not None:  # edge weights [L, E]: dense for the trainer's statistics
+            graphs, probs = to_dense(graphs, edge_index, B, N), to_dense(probs, edge_index, B, N)
+        if gate is not None:
+            # P(message sent) = P(edge) P(gate open), with gradient into both
+            p_send = torch.softmax(self.send_gate.head(h), dim=-1)[..., 1] * alive.to(h.dtype)
+            gated = [l for l, k in enumerate(self.comm.graph_kinds) if k != "fixed"]
+            scale = h.new_ones(self.rounds, B, 1, N)
+            scale[gated] = p_send.unsqueeze(1)
+            probs = probs * scale
+        return m, graphs, probs
+
+    def _aux_terms(self, graphs: Tensor, probs: Tensor, live: Tensor,
+                   gate_log_prob: Optional[Tensor], gate_entropy: Optional[Tensor]):
+        r"""``aux_log_prob`` and ``aux_entropy`` :math:`(B, N)` (or ``None``): the received learned
+        edges' under ``edge_gradient="reinforce"``, plus the send gate's (``live``: alive as 0/1)."""
         aux_log_prob = aux_entropy = None
         if self.comm.edge_gradient == "reinforce" and not self.comm_blocked:
             # the learned rounds only: a shared round reuses its graph, a fixed one has p = g
@@ -334,16 +356,13 @@ class MAGIC(CommPolicy):
         if gate_log_prob is not None:
             # the gate is the sender's action: credited with the sender's own advantage, or
             # (team) each alive agent carries the mean gate log-prob: the team's mean advantage
-            live = alive.to(h.dtype)
             gate_term = gate_log_prob * live
             if self.gate_credit == "team":
                 n = live.sum(-1, keepdim=True).clamp_min(1.0)
                 gate_term = (gate_term.sum(-1, keepdim=True) / n) * live
             aux_log_prob = gate_term + (0.0 if aux_log_prob is None else aux_log_prob)
             aux_entropy = gate_entropy * live + (0.0 if aux_entropy is None else aux_entropy)
-        return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs,
-                            edge_probs=probs, aux_log_prob=aux_log_prob, aux_entropy=aux_entropy,
-                            aux_actions=gate_actions, candidate_edges=candidates)
+        return aux_log_prob, aux_entropy
 
     def __repr__(self) -> str:
         kinds = tuple(self.comm.graph_kinds)

@@ -6,7 +6,9 @@ from torch import Tensor
 
 from . import register
 from .base import CommPolicy, PolicyOutput, State
-from .encoders import ActorCriticHeads, RecurrentEncoder, positive_int
+from .._checks import positive_int
+from .encoders import RecurrentEncoder
+from .heads import ActorCriticHeads
 
 
 @register("no_comm")
@@ -35,7 +37,7 @@ class NoComm(CommPolicy):
     def __init__(self, obs_dim: int, num_actions: int, hidden_size: int = 128,
                  value_input: str = "agent", value_hidden: int = 128):
         super().__init__(obs_dim, num_actions)
-        self.hidden_size = positive_int(hidden_size, "hidden_size")
+        self.hidden_size = positive_int("hidden_size", hidden_size)
         self.core = RecurrentEncoder(obs_dim, hidden_size)
         self.heads = ActorCriticHeads(hidden_size, num_actions, value_input=value_input,
                                       value_hidden=value_hidden)

@@ -13,8 +13,9 @@ import torch
 from torch import Tensor, nn
 
 from . import register
-from .comm_ops import masked_softmax, pair_mask
-from .encoders import positive_int
+from ..nn.masks import pair_mask
+from .comm_ops import masked_softmax
+from .._checks import positive_int
 from .ic3net import IC3Net
 
 
@@ -51,13 +52,13 @@ class TarMACIC3Net(IC3Net):
                  value_input: str = "agent", value_hidden: int = 128):
         super().__init__(obs_dim, num_actions, hidden_size=hidden_size, comm_passes=comm_passes,
                          force_gate=force_gate, value_input=value_input, value_hidden=value_hidden)
-        self.key_channels = positive_int(key_channels, "key_channels")
+        self.key_channels = positive_int("key_channels", key_channels)
         self.query = nn.Linear(hidden_size, key_channels)
         self.key = nn.Linear(hidden_size, key_channels)
         self.value = nn.Linear(hidden_size, hidden_size)
 
     def _combine(self, h: Tensor, senders: Tensor, alive: Tensor) -> Tuple[Tensor, Tensor]:
-        g = pair_mask(senders, alive, self_loops=True)  # [B, N, N]
+        g = pair_mask(alive, senders)  # [B, N, N]
         scores = torch.bmm(self.query(h), self.key(h).transpose(1, 2))  # [B, N, N]
         attn = masked_softmax(scores / math.sqrt(self.key_channels), g)  # [B, N, N]
         return torch.bmm(attn, self.value(h)), g  # [B, N, H]

@@ -30,6 +30,7 @@ import torch
 
 _ND = "__ndarray__"
 CHECKSUM = "sha256"
+CHECKPOINT = "checkpoint.pt"  # a checkpoint's file name beside its run's logs
 
 
 class CheckpointError(ValueError):

@@ -12,13 +12,10 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping, Optional
 
+from .._checks import positive_int
 from ..nn.comm_budget import CommBudget
 
 ALGOS = ("paper", "a2c", "ppo", "mappo")
-
-
-def _positive_int(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
 
 
 def _linear_decay(start: float, decay_steps: Optional[int], step: int) -> float:
@@ -187,8 +184,8 @@ class TrainConfig:
                 bad(name, "a positive float")
         for name in ("num_envs", "rollout_steps", "tbptt", "total_steps", "ppo_epochs", "log_every",
                      "num_minibatches"):
-            if not _positive_int(getattr(self, name)):
-                bad(name, "a positive int")
+            # stored as int (a numpy integer too): the settings are written to run.json
+            object.__setattr__(self, name, positive_int(name, getattr(self, name)))
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             bad("seed", "an int >= 0")
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
@@ -198,8 +195,7 @@ class TrainConfig:
         if not 0.0 <= self.min_action_prob < 0.5:
             bad("min_action_prob", "a float in [0, 0.5) (and below 1 / number of actions)")
         for name in ("min_action_prob_decay_steps", "entropy_coef_decay_steps", "lr_decay_steps"):
-            if getattr(self, name) is not None and not _positive_int(getattr(self, name)):
-                bad(name, "None or a positive int")
+            object.__setattr__(self, name, positive_int(name, getattr(self, name), optional=True))
         if self.value_clip is not None and not self.value_clip > 0:
             bad("value_clip", "None or a positive float")
         if not 0.0 < self.value_norm_beta < 1.0:
@@ -288,9 +284,22 @@ def from_dict(values: Mapping[str, Any], base: Optional[TrainConfig] = None) -> 
 
 # Why only these: they change how long the run goes and how it reports, never what it computes
 # per update, so a resumed run still equals the uninterrupted one with the same settings. Every
-# other field is the run's identity; changing it on resume used to be ignored without a word.
+# other field is the run's identity: a resume refuses to change it (rather than ignore it unseen).
 RESUMABLE = ("total_steps", "time_limit_s", "checkpoint_every", "progress", "torch_threads",
              "log_every", "tensorboard")
+
+
+def coerce_ints(values: Mapping[str, Any]) -> dict:
+    """``values`` with integral floats made ints where the field is an int: JSON (``--set``,
+    ``run.json`` edited by hand) gives ``2e6`` as a float."""
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+    out = {}
+    for k, v in values.items():
+        d = defaults.get(k)
+        if isinstance(v, float) and (isinstance(d, int) and not isinstance(d, bool)) and v.is_integer():
+            v = int(v)
+        out[k] = v
+    return out
 
 
 def field_docs() -> dict[str, str]:

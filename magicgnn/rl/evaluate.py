@@ -1,5 +1,6 @@
 """Evaluation: success and steps taken, communication-blocked runs, the paper's communication
-efficiency (Table 4), heatmaps of the communication graphs over an episode (Fig. 4), GIFs.
+efficiency (Table 4), one recorded episode (its graphs and frames; drawn by
+:mod:`magicgnn.runs.plotting`, as heatmaps (Fig. 4) and a GIF).
 
 * ``deterministic=True``: ``policy.eval()`` (the policy's internal decisions without sampling,
   e.g. MAGIC's graphs by argmax) and greedy actions. ``False``: the training-time behaviour,
@@ -33,8 +34,7 @@ from typing import List, Optional
 import numpy as np
 import torch
 
-from .checkpoint import write_atomic
-from .plotting import save_figure
+from ._aliases import deprecated_getattr, same_names
 from ..nn.masks import pair_mask
 from .rollout import EnvLoop, finished_episodes, graph_edges
 
@@ -145,6 +145,13 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
             per_episode += list(counts[done & counting])
             counts[done] = 0.0
             done_count += done
+    return _result(succ, lens, rets, edges, pairs, diag_edges, diag_pairs, candidates,
+                   per_episode, seen, split)
+
+
+def _result(succ, lens, rets, edges, pairs, diag_edges, diag_pairs, candidates, per_episode,
+            seen, split) -> EvalResult:
+    """The :class:`EvalResult` of :func:`evaluate`'s sums over the counted episodes."""
     n = len(lens)
     density = [float(x) / pairs if pairs else math.nan for x in (edges.tolist() if edges is not None else [])]
     off = pairs - diag_pairs
@@ -269,92 +276,6 @@ def record_episode(policy, env, seed: int = 0, deterministic: bool = True, frame
     return out
 
 
-def plot_graph_heatmaps(graphs: np.ndarray, path: str, max_panels: int = 8, title: str = "") -> str:
-    """Heatmaps of the graphs of one episode (paper Fig. 4): one row per round, columns at up to
-    ``max_panels`` evenly spaced steps plus the mean over the episode. Row = receiver, column =
-    sender. Writes a PNG and returns ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    T, R = graphs.shape[:2]
-    if R == 0 or T == 0:
-        raise ValueError("graphs: expected at least one step and one round (a non-communicating "
-                         f"policy has none), got shape {graphs.shape}")
-    steps = sorted(set(np.linspace(0, T - 1, min(max_panels, T)).round().astype(int).tolist()))
-    cols = len(steps) + 1
-    fig, axes = plt.subplots(R, cols, figsize=(1.8 * cols, 1.9 * R + 0.4), squeeze=False)
-    for r in range(R):
-        for k, t in enumerate(steps + [None]):
-            ax = axes[r, k]
-            img = graphs[:, r].mean(0) if t is None else graphs[t, r]
-            im = ax.imshow(img, vmin=0, vmax=1, cmap="viridis")
-            N = img.shape[-1]
-            ticks = range(N) if N <= 10 else range(0, N, max(1, N // 5))
-            ax.set_xticks(list(ticks))
-            ax.set_yticks(list(ticks))
-            ax.tick_params(labelsize=6, length=0)
-            if r == 0:
-                ax.set_title("mean" if t is None else f"t={t}", fontsize=8)
-            if k == 0:
-                ax.set_ylabel(f"round {r}\nreceiver", fontsize=8)
-            if r == R - 1:
-                ax.set_xlabel("sender", fontsize=7)
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    # one shared scale: 1 = the edge is on (the mean panel: fraction of steps it was on)
-    bar = fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.02, pad=0.01)
-    bar.set_label("edge sender -> receiver: 1 on, 0 off\n(mean column: fraction of steps on)",
-                  fontsize=7)
-    return save_figure(fig, path, dpi=100, bbox_inches="tight")
-
-
-def save_gif(frames, path: str, fps: int = 4, legend=(), title: str = "") -> str:
-    """Write RGB frames [H, W, 3] uint8 as an animated GIF (imageio), each with a caption strip
-    below it: ``title``, the step counter ``step t / T`` and ``legend``, a sequence of
-    ``(label, (r, g, b))`` pairs saying what the env's colours mean (``env.render_legend()``).
-
-    imageio's ``duration`` is milliseconds per frame (a value below 1 played as a 0 ms delay)."""
-    import imageio.v2 as imageio
-
-    if not frames:
-        raise ValueError("frames: expected at least one frame")
-    if not fps > 0:
-        raise ValueError(f"fps: expected a positive number, got {fps!r}")
-    T = len(frames)
-    images = [_caption(np.asarray(f, dtype=np.uint8), f"step {t} / {T - 1}", legend, title)
-              for t, f in enumerate(frames)]
-    data = imageio.mimwrite("<bytes>", images, format="GIF", duration=1000.0 / fps, loop=0)
-    write_atomic(path, data)  # in memory first: an interrupted run leaves no half GIF
-    return path
-
-
-def _caption(frame: np.ndarray, counter: str, legend, title: str) -> np.ndarray:
-    """``frame`` with a white strip below: ``title  counter`` on one line, then the legend as
-    colour swatches with their labels (wrapped to the frame's width)."""
-    from PIL import Image, ImageDraw
-
-    H, W = frame.shape[:2]
-    line, swatch, pad = 12, 9, 4
-    # lay the legend out first: (x, row) of every entry
-    place, x, row = [], pad, 1
-    draw = ImageDraw.Draw(Image.new("RGB", (1, 1)))
-    for label, _ in legend:
-        width = swatch + 3 + int(draw.textlength(str(label))) + 8
-        if x + width > W and x > pad:
-            x, row = pad, row + 1
-        place.append((x, row))
-        x += width
-    rows = 1 + (max(r for _, r in place) if place else 0)
-    img = Image.new("RGB", (W, H + rows * line + pad), (255, 255, 255))
-    img.paste(Image.fromarray(frame[..., :3]), (0, 0))
-    draw = ImageDraw.Draw(img)
-    draw.text((pad, H + 1), f"{title}  {counter}".strip(), fill=(0, 0, 0))
-    for (label, color), (x, r) in zip(legend, place):
-        y = H + r * line + 2
-        draw.rectangle([x, y, x + swatch, y + swatch], fill=tuple(int(c) for c in color),
-                       outline=(0, 0, 0))
-        draw.text((x + swatch + 3, y - 1), str(label), fill=(0, 0, 0))
-    return np.asarray(img)
+# the drawing moved to magicgnn.runs.plotting (deprecated here, for one release)
+__getattr__ = deprecated_getattr(__name__, same_names("magicgnn.runs.plotting",
+                                                      ("plot_graph_heatmaps", "save_gif")))

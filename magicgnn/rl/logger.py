@@ -8,9 +8,9 @@ summed over resumed sessions). docs/training.md explains each metric.
 On resume, rows past the checkpoint's update are dropped from the CSV and TensorBoard purges
 its events from that step on, so the logs of a resumed run read like an uninterrupted one.
 
-Why the rewrite is atomic and the checkpoint holds the log: the kept rows used to be rewritten in
-place (``open(..., "w")``), and a kill in that window left an empty file that the next resume
-silently continued. Now the kept rows go to a temporary file that replaces ``metrics.csv``
+Why the rewrite is atomic and the checkpoint holds the log: rewritten in place
+(``open(..., "w")``), a kill in that window would leave an empty file that the next resume
+silently continues. So the kept rows go to a temporary file that replaces ``metrics.csv``
 (``checkpoint.write_atomic``), and every checkpoint stores the CSV text logged so far
 (:meth:`Logger.csv_text`), so a ``metrics.csv`` that is missing, short or damaged is rebuilt from
 the checkpoint on resume (with a notice on stderr).
@@ -32,7 +32,7 @@ INDEX = ("update", "global_step", "wall_time")
 
 class Logger:
     """Args:
-        run_dir: folder of the run (created).
+        run_dir: the log folder (created): ``metrics.csv`` and ``tb/``.
         tensorboard: also write TensorBoard events (default: :obj:`True`). Without the
             ``tensorboard`` package (the ``viz`` extra) the run logs to ``metrics.csv`` only,
             with one line on stderr saying so (``self.tb`` is then ``None``).
@@ -93,7 +93,7 @@ class Logger:
             self.columns, self.rows_kept = on_disk
             if resume_update > 0 and not self.rows_kept:
                 self.notice = (f"{self.path} has no rows up to update {resume_update} and the "
-                               f"checkpoint (an older format) holds no log: those rows are lost")
+                               f"checkpoint holds no log (written without one): those rows are lost")
         if self.notice:
             print(f"magicgnn: {self.notice}", file=sys.stderr, flush=True)
 

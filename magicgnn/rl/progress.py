@@ -1,7 +1,7 @@
 """A progress bar over the episodes of an evaluation (``magicgnn eval``).
 
-Why a wrapper around the environment: an evaluation of a few hundred episodes takes minutes and
-used to print nothing meanwhile. :class:`EpisodeProgress` is a batched environment that forwards
+Why a wrapper around the environment: an evaluation of a few hundred episodes takes minutes, and
+silence meanwhile looks like a hang. :class:`EpisodeProgress` is a batched environment that forwards
 everything to the one it wraps and counts the episodes that finish in each ``step`` on a tqdm
 bar, so :func:`~magicgnn.rl.evaluate.evaluate` needs no progress code of its own. It counts what
 ``evaluate`` counts: the first ``ceil(episodes / num_envs)`` episodes of every environment, per

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -376,11 +377,9 @@ class Collector:
         loop, policy = self.loop, self.policy
         if loop.obs is None:
             raise RuntimeError("Collector.collect: call reset() first")
-        cols = {k: [] for k in ("alive", "actions", "rewards", "dones", "arrived", "log_prob",
-                                "entropy", "value", "aux", "obs", "floor", "positions")}
-        edges = prob_sum = undecided = hist = candidates = None
-        pairs = torch.zeros((), device=self.device)
-        succ, lens, rets = [], [], []
+        cols = {k: [] for k in _COLUMNS}
+        tally = _GraphTally(pairs=torch.zeros((), device=self.device))
+        episodes = ([], [], [])  # success, length, return of the episodes that ended
         t_env = t_fwd = 0.0
         loop.state = initial_state = policy.detach_state(loop.state)
         rng_state = torch.get_rng_state() if not grad else None
@@ -389,75 +388,119 @@ class Collector:
         noise = [] if record_noise else None
         for t in range(steps):
             t0 = time.perf_counter()
-            if record_noise:
-                with NoiseTape() as tape:
-                    res = loop.act(min_prob=self.min_prob, grad=grad)
-                noise.append(tape.draws)
-            else:
-                res = loop.act(min_prob=self.min_prob, grad=grad)
+            res = self._act(grad, noise)
             t1 = time.perf_counter()
             tr = loop.step(res)
             t_fwd += t1 - t0
             t_env += time.perf_counter() - t1
-            alive = tr.alive
-            e, p = graph_edges(res.graphs, alive)
-            edges = e if edges is None else edges + e
-            pairs = pairs + p
-            if res.candidate_edges is not None:
-                c = res.candidate_edges.sum()
-                candidates = c if candidates is None else candidates + c
-            if res.edge_probs is not None:
-                ps, und = edge_prob_sums(res.edge_probs, alive)
-                prob_sum = ps if prob_sum is None else prob_sum + ps
-                undecided = und if undecided is None else undecided + und
-                if self.score_histogram:
-                    h = edge_score_histogram(res.edge_probs, alive)
-                    hist = h if hist is None else hist + h
-            for k, v in (("alive", alive), ("actions", res.actions),
-                         ("dones", loop.to_torch(tr.done, torch.bool)),
-                         ("arrived", loop.to_torch(tr.arrived, torch.bool)),
-                         ("log_prob", res.log_prob), ("entropy", res.entropy), ("value", res.value),
-                         ("rewards", loop.to_torch(tr.rewards, torch.float32))):
-                cols[k].append(v)
-            if res.aux_actions is not None:
-                cols["aux"].append(res.aux_actions)
-            if res.floor_penalty is not None:
-                cols["floor"].append(res.floor_penalty)
-            if not grad:
-                cols["obs"].append(tr.obs)
-                if tr.positions is not None:
-                    cols["positions"].append(tr.positions)
-            s_, l_, r_ = finished_episodes(tr.info)
-            succ += s_
-            lens += l_
-            rets += r_
+            tally.add(res, tr.alive, self.score_histogram)
+            _record_step(cols, loop, res, tr, grad)
+            for total, new in zip(episodes, finished_episodes(tr.info)):
+                total += new
             if (t + 1) % tbptt == 0:
                 loop.state = policy.detach_state(loop.state)
-        # bootstrap value of the observation after the batch (its state is the carried one)
         t0 = time.perf_counter()
-        loop.state = policy.detach_state(loop.state)
+        next_value = self._bootstrap_value()
+        t_fwd += time.perf_counter() - t0
+        return _stack_batch(
+            cols, tally, episodes, grad, next_value=next_value, next_alive=loop.alive,
+            initial_state=initial_state, rng_state=rng_state, time_env=t_env,
+            time_forward=t_fwd, min_prob=self.min_prob, noise=noise, cuda_rng_state=cuda_rng)
+
+    def _act(self, grad: bool, noise: Optional[list]) -> StepResult:
+        """The policy's step on the loop's observation; with ``noise`` (a list) its Gumbel draws
+        are recorded and appended to it."""
+        if noise is None:
+            return self.loop.act(min_prob=self.min_prob, grad=grad)
+        with NoiseTape() as tape:
+            res = self.loop.act(min_prob=self.min_prob, grad=grad)
+        noise.append(tape.draws)
+        return res
+
+    def _bootstrap_value(self) -> Tensor:
+        """V of the observation after the batch (no gradient); its state is the carried one,
+        detached."""
+        loop = self.loop
+        loop.state = self.policy.detach_state(loop.state)
         with torch.no_grad():
             extra = {} if loop.positions is None else {"positions": loop.positions}
-            next_value = policy(loop.obs, loop.state, loop.alive, **extra).value
-        t_fwd += time.perf_counter() - t0
-        return Batch(
-            alive=torch.stack(cols["alive"]), actions=torch.stack(cols["actions"]),
-            rewards=torch.stack(cols["rewards"]), dones=torch.stack(cols["dones"]),
-            arrived=torch.stack(cols["arrived"]),
-            log_prob=torch.stack(cols["log_prob"]), entropy=torch.stack(cols["entropy"]),
-            value=torch.stack(cols["value"]), next_value=next_value, next_alive=loop.alive,
-            graph_edges=edges if edges is not None else torch.zeros(0), graph_pairs=pairs,
-            edge_prob_sum=prob_sum, edge_undecided=undecided, edge_score_hist=hist,
-            candidate_edges=candidates,
-            positions=torch.stack(cols["positions"]) if cols["positions"] else None,
-            episode_success=succ, episode_length=lens, episode_return=rets,
-            aux_actions=torch.stack(cols["aux"]) if cols["aux"] else None,
-            obs=torch.stack(cols["obs"]) if not grad else None,
-            initial_state=initial_state, rng_state=rng_state, time_env=t_env, time_forward=t_fwd,
-            min_prob=self.min_prob, floor_penalty=torch.stack(cols["floor"]) if cols["floor"] else None,
-            noise=noise, cuda_rng_state=cuda_rng,
-        )
+            return self.policy(loop.obs, loop.state, loop.alive, **extra).value
 
+
+# the per-step columns of a batch that collect stacks over time
+_COLUMNS = ("alive", "actions", "rewards", "dones", "arrived", "log_prob", "entropy", "value",
+            "aux", "obs", "floor", "positions")
+
+
+def _plus(total: Optional[Tensor], x: Tensor) -> Tensor:
+    """``total + x``, or ``x`` for a first term (``total`` None)."""
+    return x if total is None else total + x
+
+
+@dataclass
+class _GraphTally:
+    """A batch's graph statistics, summed step by step (``Batch.graph_*``, ``edge_*``,
+    ``candidate_edges``)."""
+
+    pairs: Tensor
+    edges: Optional[Tensor] = None
+    prob_sum: Optional[Tensor] = None
+    undecided: Optional[Tensor] = None
+    hist: Optional[Tensor] = None
+    candidates: Optional[Tensor] = None
+
+    def add(self, res: StepResult, alive: Tensor, score_histogram: bool) -> None:
+        e, p = graph_edges(res.graphs, alive)
+        self.edges = _plus(self.edges, e)
+        self.pairs = self.pairs + p
+        if res.candidate_edges is not None:
+            self.candidates = _plus(self.candidates, res.candidate_edges.sum())
+        if res.edge_probs is not None:
+            ps, und = edge_prob_sums(res.edge_probs, alive)
+            self.prob_sum = _plus(self.prob_sum, ps)
+            self.undecided = _plus(self.undecided, und)
+            if score_histogram:
+                self.hist = _plus(self.hist, edge_score_histogram(res.edge_probs, alive))
+
+
+def _record_step(cols: dict, loop: EnvLoop, res: StepResult, tr: Transition, grad: bool) -> None:
+    """Append one step's columns (:data:`_COLUMNS`); observations and positions only for a
+    batch that replay re-evaluates (``grad=False``)."""
+    for k, v in (("alive", tr.alive), ("actions", res.actions),
+                 ("dones", loop.to_torch(tr.done, torch.bool)),
+                 ("arrived", loop.to_torch(tr.arrived, torch.bool)),
+                 ("log_prob", res.log_prob), ("entropy", res.entropy), ("value", res.value),
+                 ("rewards", loop.to_torch(tr.rewards, torch.float32))):
+        cols[k].append(v)
+    if res.aux_actions is not None:
+        cols["aux"].append(res.aux_actions)
+    if res.floor_penalty is not None:
+        cols["floor"].append(res.floor_penalty)
+    if not grad:
+        cols["obs"].append(tr.obs)
+        if tr.positions is not None:
+            cols["positions"].append(tr.positions)
+
+
+def _stack_batch(cols: dict, tally: _GraphTally, episodes: tuple, grad: bool, **rest) -> Batch:
+    """The :class:`Batch` of collect's columns stacked over time, its graph tally, its
+    finished episodes and the other fields ``rest``."""
+    stack_or_none = lambda k: torch.stack(cols[k]) if cols[k] else None  # noqa: E731
+    succ, lens, rets = episodes
+    return Batch(
+        alive=torch.stack(cols["alive"]), actions=torch.stack(cols["actions"]),
+        rewards=torch.stack(cols["rewards"]), dones=torch.stack(cols["dones"]),
+        arrived=torch.stack(cols["arrived"]),
+        log_prob=torch.stack(cols["log_prob"]), entropy=torch.stack(cols["entropy"]),
+        value=torch.stack(cols["value"]),
+        graph_edges=tally.edges if tally.edges is not None else torch.zeros(0),
+        graph_pairs=tally.pairs, edge_prob_sum=tally.prob_sum, edge_undecided=tally.undecided,
+        edge_score_hist=tally.hist, candidate_edges=tally.candidates,
+        positions=stack_or_none("positions"),
+        episode_success=succ, episode_length=lens, episode_return=rets,
+        aux_actions=stack_or_none("aux"), obs=torch.stack(cols["obs"]) if not grad else None,
+        floor_penalty=stack_or_none("floor"), **rest,
+    )
 
 def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] = None,
            edge_probs: bool = False):
@@ -489,18 +532,11 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         # a candidate graph's Gumbel draws are per edge, not per environment: no rows to take
         raise ValueError("replay: minibatches of environments (envs=) are not available for a "
                          "policy on a candidate graph; use one minibatch (num_minibatches=1)")
-    positions = batch.positions
     aux_actions = rows(batch.aux_actions) if batch.aux_actions is not None else None
     restarts = rows(batch.arrived | batch.dones.unsqueeze(-1))  # [T, b, N], as in collect
     state = batch.initial_state if envs is None else tuple(s.index_select(0, envs)
                                                            for s in batch.initial_state)
-    saved = torch.get_rng_state()
-    torch.set_rng_state(batch.rng_state)
-    device = obs.device
-    if batch.cuda_rng_state is not None:  # the Gumbel noise of a policy on the GPU
-        saved_cuda = torch.cuda.get_rng_state(device)
-        torch.cuda.set_rng_state(batch.cuda_rng_state, device)
-    try:
+    with _collection_rng(batch, obs.device):
         any_restart = restarts.reshape(restarts.shape[0], -1).any(1).tolist()  # one sync
         # the encoders' input products of all T steps in one sparse product: its backward
         # writes one weight gradient instead of T (same values per step)
@@ -508,39 +544,61 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
             if _readout_batches(policy, batch, aux_actions):
                 out = _replay_split(policy, obs, state, alive, actions, restarts, any_restart,
                                     tbptt, envs, batch)
-                return out if edge_probs else out[:4]
-            lps, ents, vals, floors = [], [], [], []
-            prob_sum = None
-            for t in range(obs.shape[0]):
-                aux = aux_actions[t] if aux_actions is not None else None
-                pos = None if positions is None else positions[t]
-                if batch.noise is None:  # the RNG state of the collection replays the draws
-                    res = act(policy, obs[t], state, alive[t], actions=actions[t],
-                              aux_actions=aux, min_prob=batch.min_prob, positions=pos)
-                else:
-                    # the recorded draws: also exact where the collection drew more from the RNG
-                    # than the replay does (a sampled send gate, given back as aux_actions)
-                    draws = batch.noise[t] if envs is None else [d.index_select(0, envs)
-                                                                 for d in batch.noise[t]]
-                    with NoiseTape.playback(draws):
-                        res = act(policy, obs[t], state, alive[t], actions=actions[t],
-                                  aux_actions=aux, min_prob=batch.min_prob, positions=pos)
-                if res.floor_penalty is not None:
-                    floors.append(res.floor_penalty)
-                lps.append(res.log_prob)
-                ents.append(res.entropy)
-                vals.append(res.value)
-                if edge_probs and res.edge_probs is not None:
-                    ps = edge_prob_sums(res.edge_probs, alive[t])[0]
-                    prob_sum = ps if prob_sum is None else prob_sum + ps
-                state = _next_state(policy, res.state, restarts[t], any_restart[t], t, tbptt)
+            else:
+                out = _replay_steps(policy, batch, obs, state, alive, actions, aux_actions,
+                                    restarts, any_restart, tbptt, envs, edge_probs)
+    return out if edge_probs else out[:4]
+
+
+@contextmanager
+def _collection_rng(batch: Batch, device: torch.device):
+    """The global torch RNG (and the CUDA one, for a batch collected on the GPU) set to its
+    state at the batch's collection, and restored afterwards."""
+    saved = torch.get_rng_state()
+    torch.set_rng_state(batch.rng_state)
+    if batch.cuda_rng_state is not None:  # the Gumbel noise of a policy on the GPU
+        saved_cuda = torch.cuda.get_rng_state(device)
+        torch.cuda.set_rng_state(batch.cuda_rng_state, device)
+    try:
+        yield
     finally:
         torch.set_rng_state(saved)
         if batch.cuda_rng_state is not None:
             torch.cuda.set_rng_state(saved_cuda, device)
-    out = (torch.stack(lps), torch.stack(ents), torch.stack(vals),
-           torch.stack(floors) if floors else None)
-    return (*out, prob_sum) if edge_probs else out
+
+
+def _replay_steps(policy: CommPolicy, batch: Batch, obs: Tensor, state: State, alive: Tensor,
+                  actions: Tensor, aux_actions: Optional[Tensor], restarts: Tensor,
+                  any_restart: list, tbptt: int, envs: Optional[Tensor], edge_probs: bool):
+    """replay's whole policy step, ``T`` times: (log_prob, entropy, value, floor_penalty,
+    edge probability sum), as :func:`replay` returns them with ``edge_probs=True`` (the last
+    ``None`` without ``edge_probs``)."""
+    lps, ents, vals, floors = [], [], [], []
+    prob_sum = None
+    for t in range(obs.shape[0]):
+        aux = aux_actions[t] if aux_actions is not None else None
+        pos = None if batch.positions is None else batch.positions[t]
+        if batch.noise is None:  # the RNG state of the collection replays the draws
+            res = act(policy, obs[t], state, alive[t], actions=actions[t],
+                      aux_actions=aux, min_prob=batch.min_prob, positions=pos)
+        else:
+            # the recorded draws: also exact where the collection drew more from the RNG
+            # than the replay does (a sampled send gate, given back as aux_actions)
+            draws = batch.noise[t] if envs is None else [d.index_select(0, envs)
+                                                         for d in batch.noise[t]]
+            with NoiseTape.playback(draws):
+                res = act(policy, obs[t], state, alive[t], actions=actions[t],
+                          aux_actions=aux, min_prob=batch.min_prob, positions=pos)
+        if res.floor_penalty is not None:
+            floors.append(res.floor_penalty)
+        lps.append(res.log_prob)
+        ents.append(res.entropy)
+        vals.append(res.value)
+        if edge_probs and res.edge_probs is not None:
+            prob_sum = _plus(prob_sum, edge_prob_sums(res.edge_probs, alive[t])[0])
+        state = _next_state(policy, res.state, restarts[t], any_restart[t], t, tbptt)
+    return (torch.stack(lps), torch.stack(ents), torch.stack(vals),
+            torch.stack(floors) if floors else None, prob_sum)
 
 
 def _rows_of_obs(batch: Batch, envs: Optional[Tensor]) -> Tensor:

@@ -7,8 +7,10 @@ returns (or GAE) per agent within each episode; (3) update — the loss of
 over all processes, gradients summed over processes, one optimiser step (PPO: several).
 
 The trainer only uses the env contract (``magicgnn.envs.base``) and the policy interface
-(``magicgnn.policies.base``). :func:`train_run` builds both by name and is what the command
-line, the examples and ``torchrun`` call.
+(``magicgnn.policies.base``), and writes where it is told: a log folder (``metrics.csv``,
+``tb/``) and a checkpoint file. Run folders (their lock, checks and ``run.json``) are
+:mod:`magicgnn.runs`' business; :func:`magicgnn.runs.train_run` builds the env and policy by name
+and is what the command line, the examples and ``torchrun`` call.
 
 Resume. A checkpoint holds the model, optimiser, counters, the config, and per process the
 torch / numpy / Python RNG states and the action generator. An env's in-progress episodes are
@@ -20,13 +22,13 @@ The uninterrupted run and the resumed one do the same at that update, so they ma
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
 import signal
 import threading
 import time
+import warnings
 from typing import Optional
 
 import numpy as np
@@ -35,16 +37,14 @@ import torch
 from ..policies.base import CommPolicy
 from . import losses as L
 from ..nn.comm_budget import CommBudget, alive_pairs
-from .checkpoint import (from_safe, load_checkpoint, load_weights, rng_states, save_checkpoint,
-                         set_rng_states, to_safe, write_atomic)
+from .checkpoint import (CHECKPOINT, from_safe, load_checkpoint, load_weights, rng_states,
+                         save_checkpoint, set_rng_states, to_safe)
 from .config import TrainConfig
 from .distributed import DistContext
 from .logger import Logger
 from .rollout import Collector, replay, replay_needs_noise, score_bin_centers
 from .value_norm import ValueNormalizer
-from .run_dir import (CHECKPOINT, RUN_SPEC, load_run_spec, prepare_train, remove_if_unused,  # noqa: F401 (re-exported)
-                      training_lock)
-from .run_spec import RunSpec
+from ._aliases import deprecated_getattr
 
 
 def rank_seed(seed: int, rank: int) -> int:
@@ -61,29 +61,37 @@ class Trainer:
         env: batched environment of this process (``num_envs / world_size`` copies).
         policy: the ``CommPolicy`` to train (identical initial parameters on every process).
         config: :class:`TrainConfig`.
-        run_dir: folder for logs and checkpoints (``None``: neither).
+        log_dir: folder of ``metrics.csv`` and ``tb/`` (``None``: no logs).
         dist_ctx: :class:`DistContext` (default: single process).
-        run_spec: JSON-able description of the run (``env``, ``env_options``, ``policy``,
-            ``policy_options``, optional ``imports``), written to ``RUN_DIR/run.json`` so that
-            ``magicgnn eval`` and ``--resume`` can rebuild it, and stored in checkpoints.
+        description: the run as a JSON-able dict (``RunSpec.to_dict()``: ``env``,
+            ``env_options``, ``policy``, ``policy_options``, ...), stored in checkpoints and
+            checked against the weights on resume.
+        checkpoint: the checkpoint file to save to and resume from (default:
+            ``LOG_DIR/checkpoint.pt`` with a ``log_dir``, else no checkpoints).
+        run_dir, run_spec: deprecated names of ``log_dir`` and ``description``.
+
+    Nothing checks or locks the folder here: :func:`magicgnn.runs.train` does that first.
     """
 
-    def __init__(self, env, policy: CommPolicy, config: TrainConfig, run_dir: Optional[str] = None,
-                 dist_ctx: Optional[DistContext] = None, run_spec: Optional[dict] = None):
+    def __init__(self, env, policy: CommPolicy, config: TrainConfig, log_dir: Optional[str] = None,
+                 dist_ctx: Optional[DistContext] = None, description: Optional[dict] = None, *,
+                 checkpoint: Optional[str] = None, run_dir: Optional[str] = None,
+                 run_spec: Optional[dict] = None):
+        log_dir, description = _renamed(log_dir, run_dir, description, run_spec)
         self.ctx = dist_ctx or DistContext()
-        if config.num_envs % self.ctx.world_size:
-            raise ValueError(f"num_envs: expected a multiple of the world size "
-                             f"{self.ctx.world_size}, got {config.num_envs}")
-        if env.num_envs != config.num_envs // self.ctx.world_size:
-            raise ValueError(f"env: expected {config.num_envs // self.ctx.world_size} environments "
-                             f"per process (config.num_envs / world size), got {env.num_envs}")
+        per_process, rest = divmod(config.num_envs, self.ctx.world_size)
+        if rest or env.num_envs != per_process:
+            raise ValueError(f"env: expected config.num_envs / world size = {config.num_envs} / "
+                             f"{self.ctx.world_size} environments per process (num_envs a "
+                             f"multiple of the world size), got {env.num_envs}")
         if getattr(policy, "uses_positions", False) and config.num_minibatches > 1:
             # a candidate graph's Gumbel draws are per edge: no environment rows to replay
             raise ValueError(f"num_minibatches: expected 1 for a policy on a candidate graph "
                              f"(candidate_graph), got {config.num_minibatches}")
         self.env, self.policy, self.cfg = env, policy, config
-        self.run_dir = run_dir
-        self.run_spec = run_spec or {}
+        self.log_dir = log_dir
+        self.checkpoint = checkpoint or (os.path.join(log_dir, CHECKPOINT) if log_dir else None)
+        self.description = dict(description or {})
         self.device = torch.device(config.device)
         self.policy.to(self.device)
         self.ctx.broadcast_module(self.policy)
@@ -149,7 +157,7 @@ class Trainer:
                 "format": 1, "update": self.update, "global_step": self.global_step,
                 "wall_time": self.wall_time, "episodes": self.episodes,
                 "world_size": self.ctx.world_size, "config": self.cfg.to_dict(),
-                "run_spec": json.loads(json.dumps(self.run_spec)),
+                "run_spec": json.loads(json.dumps(self.description)),
                 "model": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "value_norm": self.value_norm.state_dict() if self.value_norm is not None else None,
                 "comm_budget": self.budget.state_dict(),
@@ -157,7 +165,7 @@ class Trainer:
                 # the metrics logged so far: a lost or torn metrics.csv is rebuilt on resume
                 "log_csv": self._logger.csv_text() if self._logger is not None else self._resumed_log,
             }
-            save_checkpoint(path or os.path.join(self.run_dir, CHECKPOINT), payload)
+            save_checkpoint(path or self.checkpoint, payload)
         self.ctx.barrier()
 
     def load(self, path: str) -> None:
@@ -165,7 +173,7 @@ class Trainer:
         if ck["world_size"] != self.ctx.world_size:
             raise ValueError(f"resume: the checkpoint was written by {ck['world_size']} processes, "
                              f"this run has {self.ctx.world_size}")
-        load_weights(self.policy, ck["model"], path, ck, self.run_spec)
+        load_weights(self.policy, ck["model"], path, ck, self.description)
         self.optimizer.load_state_dict(ck["optimizer"])
         if self.value_norm is not None:
             if ck.get("value_norm") is None:
@@ -379,6 +387,15 @@ class Trainer:
             m["losses/clip_fraction"] = float(terms.clip_fraction)
         if self.value_norm is not None:
             m["charts/value_norm_mean"], m["charts/value_norm_std"] = self.value_norm.mean_std()
+        m.update(self._comm_metrics(stats, R, has_probs, has_candidates, cost, lam))
+        return m
+
+    def _comm_metrics(self, stats, R: int, has_probs: bool, has_candidates: bool, cost,
+                      lam: float) -> dict:
+        """The ``comm/`` part of the metrics row, from the summed statistics of
+        :meth:`_metrics` (4 episode sums, then edges per round, pairs, edge probabilities and
+        undecided shares per round, candidate edges)."""
+        m, nan = {}, math.nan
         pairs = stats[4 + R].item() if R else 0.0
         for r in range(R):
             m[f"comm/density_round{r}"] = stats[4 + r].item() / pairs if pairs else nan
@@ -406,170 +423,101 @@ class Trainer:
         if self._signals > 1:  # a second Ctrl-C: stop now, without saving
             raise KeyboardInterrupt
 
-    def train(self, resume: bool = False, force: bool = False) -> dict:
+    def train(self, resume: bool = False, force: Optional[bool] = None) -> dict:
         """Run until ``config.total_steps`` (or ``time_limit_s``, or a signal); returns the last
         metrics plus ``interrupted`` (stopped by SIGINT / SIGTERM) and ``stopped_by``
         (``"signal"``, ``"time_limit"`` or ``None`` for a finished run).
 
-        A fresh run into a ``run_dir`` that holds a checkpoint is refused unless ``force``
-        (``run_dir.prepare_train``), and so is a ``run_dir`` another process trains in
-        (``run_dir.RunBusyError``)."""
-        with self._run_dir_lock(resume):
-            return self._train(resume, force)
-
-    def _run_dir_lock(self, resume: bool):
-        """The run folder's training lock, held by the main process (``run_dir.training_lock``)."""
-        if self.run_dir and self.ctx.is_main:
-            return training_lock(self.run_dir, create=not resume)
-        return contextlib.nullcontext()
-
-    def _train(self, resume: bool, force: bool) -> dict:
-        c = self.cfg
-        if self.run_dir and self.ctx.is_main:
-            prepare_train(self.run_dir, resume, force, require_spec=False)
-        self._seed_everything()
-        ckpt = os.path.join(self.run_dir, CHECKPOINT) if self.run_dir else None
-        if resume:
-            if ckpt is None or not os.path.isfile(ckpt):
-                raise FileNotFoundError(f"resume: no checkpoint in run_dir {self.run_dir!r}")
-            self.load(ckpt)
-            if self.ctx.is_main:
-                print(f"resuming from update {self.update} ({self.global_step:,} env steps) of "
-                      f"{c.num_updates} in {self.run_dir}", flush=True)
-        else:
-            self.collector.reset(seed=self.seed)
-            if self.run_dir and self.ctx.is_main and self.run_spec:
-                text = json.dumps({**self.run_spec, "train": self.cfg.to_dict()}, indent=2)
-                write_atomic(os.path.join(self.run_dir, RUN_SPEC), text.encode())
-        logger = None
-        if self.run_dir and self.ctx.is_main:
-            logger = Logger(self.run_dir, tensorboard=c.tensorboard,
-                            resume_update=self.update if resume else None,
-                            checkpoint_log=self._resumed_log if resume else None)
-        self._logger = logger
+        ``resume``: continue from the checkpoint file. ``force`` is deprecated and does nothing:
+        replacing a run in a folder is :func:`magicgnn.runs.run_folder`'s."""
+        if force is not None:
+            warnings.warn("Trainer.train(force=...) is deprecated and goes in the next release (it "
+                          "does nothing); prepare the "
+                          "run folder with magicgnn.runs.run_folder(run_dir, force=True)",
+                          DeprecationWarning, stacklevel=2)
+        self._start(resume)
+        if self.log_dir and self.ctx.is_main:
+            self._logger = Logger(self.log_dir, tensorboard=self.cfg.tensorboard,
+                                  resume_update=self.update if resume else None,
+                                  checkpoint_log=self._resumed_log if resume else None)
         old_handlers = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old_handlers[sig] = signal.signal(sig, self._on_signal)
         bar = None
-        if c.progress and self.ctx.is_main:
+        if self.cfg.progress and self.ctx.is_main:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=c.num_updates, initial=self.update, unit="upd", dynamic_ncols=True)
-        interrupted = False
-        stopped_by = None
-        over_time = lambda: c.time_limit_s is not None and self.wall_time >= c.time_limit_s
+            bar = tqdm(total=self.cfg.num_updates, initial=self.update, unit="upd", dynamic_ncols=True)
         try:
-            while self.update < c.num_updates:
-                if self.ctx.any(over_time()):
-                    stopped_by = "time_limit"
-                    break
-                m = self.train_one_update()
-                if logger and (self.update % c.log_every == 0 or self.update == c.num_updates):
-                    logger.log(m)
-                if bar is not None:
-                    bar.set_postfix(success=f"{m['charts/success']:.2f}",
-                                    steps=f"{m['charts/steps_taken']:.1f}",
-                                    sps=f"{m['perf/env_steps_per_s']:.0f}", refresh=False)
-                    bar.update(1)
-                stop = self.ctx.any(self._stop)
-                timeout = self.ctx.any(over_time())
-                last = self.update == c.num_updates
-                if self.run_dir and (stop or timeout or last or (c.checkpoint_every and self.update % c.checkpoint_every == 0)):
-                    self.save()
-                    self._restart_episodes()
-                if stop:
-                    interrupted = not last
-                    stopped_by = "signal"
-                    break
-                if timeout:
-                    stopped_by = "time_limit" if not last else None
-                    break
+            interrupted, stopped_by = self._loop(bar)
         finally:
             if bar is not None:
                 bar.close()
-            if logger is not None:
-                logger.close()
+            if self._logger is not None:
+                self._logger.close()
                 self._logger = None
             for sig, h in old_handlers.items():
                 signal.signal(sig, h)
         return {**self.last_metrics, "interrupted": interrupted, "stopped_by": stopped_by}
 
+    def _start(self, resume: bool) -> None:
+        """Seed, then load the checkpoint (``resume``) or start the first episodes."""
+        self._seed_everything()
+        if not resume:
+            self.collector.reset(seed=self.seed)
+            return
+        if self.checkpoint is None or not os.path.isfile(self.checkpoint):
+            raise FileNotFoundError(f"resume: no checkpoint {self.checkpoint!r}")
+        self.load(self.checkpoint)
+        if self.ctx.is_main:
+            where = self.log_dir or os.path.dirname(self.checkpoint)
+            print(f"resuming from update {self.update} ({self.global_step:,} env steps) of "
+                  f"{self.cfg.num_updates} in {where}", flush=True)
 
-# ---------------------------------------------------------------------- build by name
-def train_run(env, policy: str = "magic", env_options: Optional[dict] = None,
-              policy_options: Optional[dict] = None, config: Optional[TrainConfig] = None,
-              run_dir: Optional[str] = None, resume: bool = False,
-              dist_ctx: Optional[DistContext] = None, policy_factory=None,
-              imports: tuple = (), force: bool = False) -> dict:
-    """Build the environment and policy of a run and train.
-
-    Args:
-        env: a :class:`~magicgnn.rl.run_spec.RunSpec` (then ``policy``, the options, ``config``
-            and ``imports`` are not given), or an environment name (``magicgnn.envs.make``),
-            with ``env_options`` its config overrides.
-        policy: policy name (``magicgnn.policies.make``); policy_options: its keyword options.
-        config: :class:`TrainConfig` (default: the paper's settings).
-        run_dir: logs and checkpoints; the run's description is written to ``RUN_DIR/run.json``.
-        resume: continue from ``RUN_DIR/checkpoint.pt`` with the stored run
-            (:meth:`RunSpec.resumed`: a ``config`` given here may only change the fields in
-            ``config.RESUMABLE``, and ``env`` / ``policy`` / their options must be the run's: a
-            conflict raises ``ValueError``).
-        dist_ctx: the process group (default: one process).
-        policy_factory: called as ``factory(name, obs_dim, num_actions, **options)`` instead of
-            ``magicgnn.policies.make``.
-        imports: user modules the run needs (stored in ``run.json`` for ``eval`` / resume).
-        force: a fresh run may replace a run already in ``run_dir`` (else refused).
-    Returns:
-        the trainer's final metrics (see :meth:`Trainer.train`).
-    """
-    ctx = dist_ctx or DistContext()
-    if resume and run_dir is None:
-        raise ValueError("resume: expected a run_dir")
-    lock = (training_lock(run_dir, create=not resume) if run_dir is not None and ctx.is_main
-            else contextlib.nullcontext())
-    created = run_dir is not None and ctx.is_main and not os.path.exists(run_dir)
-    try:
-        with lock:  # held from the checks to the end: no other process trains in (or --force clears) it
-            return _build_and_train(env, policy, env_options, policy_options, config, run_dir,
-                                    resume, ctx, policy_factory, imports, force)
-    except BaseException:
-        if created:  # a bad option or a missing package: leave no empty run folder behind
-            remove_if_unused(run_dir)
-        raise
+    def _loop(self, bar) -> tuple:
+        """The updates, each logged and (when due) checkpointed; returns ``(interrupted,
+        stopped_by)``."""
+        c = self.cfg
+        over_time = lambda: c.time_limit_s is not None and self.wall_time >= c.time_limit_s
+        while self.update < c.num_updates:
+            if self.ctx.any(over_time()):
+                return False, "time_limit"
+            m = self.train_one_update()
+            if self._logger and (self.update % c.log_every == 0 or self.update == c.num_updates):
+                self._logger.log(m)
+            if bar is not None:
+                bar.set_postfix(success=f"{m['charts/success']:.2f}",
+                                steps=f"{m['charts/steps_taken']:.1f}",
+                                sps=f"{m['perf/env_steps_per_s']:.0f}", refresh=False)
+                bar.update(1)
+            stop = self.ctx.any(self._stop)
+            timeout = self.ctx.any(over_time())
+            last = self.update == c.num_updates
+            due = c.checkpoint_every and self.update % c.checkpoint_every == 0
+            if self.checkpoint and (stop or timeout or last or due):
+                self.save()
+                self._restart_episodes()
+            if stop:
+                return not last, "signal"
+            if timeout:
+                return False, "time_limit" if not last else None
+        return False, None
 
 
-def _build_and_train(env, policy, env_options, policy_options, config, run_dir, resume, ctx,
-                     policy_factory, imports, force) -> dict:
-    if run_dir is not None:  # before anything is built (a file, a read-only folder, ...)
-        if ctx.is_main:
-            prepare_train(run_dir, resume, force)
-        ctx.barrier()
-    if isinstance(env, RunSpec):
-        if env_options or policy_options or config is not None or imports or policy != "magic":
-            raise ValueError("train_run: a RunSpec carries the policy, options, config and "
-                             "imports; pass them inside it")
-        spec, explicit = env, True
-    else:
-        explicit = config is not None
-        spec = RunSpec(env, policy, env_options or {}, policy_options or {},
-                       config or TrainConfig(), tuple(imports))
-    if resume:
-        stored = RunSpec.load(run_dir)
-        stored.check_same_run(spec)
-        spec = stored.resumed(spec.train.to_dict() if explicit else None)
-    config = spec.train
-    if config.num_envs % ctx.world_size:
-        raise ValueError(f"num_envs: expected a multiple of the world size {ctx.world_size}, "
-                         f"got {config.num_envs}")
-    e = spec.make_env(num_envs=config.num_envs // ctx.world_size,
-                      seed=rank_seed(config.seed, ctx.rank))
-    torch.manual_seed(config.seed)  # the same initial parameters on every process
-    p = spec.make_policy(e, policy_factory)
-    try:
-        if spec.init_from is not None and not resume:
-            spec.load_initial_weights(p)
-        trainer = Trainer(e, p, config, run_dir=run_dir, dist_ctx=ctx, run_spec=spec.to_dict())
-        return trainer.train(resume=resume)
-    finally:
-        e.close()
+def _renamed(log_dir, run_dir, description, run_spec):
+    """``log_dir`` and ``description``, also when given by their deprecated names."""
+    for old, new, value, given in (("run_dir", "log_dir", run_dir, log_dir),
+                                   ("run_spec", "description", run_spec, description)):
+        if value is None:
+            continue
+        warnings.warn(f"Trainer({old}=...) is deprecated and goes in the next release; use "
+                      f"Trainer({new}=...)", DeprecationWarning, stacklevel=3)
+        if given is not None:
+            raise ValueError(f"Trainer: {old} and {new} name the same thing; give {new} only")
+    return (run_dir if log_dir is None else log_dir,
+            run_spec if description is None else description)
+
+
+# train_run builds a run by name from a RunSpec: magicgnn.runs
+__getattr__ = deprecated_getattr(__name__, {"train_run": "magicgnn.runs.launch:train_run"})

@@ -12,6 +12,7 @@ from magicgnn.envs.highway_junction import (  # noqa: E402
     HighwayJunctionConfig,
     make_highway_junction,
 )
+from highway_reference import make_reference  # noqa: E402  (tests/envs: the per-object physics)
 
 GAS, BRAKE = 0, 1
 
@@ -20,7 +21,12 @@ def actions(env, value):
     return np.full((env.num_envs, env.num_agents), value, dtype=np.int64)
 
 
-PHYSICS = pytest.mark.parametrize("physics", ["vectorized", "highway_env"])
+# each behaviour test runs on the library env and on the per-object reference
+PHYSICS = pytest.mark.parametrize("physics", ["vectorized", "reference"])
+
+
+def build(physics, **overrides):
+    return (make_highway_junction if physics == "vectorized" else make_reference)(**overrides)
 
 
 def min_gap(env, index=0):
@@ -93,7 +99,7 @@ def test_reset_with_seed_restarts_the_stream():
 @PHYSICS
 def test_no_collision_on_spawn_with_20_cars_braking(physics):
     # Stock highway-env puts 20 controlled cars on 4 lanes and they crash at step 1.
-    env = make_highway_junction(seed=0, n_max=20, p_arrive=1.0, max_steps=50, physics=physics)
+    env = build(physics, seed=0, n_max=20, p_arrive=1.0, max_steps=50)
     obs, info = env.reset()
     assert info["alive"].sum() == 4  # one car per entry: the others wait for room
     for _ in range(12):
@@ -108,7 +114,7 @@ def test_no_collision_on_spawn_with_20_cars_braking(physics):
 def test_arrivals_never_overlap_under_random_driving(physics):
     # Cars keep driving, so entries free up and many arrivals happen. When a car appears, no
     # other car is on its entry lane within spawn_clearance, and none anywhere overlaps it.
-    env = make_highway_junction(seed=1, n_max=20, p_arrive=1.0, max_steps=200, physics=physics)
+    env = build(physics, seed=1, n_max=20, p_arrive=1.0, max_steps=200)
     env.reset()
     rng = np.random.default_rng(0)
     arrivals = 0
@@ -135,7 +141,7 @@ def test_arrivals_never_overlap_under_random_driving(physics):
 @PHYSICS
 def test_crossing_collision_is_detected_and_fails_the_episode(physics):
     # Hand-built: two cars going straight from arms 0 and 1 reach the crossing point together.
-    env = make_highway_junction(seed=0, n_max=2, p_arrive=0.0, max_steps=8, physics=physics)
+    env = build(physics, seed=0, n_max=2, p_arrive=0.0, max_steps=8)
     env.reset()
     env.place_car(0, arm=0, route=1, distance=24.0)
     env.place_car(0, arm=1, route=1, distance=20.0)  # 4 m less to the crossing point
@@ -147,7 +153,7 @@ def test_crossing_collision_is_detected_and_fails_the_episode(physics):
             assert info["collisions"][0] == 2
             assert np.allclose(rew[0], -0.01 * t - 10.0)
             assert not info["alive"][0].any()  # crashed cars leave the road
-            assert physics != "highway_env" or env.sims[0].road.vehicles == []
+            assert physics != "reference" or env.sims[0].road.vehicles == []
     assert crash_step is not None and crash_step < 8
     assert trunc[0] and info["episode_done"][0]
     assert not info["episode_success"][0]
@@ -158,7 +164,7 @@ def test_crossing_collision_is_detected_and_fails_the_episode(physics):
 
 @PHYSICS
 def test_rear_end_collision_is_detected(physics):
-    env = make_highway_junction(seed=0, n_max=2, p_arrive=0.0, max_steps=10, physics=physics)
+    env = build(physics, seed=0, n_max=2, p_arrive=0.0, max_steps=10)
     env.reset()
     front = env.place_car(0, arm=2, route=0, distance=20.0, speed=0.0)
     env.place_car(0, arm=2, route=0, distance=32.0, speed=9.0)
@@ -188,8 +194,8 @@ def test_episode_without_collision_succeeds():
 def test_masks_follow_arrivals_and_exits(physics):
     # One slot, arrivals every step, gas only: car drives through, exits, slot is masked for
     # exactly one step, then the next car arrives in the same slot.
-    env = make_highway_junction(seed=0, n_max=1, p_arrive=1.0, max_steps=60,
-                                spawn_distance=10.0, exit_distance=5.0, physics=physics)
+    env = build(physics, seed=0, n_max=1, p_arrive=1.0, max_steps=60,
+                spawn_distance=10.0, exit_distance=5.0)
     obs, info = env.reset()
     assert info["alive"][0, 0] and obs[0, 0].any()
     alive, rewards, taus = [], [], []
@@ -199,7 +205,7 @@ def test_masks_follow_arrivals_and_exits(physics):
         if was_alive and not info["alive"][0, 0]:
             # it left: it is at least exit_distance down its exit lane and did not crash
             assert info["collisions"][0] == 0
-            assert physics != "highway_env" or env.sims[0].road.vehicles == []
+            assert physics != "reference" or env.sims[0].road.vehicles == []
         alive.append(bool(info["alive"][0, 0]))
         rewards.append(float(rew[0, 0]))
         taus.append(int(env.tau[0, 0]))
@@ -216,8 +222,7 @@ def test_masks_follow_arrivals_and_exits(physics):
 
 def test_speed_levers_leave_trajectories_identical():
     def run(**levers):
-        env = make_highway_junction(seed=3, n_max=8, p_arrive=0.5, max_steps=100,
-                                    physics="highway_env", **levers)
+        env = make_reference(seed=3, n_max=8, p_arrive=0.5, max_steps=100, **levers)
         env.reset()
         rng = np.random.default_rng(1)
         out = []
@@ -234,7 +239,7 @@ def test_speed_levers_leave_trajectories_identical():
 
 @PHYSICS
 def test_render_rgb_and_ansi_headless(physics):
-    env = make_highway_junction(seed=0, n_max=4, p_arrive=1.0, render_size=128, physics=physics)
+    env = build(physics, seed=0, n_max=4, p_arrive=1.0, render_size=128)
     env.reset()
     img = env.render("rgb_array")
     assert img.shape == (128, 128, 3) and img.dtype == np.uint8 and img.std() > 0
@@ -258,8 +263,8 @@ def test_pettingzoo_parallel_api():
 def test_a_waiting_car_times_out_once_and_fails_the_episode(physics):
     """Brake forever: the car is still on the road at tau = max_trip_steps, loses the timeout
     penalty in that step only, drives on, and the episode is not a success."""
-    env = make_highway_junction(seed=0, n_max=1, p_arrive=0.0, max_steps=8, max_trip_steps=5,
-                                timeout_penalty=3.0, physics=physics)
+    env = build(physics, seed=0, n_max=1, p_arrive=0.0, max_steps=8, max_trip_steps=5,
+                timeout_penalty=3.0)
     env.reset()
     env.place_car(0, arm=1, route=1)
     timeouts, rewards = [], []
@@ -290,7 +295,7 @@ def test_without_a_trip_limit_waiting_succeeds():
 
 @PHYSICS
 def test_exits_count_the_cars_that_leave_through_their_exit(physics):
-    env = make_highway_junction(seed=0, n_max=2, p_arrive=0.0, max_steps=30, physics=physics)
+    env = build(physics, seed=0, n_max=2, p_arrive=0.0, max_steps=30)
     env.reset()
     env.place_car(0, arm=0, route=1)
     env.place_car(0, arm=2, route=2)
@@ -308,9 +313,8 @@ def test_exits_count_the_cars_that_leave_through_their_exit(physics):
 def test_turn_signals_show_each_neighbours_route(physics):
     """v2 option: each neighbour row ends with onehot(that car's route); off, the rows are the
     v1 rows unchanged."""
-    on = make_highway_junction(seed=0, n_max=3, p_arrive=0.0, vision_count=2, turn_signals=True,
-                               physics=physics)
-    off = make_highway_junction(seed=0, n_max=3, p_arrive=0.0, vision_count=2, physics=physics)
+    on = build(physics, seed=0, n_max=3, p_arrive=0.0, vision_count=2, turn_signals=True)
+    off = build(physics, seed=0, n_max=3, p_arrive=0.0, vision_count=2)
     assert on.obs_dim == off.obs_dim + 3 * 2
     routes = {0: 0, 1: 2, 2: 1}  # arm -> route: left, right, straight
     for env in (on, off):

@@ -1,5 +1,5 @@
-"""The vectorised highway junction physics (``physics="vectorized"``) against highway-env's own
-objects (``physics="highway_env"``, the reference): same trajectories, same crashes, same env."""
+"""The highway junction's vectorised physics against highway-env's own car objects stepped one
+by one (``highway_reference.py``, the reference): same trajectories, same crashes, same env."""
 import numpy as np
 import pytest
 
@@ -7,14 +7,15 @@ pytest.importorskip("highway_env")
 
 from magicgnn.envs import make  # noqa: E402
 from magicgnn.envs.conformance import check_batched_env, check_seeding  # noqa: E402
+from highway_reference import make_reference  # noqa: E402  (tests/envs)
 
 
 def _pair(**kw):
-    return [make("highway_junction", physics=p, **kw) for p in ("highway_env", "vectorized")]
+    return [make_reference(**kw), make("highway_junction", **kw)]
 
 
 @pytest.mark.parametrize("turn_signals", [False, True])
-def test_vectorized_physics_matches_highway_env_over_1000_steps(turn_signals):
+def test_vectorized_physics_matches_the_reference_over_1000_steps(turn_signals):
     """1,000 steps of random actions, busy junction (crashes, impacts, arrivals, resets): every
     car within 1e-6 m and 1e-6 rad of highway-env's, and identical crash, mask and arrival flags
     (and observations, with the v2 turn signals too)."""
@@ -73,9 +74,13 @@ def test_vectorized_conformance_and_seeding():
 def test_vectorized_requires_cars_to_leave_before_the_exit_lane_ends():
     with pytest.raises(ValueError, match="exit_distance"):
         make("highway_junction", exit_distance=99.0)
-    make("highway_junction", exit_distance=99.0, physics="highway_env").close()
-    with pytest.raises(ValueError, match="physics"):
-        make("highway_junction", physics="numpy")
+
+
+def test_physics_option_names_the_one_back_end():
+    make("highway_junction", physics="vectorized").close()  # a run.json may state it
+    for other in ("highway_env", "numpy"):
+        with pytest.raises(ValueError, match="physics: expected 'vectorized'.*highway_reference"):
+            make("highway_junction", physics=other)
 
 
 def test_rendering_syncs_the_arrays_into_highway_env_graphics():

@@ -29,10 +29,19 @@ def test_grid_and_soccer_envs_report_positions(name, opts):
     env.close()
 
 
-@pytest.mark.parametrize("physics", ["vectorized", "highway_env"])
-def test_highway_junction_reports_positions(physics):
+def _highway(physics, **overrides):
+    """The library's highway junction, or the tests' per-object reference of its physics."""
     pytest.importorskip("highway_env")
-    env = make("highway_junction", num_envs=2, seed=0, physics=physics, p_arrive=0.3, max_steps=8)
+    if physics == "vectorized":
+        return make("highway_junction", **overrides)
+    from highway_reference import make_reference  # (tests/envs)
+
+    return make_reference(**overrides)
+
+
+@pytest.mark.parametrize("physics", ["vectorized", "reference"])
+def test_highway_junction_reports_positions(physics):
+    env = _highway(physics, num_envs=2, seed=0, p_arrive=0.3, max_steps=8)
     _, info = env.reset()
     assert info["positions"].shape == (2, env.num_agents, 2) and info["positions"].dtype == np.float32
     counts = check_batched_env(env, num_steps=20)
@@ -179,10 +188,9 @@ def test_soccer_positions_are_the_attackers_and_match_the_observation():
 
 
 # ------------------------------------------------------------------ highway junction
-@pytest.mark.parametrize("physics", ["vectorized", "highway_env"])
+@pytest.mark.parametrize("physics", ["vectorized", "reference"])
 def test_highway_positions_are_the_cars_in_metres(physics):
-    pytest.importorskip("highway_env")
-    env = make("highway_junction", num_envs=2, seed=1, physics=physics, p_arrive=0.4, max_steps=6)
+    env = _highway(physics, num_envs=2, seed=1, p_arrive=0.4, max_steps=6)
     rng = np.random.default_rng(0)
     obs, info = env.reset()
     resets = 0
@@ -199,10 +207,9 @@ def test_highway_positions_are_the_cars_in_metres(physics):
     assert resets >= 4
 
 
-def test_highway_positions_agree_between_the_two_physics():
-    pytest.importorskip("highway_env")
-    ref, vec = (make("highway_junction", num_envs=1, seed=3, physics=p, p_arrive=0.3, max_steps=20)
-                for p in ("highway_env", "vectorized"))
+def test_highway_positions_agree_with_the_reference_physics():
+    ref, vec = (_highway(p, num_envs=1, seed=3, p_arrive=0.3, max_steps=20)
+                for p in ("reference", "vectorized"))
     np.testing.assert_allclose(ref.reset()[1]["positions"], vec.reset()[1]["positions"], atol=1e-4)
     rng = np.random.default_rng(0)
     for _ in range(60):

@@ -16,7 +16,7 @@ from benchmarl.models import model_config_registry  # noqa: E402
 from torchrl.data import Composite, Unbounded  # noqa: E402
 
 from magicgnn.integrations import benchmarl as magic_bm  # noqa: E402
-from magicgnn.integrations.benchmarl import Magic, MagicConfig, MagicGraphLogger  # noqa: E402
+from magicgnn.integrations.benchmarl import MagicConfig, MagicGraphLogger, MagicModel  # noqa: E402
 
 N = 4  # agents of BenchMARL's vmas/balance
 
@@ -117,7 +117,7 @@ def test_a_budgeted_actor_logs_and_keeps_lambda(tmp_path):
     exp = experiment(tmp_path, MappoConfig.get_from_yaml(), actor,
                      small(MagicConfig.get_from_yaml()), iters=2, callbacks=[logger])
     exp.run()
-    nets = [m.net for m in exp.group_policies["agents"].modules() if isinstance(m, Magic)]
+    nets = [m.net for m in exp.group_policies["agents"].modules() if isinstance(m, MagicModel)]
     assert nets and all(n.budget.active for n in nets)
     lam = logger.last_train["train/agents/comm_lambda"]
     assert lam > 1e-3  # the density (~0.5) was above the target: lambda grew
@@ -139,7 +139,7 @@ def test_actor_and_critic_with_sharing_on_and_off(tmp_path, algo, share, recurre
                      small(MagicConfig.get_from_yaml(), recurrent), share=share)
     exp.run()
     assert exp.n_iters_performed == 1
-    critics = [m for m in exp.losses["agents"].critic_network.modules() if isinstance(m, Magic)]
+    critics = [m for m in exp.losses["agents"].critic_network.modules() if isinstance(m, MagicModel)]
     assert len(critics) == 1
     assert critics[0].centralised == (algo == "mappo") and critics[0].share_params == share
     assert critics[0].graph_key == ("agents", "critic_comm_graph")
@@ -164,7 +164,7 @@ def test_unsupported_inputs_are_one_line_errors():
     with pytest.raises(ValueError, match="must have shape \\[n_agents=4, features\\].*CNN"):
         build(spec((N, 8, 8, 3)))  # images
     model = build(spec((N, 6)))
-    assert isinstance(model, Magic) and model.graph_key == ("agents", "comm_graph")
+    assert isinstance(model, MagicModel) and model.graph_key == ("agents", "comm_graph")
 
 
 @pytest.mark.parametrize("recurrent", [False, True])

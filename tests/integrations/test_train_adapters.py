@@ -12,7 +12,7 @@ from magicgnn.envs import make
 from magicgnn.policies import make as make_policy
 from magicgnn.rl import TrainConfig, evaluate
 from magicgnn.rl.checkpoint import load_checkpoint
-from magicgnn.rl.trainer import train_run
+from magicgnn.runs import train_run
 
 torch.set_num_threads(1)
 

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from magicgnn import policies
-from magicgnn.policies.encoders import RecurrentEncoder, _nonzeros
+from magicgnn.policies.encoders import RecurrentEncoder
+from magicgnn.policies.sparse_input import _nonzeros
 
 
 def _sparse_obs(*shape, density=0.02, seed=0):

@@ -6,7 +6,7 @@ import torch
 
 from magicgnn.rl import distributed
 from magicgnn.rl.config import TrainConfig
-from magicgnn.rl.trainer import train_run
+from magicgnn.runs import train_run
 
 torch.set_num_threads(1)
 out = sys.argv[1]

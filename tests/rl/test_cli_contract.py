@@ -11,7 +11,9 @@ import pytest
 import torch
 
 from magicgnn import cli
+from magicgnn.runs import loading
 E = importlib.import_module("magicgnn.rl.evaluate")  # (magicgnn.rl.evaluate is also a function)
+P = importlib.import_module("magicgnn.runs.plotting")
 
 torch.set_num_threads(1)
 SMALL = ["predator_prey", "--policy", "magic", "--env-opt", "dim=5", "n_predators=2", "max_steps=10",
@@ -90,8 +92,8 @@ def test_a_module_named_by_the_env_field_is_not_imported_unless_trusted(
     assert not marker.exists()
     assert cli.main(argv + ["--trust-imports"]) == 2  # trusted: imported (it is no PettingZoo env)
     assert marker.exists()
-    assert cli._installed("pettingzoo.sisl") and cli._installed("json")
-    assert not cli._installed(name)
+    assert loading._installed("pettingzoo.sisl") and loading._installed("json")
+    assert not loading._installed(name)
 
 
 def test_a_registered_env_trains_evaluates_and_resumes_by_name(tmp_path, capsys, monkeypatch):
@@ -189,7 +191,7 @@ def _hold_lock(run):
     import subprocess
     import sys
 
-    code = ("import sys, time; from magicgnn.rl.run_dir import training_lock\n"
+    code = ("import sys, time; from magicgnn.runs.run_dir import training_lock\n"
             "with training_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(600)")
     proc = subprocess.Popen([sys.executable, "-c", code, run], stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "held"
@@ -213,7 +215,7 @@ def test_a_run_folder_holds_one_training_at_a_time_and_a_killed_one_leaves_no_lo
 
 
 def test_the_training_lock_is_reentrant_and_a_resume_does_not_create_a_folder(tmp_path):
-    from magicgnn.rl.run_dir import training_lock
+    from magicgnn.runs.run_dir import training_lock
 
     with training_lock(str(tmp_path / "a")):
         with training_lock(str(tmp_path / "a")):  # train_run, then Trainer.train
@@ -358,13 +360,13 @@ def test_the_heatmap_says_what_it_shows(tmp_path, monkeypatch):
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
     graphs = np.random.default_rng(0).integers(0, 2, (5, 2, 3, 3)).astype(float)
-    E.plot_graph_heatmaps(graphs, str(tmp_path / "g.png"), title="one deterministic episode")
+    P.plot_graph_heatmaps(graphs, str(tmp_path / "g.png"), title="one deterministic episode")
     assert any("1 on, 0 off" in t for t in texts)  # the colour bar's label
 
 
 def test_the_eval_heatmap_title_names_the_deterministic_episode(run, monkeypatch):
     seen = {}
-    monkeypatch.setattr(E, "plot_graph_heatmaps", lambda g, path, title="": seen.setdefault("t", title) and path)
+    monkeypatch.setattr(P, "plot_graph_heatmaps", lambda g, path, title="": seen.setdefault("t", title) and path)
     assert cli.main(["eval", run, "--episodes", "2", "--num-envs", "2", "--no-progress"]) == 0
     assert "deterministic episode" in seen["t"] and "greedy" in seen["t"]
 
@@ -373,7 +375,7 @@ def test_gif_frames_last_1000_over_fps_ms_and_carry_a_caption(tmp_path):
     from PIL import Image
 
     frames = [np.full((20, 30, 3), 40 * t, np.uint8) for t in range(3)]
-    path = E.save_gif(frames, str(tmp_path / "e.gif"), fps=4,
+    path = P.save_gif(frames, str(tmp_path / "e.gif"), fps=4,
                       legend=[("predator", (40, 90, 200)), ("prey", (220, 60, 40))], title="pp")
     with Image.open(path) as im:
         assert im.n_frames == 3 and im.info["duration"] == 250

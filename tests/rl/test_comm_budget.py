@@ -12,7 +12,7 @@ from magicgnn.rl.checkpoint import load_checkpoint
 from magicgnn.nn.comm_budget import CommBudget, alive_pairs
 from magicgnn.rl.config import TrainConfig
 from magicgnn.rl.rollout import edge_prob_sums
-from magicgnn.rl.trainer import train_run
+from magicgnn.runs import train_run
 
 torch.set_num_threads(1)
 

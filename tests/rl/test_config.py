@@ -3,7 +3,7 @@ import dataclasses
 import pytest
 
 from magicgnn.rl.config import ALGORITHMS, TrainConfig, field_docs, from_dict
-from magicgnn.rl import presets
+from magicgnn.runs import presets
 
 
 def test_defaults_are_the_papers():
@@ -78,7 +78,7 @@ def test_preset_env_names_are_registered():
 def test_preset_with_another_algo_takes_that_algos_hyperparameters():
     """Regression: ``--preset pp5 --algo a2c`` used to keep the paper's gamma, lr and value_coef
     (a silent hybrid with a critic 33 times weaker than a2c's)."""
-    from magicgnn.rl import presets
+    from magicgnn.runs import presets
     from magicgnn.rl.config import ALGORITHMS
 
     p = presets.get("pp5")

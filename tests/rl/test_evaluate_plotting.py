@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from magicgnn.rl.evaluate import (communication_efficiency, evaluate, plot_graph_heatmaps,
-                                  record_episode, save_gif)
-from magicgnn.rl.plotting import curves, group_label, plot_learning_curves
+from magicgnn.rl.evaluate import communication_efficiency, evaluate, record_episode
+from magicgnn.runs.plotting import (curves, group_label, plot_graph_heatmaps, plot_learning_curves,
+                                    save_gif)
 
 from .fakes import FakeEnv, TinyPolicy
 
@@ -112,7 +112,7 @@ def test_save_figure_writes_atomically_and_closes_the_figure(tmp_path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from magicgnn.rl.plotting import save_figure
+    from magicgnn.runs.plotting import save_figure
 
     fig, ax = plt.subplots()
     ax.plot([0, 1], [1, 0])

@@ -8,7 +8,7 @@ import torch
 
 from magicgnn import cli
 from magicgnn.rl.checkpoint import load_checkpoint
-from magicgnn.rl.model_folder import WEIGHTS, state_dict_bytes
+from magicgnn.runs.model_folder import WEIGHTS, state_dict_bytes
 
 torch.set_num_threads(1)
 SMALL = ["traffic_junction_easy", "--policy", "magic", "--policy-opt", "hidden_size=16",
@@ -79,7 +79,7 @@ def test_eval_of_a_model_folder_never_replaces_its_recorded_figures(run, tmp_pat
 def test_exported_files_name_no_folder_of_this_machine(run, tmp_path):
     """A model folder travels to other machines: its JSON files give the run's paths relative
     to the runs folder (``tj_magic_seed0/graphs.png``), never this machine's absolute ones."""
-    from magicgnn.rl.model_folder import portable_paths
+    from magicgnn.runs.model_folder import portable_paths
     assert cli.main(["eval", run, *EVAL]) == 0
     model = str(tmp_path / "portable")
     assert cli.main(["export", run, model]) == 0

@@ -4,9 +4,9 @@ import math
 import pytest
 import torch
 
-from magicgnn.rl import presets
+from magicgnn.runs import presets
 from magicgnn.rl.checkpoint import load_checkpoint
-from magicgnn.rl.trainer import train_run
+from magicgnn.runs import train_run
 
 
 @pytest.mark.parametrize("name", presets.available())

@@ -5,7 +5,8 @@ import os
 import pytest
 import torch
 
-from magicgnn.rl import Comparison, TrainConfig, from_preset, train_and_compare
+from magicgnn.rl import TrainConfig
+from magicgnn.runs import Comparison, from_preset, train_and_compare
 from magicgnn.rl.evaluate import evaluate
 from magicgnn.rl.trainer import Trainer
 

@@ -6,8 +6,8 @@ import torch
 
 from magicgnn.rl.checkpoint import load_checkpoint
 from magicgnn.rl.config import TrainConfig
-from magicgnn.rl.run_spec import RunSpec
-from magicgnn.rl.trainer import train_run
+from magicgnn.runs.run_spec import RunSpec
+from magicgnn.runs import train, train_run
 
 torch.set_num_threads(1)
 
@@ -83,16 +83,20 @@ def test_resume_conflicts_names_what_a_resume_may_not_change():
                    ("lr", 0.5, s.train.lr)]
 
 
-def test_train_run_takes_a_spec_and_resumes_from_its_run_json(tmp_path):
+def test_train_takes_a_spec_and_resumes_from_its_run_json(tmp_path):
     spec = RunSpec.build(env="predator_prey", env_options=dict(dim=5, n_predators=2, vision=1,
                                                                max_steps=10),
                          policy_options=dict(hidden_size=16),
                          train=dict(num_envs=4, rollout_steps=5, total_steps=40, progress=False,
                                     tensorboard=False))
-    train_run(spec, run_dir=str(tmp_path / "a"))
-    train_run(RunSpec.load(str(tmp_path / "a")).resumed({"total_steps": 80}),
-              run_dir=str(tmp_path / "a"), resume=True)
+    train(spec, run_dir=str(tmp_path / "a"))
+    train(RunSpec.load(str(tmp_path / "a")).resumed({"total_steps": 80}),
+          run_dir=str(tmp_path / "a"), resume=True)
     ck = load_checkpoint(tmp_path / "a" / "checkpoint.pt")
     assert ck["update"] == 4 and ck["run_spec"]["policy_options"] == {"hidden_size": 16}
-    with pytest.raises(ValueError, match="RunSpec carries"):
+    # the old form, train_run(spec, ...), still works for a release, with a warning
+    with pytest.warns(DeprecationWarning, match="magicgnn.runs.train"):
+        train_run(spec, run_dir=str(tmp_path / "b"))
+    assert load_checkpoint(tmp_path / "b" / "checkpoint.pt")["update"] == 2
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="RunSpec carries"):
         train_run(spec, config=TrainConfig())

@@ -6,7 +6,8 @@ import torch
 
 from magicgnn.rl.checkpoint import load_checkpoint, save_checkpoint
 from magicgnn.rl.config import TrainConfig
-from magicgnn.rl.trainer import Trainer, train_run
+from magicgnn.rl.trainer import Trainer
+from magicgnn.runs import train_run
 
 from .fakes import FakeEnv, FakeEnvWithRNG, TinyPolicy
 
@@ -22,7 +23,7 @@ def cfg(**kw):
 def trainer(config, run_dir=None, env_cls=FakeEnv):
     torch.manual_seed(config.seed)
     env = env_cls(config.num_envs, seed=config.seed)
-    return Trainer(env, TinyPolicy(env.obs_dim, env.num_actions), config, run_dir=run_dir)
+    return Trainer(env, TinyPolicy(env.obs_dim, env.num_actions), config, log_dir=run_dir)
 
 
 def params(t):

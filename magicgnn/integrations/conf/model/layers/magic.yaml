@@ -1,6 +1,8 @@
 # MAGIC's communication stack as a BenchMARL model (magicgnn.integrations.benchmarl.MagicConfig).
 # Defaults close to the paper (Niu, Paleja and Gombolay, AAMAS 2021): hidden 128, two rounds of
 # GAT (4 heads x 32, then 1 head), each round's graph learned by a scheduler, directed graphs.
+# The fields are magicgnn.nn.magic_options.MagicCommOptions' and, at the end, BenchMARL's topology
+# ones; tests/integrations/test_magic_options.py checks that they and their defaults agree.
 name: magic
 
 hidden_size: 128
