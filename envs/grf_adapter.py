@@ -47,7 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import MultiAgentVectorEnv, check_actions, check_seed, configure, episode_info
+from .base import MultiAgentVectorEnv, check_actions, check_count, check_seed, configure, episode_info
 from .soccer import (ACTION_NAMES, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, TIME_LIMIT,
                      encode_observation)
 
@@ -75,10 +75,8 @@ class GRFConfig:
     num_controlled: int = 3
 
     def __post_init__(self):
-        if not isinstance(self.max_steps, (int, np.integer)) or self.max_steps < 1:
-            raise ValueError(f"max_steps: expected a positive int, got {self.max_steps!r}")
-        if not isinstance(self.num_controlled, (int, np.integer)) or self.num_controlled < 1:
-            raise ValueError(f"num_controlled: expected a positive int, got {self.num_controlled!r}")
+        check_count("max_steps", self.max_steps)
+        check_count("num_controlled", self.num_controlled)
 
 
 def raw_to_arrays(raws: list[list[dict]]):
@@ -224,8 +222,7 @@ def make_grf(num_envs: int = 1, seed: int | None = None, **overrides) -> GRFEnv:
     :class:`GRFConfig` fields. Raises :class:`~magicgnn._optional.MissingExtra` (an ``ImportError``) when
     ``gfootball`` is not installed."""
     config = configure(GRFConfig, overrides)
-    if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-        raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
+    check_count("num_envs", num_envs)
     football_env = require("gfootball.env", "gfootball", "grf_3v2 (Google Research Football)")
     seed = check_seed(seed)
     envs = []

@@ -98,7 +98,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._optional import require
-from .base import MultiAgentVectorEnv, check_actions, configure, episode_info
+from .base import MultiAgentVectorEnv, check_actions, check_count, configure, episode_info
 
 ROUTE_NAMES = ("left", "straight", "right")
 NUM_ARMS = 4  # arrival points
@@ -207,8 +207,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
 
     def __init__(self, config: HighwayJunctionConfig | None = None, num_envs: int = 1,
                  seed: int | None = None):
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs: expected a positive int, got {num_envs!r}")
+        num_envs = check_count("num_envs", num_envs)
         # lazy: highway-env and pygame only when this env is built; one line if it is missing
         require("highway_env", "highway", "highway_junction (highway-env's road network)")
         self.config = cfg = config if config is not None else HighwayJunctionConfig()

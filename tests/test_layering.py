@@ -184,8 +184,7 @@ def test_runs_sit_between_the_cli_and_the_trainer():
 # the size rule: the command line stays a parser, and no function outgrows one screen
 CLI_MAX_LINES = 300
 FUNCTION_MAX_LINES = 60
-SIZE_CHECKED = ("magicgnn/cli.py", "magicgnn/runs", "magicgnn/rl")
-SIZE_EXEMPT = {"magicgnn/rl/rollout.py"}
+SIZE_CHECKED = ("magicgnn", "envs")
 
 
 def _function_lengths(path: pathlib.Path):
@@ -208,6 +207,5 @@ def test_the_cli_is_short_and_no_function_is_over_60_lines():
         p = ROOT / item
         paths += [p] if p.is_file() else sorted(p.rglob("*.py"))
     long = [f"{path.relative_to(ROOT)}:{name} has {n} lines" for path in paths
-            if str(path.relative_to(ROOT)) not in SIZE_EXEMPT
             for name, n in _function_lengths(path) if n > FUNCTION_MAX_LINES]
     assert not long, "\n".join(long)

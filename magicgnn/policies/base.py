@@ -37,6 +37,7 @@ from typing import List, Optional, Tuple
 import torch
 from torch import Tensor, nn
 
+from .._checks import positive_int
 from ..nn._validation import check_state
 
 State = Tuple[Tensor, ...]
@@ -79,12 +80,8 @@ class CommPolicy(nn.Module):
 
     def __init__(self, obs_dim: int, num_actions: int):
         super().__init__()
-        if not isinstance(obs_dim, int) or obs_dim < 1:
-            raise ValueError(f"obs_dim: expected a positive int, got {obs_dim!r}")
-        if not isinstance(num_actions, int) or num_actions < 1:
-            raise ValueError(f"num_actions: expected a positive int, got {num_actions!r}")
-        self.obs_dim = obs_dim
-        self.num_actions = num_actions
+        self.obs_dim = positive_int("obs_dim", obs_dim)
+        self.num_actions = positive_int("num_actions", num_actions)
         self.comm_blocked = False
 
     def initial_state(self, batch_size: int, num_agents: int) -> State:  # pragma: no cover
