@@ -34,6 +34,7 @@ _REGISTRY: dict[str, tuple[str, str, dict[str, Any]]] = {
     "grf_3v2": ("grf_adapter", "make_grf", {}),
 }
 
+#: the names of the built-in environments (:func:`make` accepts them)
 PRESETS = tuple(_REGISTRY)
 
 # name -> factory(num_envs=..., seed=..., **options): batched environments of the user's own,

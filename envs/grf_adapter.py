@@ -22,7 +22,7 @@ in the tests); ``seed=None``: fresh entropy.
   ``active`` in its ``i``-th raw observation.
 * **Actions**: ``Discrete(19)``, GRF's default action set, in the same order and with the same
   names as ``soccer_3v2`` (``envs.soccer.ACTION_NAMES``).
-* **Observation**: exactly ``soccer_3v2``'s layout (:func:`envs.soccer.encode_observation`),
+* **Observation**: exactly ``soccer_3v2``'s layout (:func:`magicgnn.envs.soccer.encode_observation`),
   built from GRF's raw observation: all players relative to the agent, ball relative, owner
   team one-hot, game mode one-hot; ``include_velocities`` appends GRF's
   ``left_team_direction``, ``right_team_direction`` and ``ball_direction``;
@@ -53,6 +53,7 @@ from .soccer import (ACTION_NAMES, GOAL, OUT_OF_PLAY, POSSESSION_CHANGE, TIME_LI
 
 from .._optional import message, require
 
+#: the one-line install step printed when ``gfootball`` is missing
 INSTALL_HINT = message("grf_3v2 (Google Research Football)", "gfootball", "gfootball")
 
 
@@ -219,7 +220,7 @@ class GRFEnv(MultiAgentVectorEnv):
 
 def make_grf(num_envs: int = 1, seed: int | None = None, **overrides) -> GRFEnv:
     """Build :class:`GRFEnv` over ``num_envs`` real GRF games; ``overrides`` are
-    :class:`GRFConfig` fields. Raises :class:`~magicgnn._optional.MissingExtra` (an ``ImportError``) when
+    :class:`GRFConfig` fields. Raises ``magicgnn._optional.MissingExtra`` (an ``ImportError``) when
     ``gfootball`` is not installed."""
     config = configure(GRFConfig, overrides)
     check_count("num_envs", num_envs)

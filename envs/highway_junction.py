@@ -74,7 +74,7 @@ entry; a freed slot waits one step.
 
 **Physics.** highway-env's kinematic bicycle model, lane-following and speed controllers and
 rectangle collision test, stepped for all cars of all B junctions at once in numpy
-(:class:`~magicgnn.envs.highway_sim.VectorJunctionPhysics`, lane geometry read from
+(``magicgnn.envs.highway_sim.VectorJunctionPhysics``, lane geometry read from
 highway-env's road network). The tests check it against highway-env's own car objects stepped
 one by one (``tests/envs/highway_reference.py``): the same trajectories, crashes, arrivals and
 observations over 1,000 random steps. Rendering uses highway-env's graphics (the arrays are
@@ -190,7 +190,7 @@ class HighwayJunctionEnv(MultiAgentVectorEnv):
 
     See the module docstring for the task. Per-car state (slot mask, time since entry, route,
     last action, exit-lane geometry) is kept in numpy arrays [B, N]; so are the cars' physical
-    states (:class:`~magicgnn.envs.highway_sim.VectorJunctionPhysics`, read by ``car_state()``).
+    states (``magicgnn.envs.highway_sim.VectorJunctionPhysics``, read by ``car_state()``).
 
     Args:
         config (HighwayJunctionConfig): settings (default: :obj:`HighwayJunctionConfig()`).

@@ -20,8 +20,8 @@ index means the same thing here and in ``gfootball``:
 
 ====  ===================  ==================================================================
  0    idle                 no new command (sticky commands stay in force, as in GRF)
- 1-8  left, top_left, top, top_right, right, bottom_right, bottom, bottom_left:
-                           sticky run direction (``top`` is ``-y``)
+ 1-8  left..bottom_left    sticky run direction, in this order: left, top_left, top,
+                           top_right, right, bottom_right, bottom, bottom_left (``top`` is ``-y``)
  9    long_pass            lofted pass (flies over players, lands at the target)
 10    high_pass            higher, slower lob; noisier than long_pass
 11    short_pass           ground pass; can be intercepted on the way
@@ -120,6 +120,7 @@ import numpy as np
 
 from .base import MultiAgentVectorEnv, NumpyRNGState, check_actions, check_count, configure, episode_info
 
+#: GRF's default action set, by index (``Discrete(19)``)
 ACTION_NAMES = (
     "idle", "left", "top_left", "top", "top_right", "right", "bottom_right", "bottom",
     "bottom_left", "long_pass", "high_pass", "short_pass", "shot", "sprint",
@@ -129,7 +130,7 @@ IDLE, LONG_PASS, HIGH_PASS, SHORT_PASS, SHOT, SPRINT = 0, 9, 10, 11, 12, 13
 RELEASE_DIRECTION, RELEASE_SPRINT, SLIDING, DRIBBLE, RELEASE_DRIBBLE = 14, 15, 16, 17, 18
 
 _S = np.float32(np.sqrt(0.5))
-# unit run direction of actions 0..8 (0: none); +y is the bottom of the screen, as in GRF
+#: unit run direction of actions 0..8 (0: none); +y is the bottom of the screen, as in GRF
 DIRECTIONS = np.array(
     [[0, 0], [-1, 0], [-_S, -_S], [0, -1], [_S, -_S], [1, 0], [_S, _S], [0, 1], [-_S, _S]],
     dtype=np.float32,
@@ -160,6 +161,9 @@ _PAIRS = ("lob_speed", "lob_speed_range", "player_bounds", "defender_speed", "de
 @dataclass(frozen=True)
 class SoccerConfig:
     """Settings of :class:`SoccerEnv` (distances in GRF pitch units, times in 0.1 s steps).
+
+    Each ``(a, b)`` pair among the opponents' settings is the value ``a + b d`` at
+    ``difficulty`` d.
 
     Args:
         max_steps (int): episode cap, truncation (default: :obj:`80`, MAGIC's).
@@ -232,7 +236,7 @@ class SoccerConfig:
         slide_recovery_steps (int): steps on the ground after it (default: :obj:`2`).
         player_bounds (tuple): ``(|x|, |y|)`` limits of player positions (default: :obj:`(1.1, 0.5)`).
 
-    Opponents: each ``(a, b)`` pair is the value ``a + b d`` at ``difficulty`` d.
+    Opponents:
         defender_speed (tuple): per step (default: :obj:`(0.008, 0.005)`).
         defender_hesitation (tuple): probability per step of keeping the old velocity
             (default: :obj:`(0.3, -0.3)`).
@@ -1089,17 +1093,17 @@ def encode_observation(players, agents, ball, owner_team, game_mode, player_vel=
     return np.concatenate(parts, -1).astype(np.float32)
 
 
-# SoccerConfig overrides that bring soccer_3v2 closer to the real game (grf_3v2), from GRF's raw
-# observations and the end-of-episode table of experiments/sim_vs_grf.py (docs/results.md,
-# "Soccer: simulator vs Google Research Football"). Measured: the rolling ball loses about
-# 0.0005 per step (median over ground passes), a short pass leaves the foot at about 0.016 per
-# step (median), GRF's own keeper walks out to x = -0.83 at up to 0.012-0.014 per step in the
-# first 20 steps, and a player can dribble the ball over the goal line (a goal through the
-# mouth). Fitted: after a failed tackle GRF's defender stands off instead of pressing again
-# (idle attackers reach the 80-step cap in about 40 % of episodes): tackle_recovery_steps 40;
-# GRF's opponents pick off most passes of the passing script: intercept_prob (0.6, 0.4) and
-# control_radius 0.035. The defaults stay v0's, on which every soccer_3v2 result so far was
-# trained.
+#: SoccerConfig overrides that bring soccer_3v2 closer to the real game (grf_3v2), from GRF's raw
+#: observations and the end-of-episode table of experiments/sim_vs_grf.py (docs/results.md,
+#: "Soccer: simulator vs Google Research Football"). Measured: the rolling ball loses about
+#: 0.0005 per step (median over ground passes), a short pass leaves the foot at about 0.016 per
+#: step (median), GRF's own keeper walks out to x = -0.83 at up to 0.012-0.014 per step in the
+#: first 20 steps, and a player can dribble the ball over the goal line (a goal through the
+#: mouth). Fitted: after a failed tackle GRF's defender stands off instead of pressing again
+#: (idle attackers reach the 80-step cap in about 40 % of episodes): tackle_recovery_steps 40;
+#: GRF's opponents pick off most passes of the passing script: intercept_prob (0.6, 0.4) and
+#: control_radius 0.035. The defaults stay v0's, on which every soccer_3v2 result so far was
+#: trained.
 GRF_CALIBRATED = dict(
     ball_deceleration=0.0005, pass_arrival_speed=0.01, own_keeper_line=-0.83, own_keeper_speed=0.012,
     carried_ball_leaves=True, tackle_recovery_steps=40, intercept_prob=(0.6, 0.4), control_radius=0.035,

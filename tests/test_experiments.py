@@ -5,6 +5,7 @@ import json
 import math
 import os
 import pathlib
+import re
 
 import numpy as np
 import pytest
@@ -233,6 +234,56 @@ def test_results_page_tables_are_the_generated_ones_and_the_page_is_short():
     notes = (root / "results" / "notes.md").read_text(encoding="utf-8")
     new, n = build_results.render_page(notes, str(root / "results"))
     assert n >= 1 and new == notes, "docs/results/notes.md is out of date: run python -m experiments.build_results --page-only"
+
+
+def _github_anchors(markdown: str) -> set:
+    """The anchors GitHub gives a page's headings: lower case, punctuation other than '-' and '_'
+    dropped, spaces to '-', a repeated anchor suffixed -1, -2, ...; headings in code fences skipped."""
+    anchors, counts, fenced = set(), {}, False
+    for line in markdown.splitlines():
+        if line.startswith("```"):
+            fenced = not fenced
+        m = None if fenced else re.match(r"#{1,6} +(.+?) *#*$", line)
+        if m:
+            base = re.sub(r"[^\w\- ]", "", m.group(1).strip().lower()).replace(" ", "-")
+            k = counts.get(base, 0)
+            counts[base] = k + 1
+            anchors.add(f"{base}-{k}" if k else base)
+    return anchors
+
+
+def test_results_summary_has_short_cells_and_its_section_links_resolve():
+    """Issue 45: the summary of docs/results.md is one short row per experiment (every cell
+    <= 120 characters) that links to its section; every #anchor link on the page, and every link
+    into notes.md, names a heading that exists."""
+    root = pathlib.Path(build_results.DOCS)
+    text = (root / "results.md").read_text(encoding="utf-8")
+    notes = (root / "results" / "notes.md").read_text(encoding="utf-8")
+    lines = text.splitlines()
+    start = lines.index("## Summary")
+    table = []
+    for line in lines[start + 1:]:
+        if line.startswith("|"):
+            table.append(line)
+        elif table:
+            break
+    assert table[0].startswith("| experiment | paper | ours | met? | details |") and len(table) >= 12
+    for row in table:
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", row.strip())[1:-1]]
+        assert len(cells) == 5, row
+        long = [c for c in cells if len(c) > 120]
+        assert not long, f"summary cells over 120 characters: {long}"
+    for row in table[2:]:
+        assert re.search(r"\]\(#[^)]+\)", row.split("|")[-2]), f"no section link: {row[:60]}"
+    anchors, note_anchors = _github_anchors(text), _github_anchors(notes)
+    links = re.findall(r"\]\(#([^)\s]+)\)", text)
+    assert len(links) >= 12
+    assert [a for a in links if a not in anchors] == []
+    into_notes = re.findall(r"\]\(results/notes\.md#([^)\s]+)\)", text)
+    assert into_notes and [a for a in into_notes if a not in note_anchors] == []
+    back = re.findall(r"\]\(\.\./results\.md#([^)\s]+)\)", notes)
+    assert [a for a in back if a not in anchors] == []
+    assert [a for a in re.findall(r"\]\(#([^)\s]+)\)", notes) if a not in note_anchors] == []
 
 
 def test_soccer_transfer_evaluates_one_policy_on_other_settings_and_tables_it(tmp_path, capsys):

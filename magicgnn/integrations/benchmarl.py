@@ -70,6 +70,7 @@ from .torchrl import MagicComm, graphs_deterministic
 
 #: the folder holding ``model/layers/magic.yaml`` (hydra's search path entry for this model)
 CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
+#: ``model/layers/magic.yaml``, the file MagicConfig.get_from_yaml() reads by default
 YAML_PATH = os.path.join(CONF_DIR, "model", "layers", "magic.yaml")
 
 _FIELDS = tuple(f.name for f in fields(MagicCommOptions))  # MagicComm's options

@@ -107,8 +107,9 @@ class MagicComm(nn.Module):
             in the last.
         graphs (Sequence, optional): per round ``"learned"``, ``"shared"``, ``"complete"`` or a
             fixed ``[N, N]`` tensor; ``None``: every round learned.
-        scheduler_encoder, scheduler_encoder_channels, scheduler_encoder_heads, directed,
-            self_loops, tau, attention, adjacency_grad: as :class:`~magicgnn.nn.CommStack`
+        scheduler_encoder, scheduler_encoder_channels, scheduler_encoder_heads: as
+            :class:`~magicgnn.nn.CommStack`.
+        directed, self_loops, tau, attention, adjacency_grad: as :class:`~magicgnn.nn.CommStack`
             (``adjacency_grad="reference"``: the original code's gradient of the adjacency).
         comm_cost (float): λ of a communication budget, :math:`\lambda \bar p` with
             :math:`\bar p` the mean edge probability of the learned rounds
@@ -350,13 +351,13 @@ class MagicCommModule(TensorDictModuleBase):
     r""":class:`MagicComm` reading and writing tensordict keys (see the module docstring).
 
     Args:
-        in_features, out_features, n_agents, **kwargs: as :class:`MagicComm`.
+        in_features, out_features, n_agents, kwargs: as :class:`MagicComm`.
         in_keys (Sequence): observation key(s), concatenated on the last dimension.
             (default: ``[("agents", "observation")]``)
         out_key: output key. (default: ``("agents", "logits")``)
         graph_key: where the step's graphs go, ``[*batch, N, L, N]``, or ``None`` to skip.
             (default: ``("agents", "comm_graph")``)
-        hidden_keys (tuple of two keys): the recurrent state ``(h, c)``, each
+        hidden_keys (tuple): two keys, the recurrent state ``(h, c)``, each
             ``[*batch, N, H]``. (default: ``(("agents", "magic_h"), ("agents", "magic_c"))``)
         recurrent_mode (bool): default of the sequence form when no
             :func:`torchrl.modules.set_recurrent_mode` context is open. (default: False)

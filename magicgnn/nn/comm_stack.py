@@ -151,7 +151,7 @@ class CommStack(torch.nn.Module):
     complete or fixed round's graph itself (constant).
 
     ``forward(..., sender_gate=gamma)`` (``gamma`` :math:`(B, N)`, values in [0, 1], a per-agent
-    send decision, for example :class:`~magicgnn.policies.comm_ops.BinaryGate`'s) keeps sender
+    send decision, for example ``magicgnn.policies.comm_ops.BinaryGate``'s) keeps sender
     :math:`j`'s column of every learned and complete round's graph only where it is open,
     :math:`G_{ij} \gamma_j` (a shared round reuses the gated graph; a fixed graph is left as
     given). ``probs`` are returned before the gate.

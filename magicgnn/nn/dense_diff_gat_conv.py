@@ -19,7 +19,7 @@ def weighted_softmax_dense(logits: Tensor, g: Tensor, adjacency_grad: str = "eq8
     ``logits`` ``[B, N, N, H]``, ``g`` ``[B, N, N, 1]``. Shift and all-zero rows (zero rows out)
     as in :func:`~magicgnn.nn.diff_gat_conv.weighted_softmax`, the core both forms share.
     ``adjacency_grad="reference"``: the same value, the original code's gradient
-    (:mod:`magicgnn.nn.reference_attention`).
+    (``magicgnn.nn.reference_attention``).
     """
     group_sum = lambda t: t.sum(dim=2, keepdim=True)  # [B, N, 1, H]
     alpha = weighted_softmax(logits, g, group_max=lambda t: t.amax(dim=2, keepdim=True),
@@ -54,9 +54,10 @@ class DenseDiffGATConv(GATParameters, torch.nn.Module):
     ``GATConv``), so state dicts are interchangeable.
 
     Args:
-        in_channels, out_channels, heads, concat, negative_slope, dropout, bias, attention,
-            adjacency_grad: as
-            in :class:`~magicgnn.nn.DiffGATConv`, with the same defaults.
+        in_channels, out_channels, heads, concat: as in :class:`~magicgnn.nn.DiffGATConv`,
+            with the same defaults.
+        negative_slope, dropout, bias, attention, adjacency_grad: as in
+            :class:`~magicgnn.nn.DiffGATConv`, with the same defaults.
         self_loops (str, optional): ``"keep"`` uses ``adj`` as given, ``"add"`` sets the
             diagonal to 1, ``"remove"`` sets it to 0 (for alive agents). (default: :obj:`"keep"`)
 

@@ -29,7 +29,7 @@ def weighted_softmax_sparse(logits: Tensor, weight: Tensor, index: Tensor,
 
     ``logits`` ``[E, H]``, ``weight`` ``[E]``, ``index`` ``[E]`` (receiver of each edge); the
     shift and the empty receivers as in :func:`weighted_softmax`. ``adjacency_grad="reference"``:
-    the same value, the original code's gradient (:mod:`magicgnn.nn.reference_attention`).
+    the same value, the original code's gradient (``magicgnn.nn.reference_attention``).
     """
     g = weight.unsqueeze(-1)  # [E, 1]
     group_sum = lambda t: scatter(t, index, dim=0, dim_size=num_nodes, reduce="sum")  # [N, H]
@@ -185,7 +185,7 @@ class DiffGATConv(GATParameters, MessagePassing):
             attention, above). (default: :obj:`"gat"`)
         adjacency_grad (str, optional): ``"eq8"``, the exact derivative of eq. 8, or
             ``"reference"``: the same forward value with the gradient of the original code's
-            formula ``g * renorm(softmax(e * g) * g)`` (:mod:`magicgnn.nn.reference_attention`),
+            formula ``g * renorm(softmax(e * g) * g)`` (``magicgnn.nn.reference_attention``),
             which differs from eq. 8's in :math:`g` (labelled, for reproducing the original).
             (default: :obj:`"eq8"`)
         **kwargs (optional): additional arguments of

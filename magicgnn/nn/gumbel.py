@@ -12,7 +12,7 @@ from . import noise_tape
 def sample_gumbel(shape, like: Tensor) -> Tensor:
     """Standard Gumbel noise ``-log(-log U)``, ``U ~ Uniform(0, 1)``, clamped away from 0 and 1.
 
-    Inside a :class:`~magicgnn.nn.noise_tape.NoiseTape` the draw is recorded, or played back."""
+    Inside a ``magicgnn.nn.noise_tape.NoiseTape`` the draw is recorded, or played back."""
     tape = noise_tape.active()
     if tape is not None and not tape.recording:
         return tape.take(shape)

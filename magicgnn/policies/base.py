@@ -21,7 +21,7 @@ environments (B) and agent slots (N), float32::
 * Policies whose graphs are sampled (MAGIC's Scheduler) may return ``edge_probs`` [R, B, N, N],
   the probability of each edge before sampling, with gradient: its mean over alive pairs is the
   expected density, which the trainer logs and, with ``comm_cost`` / ``target_density``,
-  penalises (:mod:`magicgnn.rl.comm_budget`).
+  penalises (:mod:`magicgnn.nn.comm_budget`).
 * Policies that build a candidate graph from the agents' positions (MAGIC's
   ``candidate_graph``) set ``uses_positions`` and take ``positions`` [B, N, 2] (the env's
   ``info["positions"]``) in ``forward`` and ``readout``; they return ``candidate_edges`` [B].
@@ -69,7 +69,7 @@ class CommPolicy(nn.Module):
         out = policy.readout(h, alive)               # communication and heads (out.state None)
 
     so that ``forward`` is ``readout`` after ``recur`` (``recur_and_readout``). PPO's replay of
-    a stored batch (:func:`magicgnn.rl.rollout.replay`) then runs ``recur`` step by step and
+    a stored batch (``magicgnn.rl.rollout.replay``) then runs ``recur`` step by step and
     ``readout`` once on all steps stacked as one batch of ``T B`` environments: the same
     function, in far fewer and larger operations. Both take ``forward``'s inputs unchecked
     (``forward`` checks them).

@@ -104,12 +104,12 @@ class MAGIC(CommPolicy):
             head input (:math:`[h_i \| m_i]`, or :math:`z_i` with ``head_hidden``; the paper's) or
             ``"mean"``, a centralised critic that also reads its mean over the agents present,
             through a hidden layer of ``value_hidden`` units
-            (:class:`~magicgnn.policies.heads.ActorCriticHeads`; not in the paper). The actions
+            (``magicgnn.policies.heads.ActorCriticHeads``; not in the paper). The actions
             are the same function of the agent's own inputs either way. (default: :obj:`"agent"`)
         value_hidden (int, optional): the centralised critic's hidden size. (default: :obj:`128`)
         adjacency_grad (str, optional): ``"eq8"`` (the exact gradient of the paper's eq. 8) or
             ``"reference"``: the same forward pass with the original code's gradient in the
-            graph (:mod:`magicgnn.nn.reference_attention`; labelled, not the paper's equation).
+            graph (``magicgnn.nn.reference_attention``; labelled, not the paper's equation).
             (default: :obj:`"eq8"`)
         edge_gradient (str, optional): how the learned graphs are trained:
             ``"straight_through"`` (the paper: the Gumbel-softmax's backward pass, through the

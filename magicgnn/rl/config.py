@@ -248,7 +248,7 @@ class TrainConfig:
         return from_dict({**ALGORITHMS[algo], "algo": algo, **overrides})
 
 
-# The named algorithms, as differences from the dataclass defaults (which are "paper").
+#: The named algorithms, as differences from the dataclass defaults (which are "paper").
 ALGORITHMS: dict[str, dict[str, Any]] = {
     "paper": {},
     "a2c": dict(gae_lambda=0.95, gamma=0.99, normalize_advantage=True, entropy_coef=0.01,
@@ -262,7 +262,7 @@ ALGORITHMS: dict[str, dict[str, Any]] = {
     # ratio and the value, value normalisation, 10 epochs (they use 5-15), and smaller, more
     # frequent batches than the paper's 8000 steps: 64 envs x 20 steps, in 2 minibatches. On
     # the 5x5 / 3-predator Predator-Prey these reached 99% training success in ~50k env steps
-    # (5 epochs: ~60k; docs/training.md, "MAPPO").
+    # (median 48.6k over 3 seeds; docs/benchmarks.md, "Samples to target").
     "mappo": dict(gae_lambda=0.95, gamma=0.99, normalize_advantage=True, entropy_coef=0.01,
                   value_coef=1.0, loss_normalizer="agent_steps", max_grad_norm=10.0,
                   optimizer="adam", lr=7e-4, eps=1e-5, ppo_epochs=10, ppo_clip=0.2,

@@ -64,7 +64,7 @@ def restart_mask(done: np.ndarray, arrived: np.ndarray) -> Optional[np.ndarray]:
 
 
 def restart_state(policy: CommPolicy, state: State, restart: Optional[np.ndarray], device="cpu") -> State:
-    """``state`` with the slots of ``restart`` (from :func:`restart_mask`; ``None``: none)
+    """``state`` with the slots of ``restart`` (from ``restart_mask``; ``None``: none)
     started again from ``policy.initial_state``."""
     if restart is None:
         return state
@@ -154,7 +154,7 @@ class EnvLoop:
             ... tr.result.actions, tr.rewards, tr.done, tr.info ...
 
     After each step the rows whose episode ended and the slots a new agent entered restart
-    their recurrent state from ``policy.initial_state`` (:func:`restart_mask`). ``act`` and
+    their recurrent state from ``policy.initial_state`` (``restart_mask``). ``act`` and
     ``step`` may be called apart, to look at the policy's step (or replace its actions) before
     the env moves: ``res = loop.act(); loop.step(res, actions=mine)``.
 

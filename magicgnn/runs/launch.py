@@ -9,7 +9,7 @@ then the trainer) made every rule a pair to keep in step. Here each step happens
    the options a resume may change (:data:`magicgnn.rl.config.RESUMABLE`), every other differing
    option refused in one message;
 2. the folder (:func:`run_folder`): locked (:func:`~magicgnn.runs.run_dir.training_lock`) and
-   checked (:func:`~magicgnn.runs.run_dir.prepare_train`) before anything is built, and removed
+   checked (``magicgnn.runs.run_dir.prepare_train``) before anything is built, and removed
    again if a fresh run fails before writing anything;
 3. the environment and policy built, ``run.json`` written, the :class:`~magicgnn.rl.Trainer`
    run with ``RUN_DIR/checkpoint.pt``.
@@ -108,7 +108,7 @@ def run_folder(run_dir: Optional[str], *, resume: bool = False, force: bool = Fa
                dist_ctx: Optional[DistContext] = None) -> Iterator[None]:
     """Hold ``run_dir`` for a training: its lock (main process) from the checks to the end, so
     no other process trains in it (or ``--force`` clears it) meanwhile; the checks of
-    :func:`~magicgnn.runs.run_dir.prepare_train`; and, when a fresh run fails before writing
+    ``magicgnn.runs.run_dir.prepare_train``; and, when a fresh run fails before writing
     anything (a bad option, a missing package), no empty folder left behind."""
     ctx = dist_ctx or DistContext()
     if resume and run_dir is None:

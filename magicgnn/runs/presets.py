@@ -48,6 +48,9 @@ ALGORITHM_FIELDS = {"algo"}.union(*ALGORITHMS.values())
 
 @dataclass(frozen=True)
 class RunPreset:
+    """A named run bundle of ``--preset``: the environment, the policy, their options and
+    ``train``, fields of :class:`~magicgnn.rl.TrainConfig` (:meth:`config` builds it)."""
+
     name: str
     env: str
     env_options: Dict[str, Any] = field(default_factory=dict)
@@ -82,6 +85,7 @@ _PP_MAGIC = dict(rounds=2, heads=[4, 1], gat_hidden_size=32, graphs=["learned", 
 _TJ_MAGIC = dict(rounds=2, heads=[4, 1], gat_hidden_size=32, graphs=["complete", "complete"],
                  self_loops="add", message_decoder=True)
 
+#: the named run bundles of ``--preset``, by name
 RUN_PRESETS: Dict[str, RunPreset] = {p.name: p for p in [
     RunPreset("pp5", "predator_prey_5", policy_options=_PP_MAGIC,
            train={**_PAPER, "value_coef": 0.015, "total_steps": 500 * STEPS_PER_EPOCH},

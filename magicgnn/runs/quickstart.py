@@ -46,7 +46,7 @@ class PresetRun:
 def from_preset(name: str, *, num_envs: int, seed: int = 0, eval_envs: int = 20,
                 eval_seed: int = 1234, policy_options: Optional[dict] = None,
                 **config_overrides) -> PresetRun:
-    """Build the run of preset ``name`` (see :mod:`magicgnn.runs.presets`).
+    """Build the run of preset ``name`` (see ``magicgnn.runs.presets``).
 
     Args:
         name (str): a preset name, e.g. ``"tj_easy"``.

@@ -31,7 +31,10 @@ from .run_dir import RUN_SPEC, load_run_spec
 
 @dataclass(frozen=True)
 class RunSpec:
-    """Args:
+    """A run: the environment, the policy, their options, the training settings and the user
+    code to import.
+
+    Args:
         env: environment name (``magicgnn.envs.make``).
         policy: policy name (``magicgnn.policies.make``).
         env_options, policy_options: their keyword options.
@@ -204,7 +207,7 @@ class RunSpec:
 
     @classmethod
     def load(cls, run_dir: str) -> "RunSpec":
-        """``RUN_DIR/run.json``, validated (:func:`magicgnn.runs.run_dir.load_run_spec`)."""
+        """``RUN_DIR/run.json``, validated (``magicgnn.runs.run_dir.load_run_spec``)."""
         return cls.from_dict(load_run_spec(run_dir), source=os.path.join(run_dir, RUN_SPEC))
 
     def save(self, run_dir: str) -> None:
