@@ -224,14 +224,18 @@ class _EventSplit:
 
 
 def communication_efficiency(policy, env, episodes: int = 100, deterministic: bool = False,
-                             seed: int = 0) -> dict:
+                             seed: int = 0, full: Optional[EvalResult] = None) -> dict:
     """Table 4 of the paper: the improvement of ``policy`` over its communication-blocked
     variant (blocked steps - steps) divided by its mean graph density.
 
     Where episodes always run to their limit (Traffic Junction) steps cannot improve; the
     success-based ``success_improvement`` (success - blocked success) and
-    ``success_efficiency`` (that over the density) are given for every task."""
-    full = evaluate(policy, env, episodes, deterministic=deterministic, seed=seed)
+    ``success_efficiency`` (that over the density) are given for every task.
+
+    ``full``: the evaluation with messages already made with these arguments (it is seeded, so
+    running it again would give the same result); only the blocked one is then run."""
+    if full is None:
+        full = evaluate(policy, env, episodes, deterministic=deterministic, seed=seed)
     blocked = evaluate(policy, env, episodes, deterministic=deterministic, comm_blocked=True, seed=seed)
     density = float(np.mean(full.density)) if full.density else math.nan
     improvement = blocked.steps_taken - full.steps_taken

@@ -106,10 +106,10 @@ def _measure(policy, env, report: dict, episodes: int, seed: int, progress: Opti
             report[mode] = r.to_dict()
             rows.append((mode, r))
         if report["stochastic"]["density"]:
-            for mode, det in MODES:
-                bar.phase(f"{mode}: with, then without messages", runs=2)
+            for (mode, det), (_, full) in zip(MODES, rows):
+                bar.phase(f"{mode}: without messages")
                 report[f"efficiency_{mode}"] = communication_efficiency(
-                    policy, bar, episodes, deterministic=det, seed=seed)
+                    policy, bar, episodes, deterministic=det, seed=seed, full=full)
     finally:
         bar.finish()
     return rows
