@@ -128,3 +128,14 @@ def passing_policy(obs: np.ndarray, press_distance: float = 0.1, shoot_distance:
     else:
         pass_now = np.ones(obs.shape[:2], bool)
     return np.where(pressed, np.where(pass_now, SHORT_PASS, turn), actions)
+
+
+def run_and_shoot_teacher(env, obs, alive):
+    """:func:`run_and_shoot_policy` as a teacher (``magicgnn.rl.teachers``): ``teacher(env, obs,
+    alive)``, from the observation only."""
+    return run_and_shoot_policy(obs)
+
+
+def passing_teacher(env, obs, alive):
+    """:func:`passing_policy` as a teacher: ``teacher(env, obs, alive)``."""
+    return passing_policy(obs)

@@ -8,10 +8,8 @@ the crashed, timed-out and through cars per episode of three policies that do no
 * ``always gas``: every car drives at 9 m/s; it fails by crashing.
 * ``always brake``: every car stops at its spawn point; it fails by timing out (v0 of the env
   called this a success).
-* ``yield rule``: a hand-written rule with *privileged* information (every car's position): a car
-  brakes when the car ahead on its lane is closer than ``follow`` m (centre to centre), or when it
-  is within ``margin`` m of the junction box while another car is inside the box or nearer to
-  the centre. It shows what coordination buys at this traffic level; it is not an upper bound.
+* ``yield rule``: a hand-written rule with *privileged* information (every car's position;
+  ``magicgnn.envs.highway_scripted.yield_rule``, also the env's teacher).
 
 Episodes: every one of the ``--num-envs`` environments contributes its first
 ``ceil(episodes / num_envs)``, as in ``magicgnn eval``.
@@ -23,36 +21,7 @@ import argparse
 import numpy as np
 
 from magicgnn.envs import make
-from magicgnn.envs.highway_junction import JUNCTION_HALF_WIDTH, LANE_WIDTH
-
-GAS, BRAKE = 0, 1
-
-
-def always(action: int):
-    def act(env, alive):
-        return np.full(alive.shape, action, dtype=np.int64)
-    return act
-
-
-def yield_rule(margin: float = 10.0, follow: float = 15.0):
-    """The scripted rule of the module docstring, on ``env.car_state()`` [B, N]."""
-    def act(env, alive):
-        state = env.car_state()
-        pos, heading = state["position"], state["heading"]  # [B, N, 2], [B, N]
-        ahead_dir = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-        centre_dist = np.abs(pos).max(axis=-1)  # [B, N] distance to the box, L-inf
-        inside = alive & (centre_dist < JUNCTION_HALF_WIDTH)
-        approaching = alive & ~inside & ((pos * ahead_dir).sum(-1) < 0)  # heading to the centre
-        rel = pos[:, None, :, :] - pos[:, :, None, :]  # [B, i, j, 2]: j seen from i
-        along = (rel * ahead_dir[:, :, None, :]).sum(-1)
-        across = rel[..., 1] * ahead_dir[:, :, None, 0] - rel[..., 0] * ahead_dir[:, :, None, 1]
-        pair = alive[:, :, None] & alive[:, None, :]
-        car_ahead = (pair & (along > 0) & (along < follow) & (np.abs(across) < LANE_WIDTH / 2 + 0.5)).any(-1)
-        near = approaching & (centre_dist < JUNCTION_HALF_WIDTH + margin)
-        nearer = (near[:, None, :] & (centre_dist[:, None, :] < centre_dist[:, :, None])).any(-1)
-        wait = near & (inside.any(axis=1, keepdims=True) | nearer)
-        return np.where(car_ahead | wait, BRAKE, GAS).astype(np.int64)
-    return act
+from magicgnn.envs.highway_scripted import BRAKE, GAS, always, yield_rule
 
 
 def run(act, episodes: int, num_envs: int, seed: int, **env_options) -> dict:

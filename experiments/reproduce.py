@@ -214,6 +214,22 @@ EXPERIMENTS: Dict[str, Experiment] = {
     "pp5_sparse": Experiment("predator_prey_5", 900, {"magic_sparse": _MAGIC_SPARSE}, preset="pp5",
                              variant="paper_finetune", init_model="models/pp5_magic",
                              note="PP-5's MAGIC pruned to density 0.45 from models/pp5_magic; 15 min"),
+    # MAGIC trained from the start with each receiver limited to its 2 most attended senders
+    # (attention_topk=2, density 0.40 on 5 agents; issue 42): what a budget costs in steps on
+    # PP-5 with the paper's preset. Capped by env steps (the complete rows reached 7.3-9.6M in
+    # 30 min) rather than wall time, so a loaded machine gives the same runs, only later
+    "pp5_top2": Experiment("predator_prey_5", 3600, {"magic_top2": Method("magic", dict(attention_topk=2))},
+                           preset="pp5", variant="paper_entdecay_lrdecay", max_steps=9e6,
+                           note="PP-5's MAGIC trained under a 2-sender budget; 9M env steps"),
+    # the shipped PP-10 MAGIC (models/pp10_magic, the curriculum's complete graphs) fine-tuned
+    # with the original's adjacency gradient and its expected density held at 0.45 by the edge
+    # offset, as PP-5's budget model was trained (issue 42: Fig. 4 on PP-10 with a budget)
+    # (capped by env steps, about 40 minutes of a process alone at PP-10's ~350 env steps/s)
+    "pp10_budget": Experiment("predator_prey_10", 5400, {"magic_refgrad_off045": Method(
+        "magic", dict(adjacency_grad="reference"), settings=_MAGIC_SPARSE.settings)},
+        preset="pp10", env_opts=dict(observation="coordinates"), seeds=(0,), variant="mappo",
+        init_model="models/pp10_magic", max_steps=8e5,
+        note="PP-10's MAGIC from models/pp10_magic with a budget (density 0.45); 0.8M env steps"),
     "tj_easy": Experiment("traffic_junction_easy", 1800, {"magic": Method("magic"),
                                                           "magic_gatv2": _MAGIC_GATV2,
                                                           "magic_hidden_head": _MAGIC_HIDDEN_HEAD, **{
@@ -421,12 +437,16 @@ class Job:
     def remaining(self) -> float:
         return self.budget_s - trained_wall_time(self.path)
 
+    def at_step_cap(self) -> bool:
+        """Trained to the experiment's env-step cap (``max_steps``): the trainer ended the run."""
+        return progress(self.path)["global_step"] >= self.e.max_steps
+
     def done(self) -> bool:
-        return self.remaining() < 15 or self.sessions >= MAX_SESSIONS
+        return self.remaining() < 15 or self.sessions >= MAX_SESSIONS or self.at_step_cap()
 
     def complete(self) -> bool:
-        """Trained for its whole planned budget (not one cut by --deadline)."""
-        return self.planned_s - trained_wall_time(self.path) < 15
+        """Trained for its whole planned budget (not one cut by --deadline), or to its step cap."""
+        return self.planned_s - trained_wall_time(self.path) < 15 or self.at_step_cap()
 
     def _new(self) -> bool:
         return not os.path.isfile(os.path.join(self.path, "checkpoint.pt"))

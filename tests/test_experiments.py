@@ -568,3 +568,16 @@ def test_pareto_points_are_mean_and_standard_error_per_method(tmp_path):
     both = pareto.points([str(path), str(later)])
     assert set(both) == {"a [runs]", "a [later]", "b"}
     assert both["a [later]"][0] == pytest.approx(0.1) and both["a [runs]"][4] == 2
+
+
+def test_a_run_at_its_step_cap_is_done_though_time_is_left(tmp_path, monkeypatch):
+    # pp5_top2 is capped by env steps: a run the trainer ended there is not started again
+    from experiments import reproduce
+    monkeypatch.setattr(reproduce, "RUNS", str(tmp_path))
+    job = reproduce.Job("pp5_top2", reproduce.EXPERIMENTS["pp5_top2"], "magic_top2",
+                        "paper_entdecay_lrdecay", 0, 3600)
+    os.makedirs(job.path)
+    _write(os.path.join(job.path, "metrics.csv"), [{"global_step": 8_000_000, "wall_time": 1600}])
+    assert not job.done() and not job.complete()
+    _write(os.path.join(job.path, "metrics.csv"), [{"global_step": 9_000_000, "wall_time": 1617}])
+    assert job.done() and job.complete() and job.remaining() > 1900

@@ -110,6 +110,27 @@ class TrainConfig:
     comm_cost_lr: float = 0.05
     """The step of ``density_control`` per update: in log lambda per unit of density, or in
     offset per unit of logit density."""
+    teacher: Optional[str] = None
+    """A scripted policy to learn from (not in the paper): a registered name (``highway_yield``,
+    ``soccer_run_and_shoot``, ``soccer_passing``, or :func:`magicgnn.rl.teachers.register`'s) or
+    ``"module:function"`` (:mod:`magicgnn.rl.teachers`). Alone it only logs the student's
+    agreement with it (``teacher/agreement``); ``bc_coef``, ``dagger_beta`` and
+    ``teacher_pretrain_steps`` make the student learn from it."""
+    bc_coef: float = 0.0
+    """Behaviour cloning: add ``bc_coef * mean(-log pi(a_teacher | o))`` over the alive
+    agent-steps of each batch to the loss (logged: ``teacher/bc_loss``)."""
+    bc_decay_steps: Optional[int] = None
+    """Decay ``bc_coef`` linearly to 0 over this many env steps after the pre-training
+    (``None``: constant)."""
+    dagger_beta: float = 0.0
+    """DAgger mixing: the probability, per alive agent-step, that the teacher's action is
+    executed instead of the student's (the student's choices alone feed the policy gradient)."""
+    dagger_beta_decay_steps: Optional[int] = None
+    """Decay ``dagger_beta`` linearly to 0 over this many env steps after the pre-training
+    (``None``: constant)."""
+    teacher_pretrain_steps: int = 0
+    """Env steps at the start in which the teacher acts everywhere (beta = 1): the student
+    learns by cloning alone and its value head the teacher's returns."""
     bootstrap_rollout_end: bool = True
     """Episodes still running when a batch ends are bootstrapped with V of the next observation
     (they continue in the next batch). ``False`` treats the batch end as the episode end."""
@@ -196,6 +217,7 @@ class TrainConfig:
             bad("min_action_prob", "a float in [0, 0.5) (and below 1 / number of actions)")
         for name in ("min_action_prob_decay_steps", "entropy_coef_decay_steps", "lr_decay_steps"):
             object.__setattr__(self, name, positive_int(name, getattr(self, name), optional=True))
+        self._check_teacher(bad)
         if self.value_clip is not None and not self.value_clip > 0:
             bad("value_clip", "None or a positive float")
         if not 0.0 < self.value_norm_beta < 1.0:
@@ -212,6 +234,41 @@ class TrainConfig:
         for name in ("value_coef", "entropy_coef", "min_action_prob_coef"):
             if getattr(self, name) < 0:
                 bad(name, "a float >= 0")
+
+    def _check_teacher(self, bad) -> None:
+        if self.teacher is not None and (not isinstance(self.teacher, str) or not self.teacher):
+            bad("teacher", "None, a teacher name or 'module:function'")
+        if not self.bc_coef >= 0:
+            bad("bc_coef", "a float >= 0")
+        if not 0.0 <= self.dagger_beta <= 1.0:
+            bad("dagger_beta", "a float in [0, 1]")
+        for name in ("bc_decay_steps", "dagger_beta_decay_steps"):
+            object.__setattr__(self, name, positive_int(name, getattr(self, name), optional=True))
+        steps = self.teacher_pretrain_steps
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+            bad("teacher_pretrain_steps", "an int >= 0")
+        if self.teacher is None:
+            for name in ("bc_coef", "dagger_beta", "teacher_pretrain_steps"):
+                if getattr(self, name):
+                    bad(name, "0 without a teacher (set teacher to learn from one)")
+
+    @property
+    def learns_from_teacher(self) -> bool:
+        """Whether a teacher's actions enter the loss or the env (not only the logs)."""
+        return bool(self.bc_coef or self.dagger_beta or self.teacher_pretrain_steps)
+
+    def bc_coef_at(self, global_step: int) -> float:
+        """The behaviour-cloning weight after ``global_step`` env steps."""
+        after = max(0, global_step - self.teacher_pretrain_steps)
+        return _linear_decay(self.bc_coef, self.bc_decay_steps, after)
+
+    def dagger_beta_at(self, global_step: int) -> float:
+        """The probability that the teacher acts, after ``global_step`` env steps (1 during the
+        pre-training)."""
+        if global_step < self.teacher_pretrain_steps:
+            return 1.0
+        after = global_step - self.teacher_pretrain_steps
+        return _linear_decay(self.dagger_beta, self.dagger_beta_decay_steps, after)
 
     @property
     def steps_per_update(self) -> int:

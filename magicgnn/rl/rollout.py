@@ -27,6 +27,7 @@ RNG is consumed by the policy's forward passes only.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from contextlib import contextmanager
@@ -326,6 +327,13 @@ class Batch:
     cuda_rng_state: Optional[Tensor] = None  # the policy's CUDA RNG at collection (cuda only)
     # the minibatch replays' observation rows, one buffer per minibatch size (replay)
     obs_buffers: dict = field(default_factory=dict)
+    # with a teacher (Collector.teacher): its actions [T, B, N] long, whether it executed them
+    # [T, B, N] bool (DAgger mixing), whether the student's greedy action agreed [T, B, N] bool,
+    # and log pi(teacher action) [T, B, N] at collection (with gradient in grad=True batches)
+    teacher_actions: Optional[Tensor] = None
+    by_teacher: Optional[Tensor] = None
+    teacher_agree: Optional[Tensor] = None
+    teacher_log_prob: Optional[Tensor] = None
 
     @property
     def env_steps(self) -> int:
@@ -349,6 +357,10 @@ class Collector:
         self.device = self.loop.device
         self.min_prob = 0.0  # exploration floor of the next batches (the trainer sets it)
         self.score_histogram = False  # Batch.edge_score_hist (the offset density control)
+        # a teacher (magicgnn.rl.teachers) labels every step; with probability teacher_beta per
+        # agent-step its action is executed instead of the student's (the trainer sets both)
+        self.teacher = None
+        self.teacher_beta = 0.0
 
     @property
     def generator(self) -> torch.Generator:
@@ -390,6 +402,8 @@ class Collector:
             t0 = time.perf_counter()
             res = self._act(grad, noise)
             t1 = time.perf_counter()
+            if self.teacher is not None:  # its (scripted) time counts as the env's
+                res = self._consult_teacher(res, cols)
             tr = loop.step(res)
             t_fwd += t1 - t0
             t_env += time.perf_counter() - t1
@@ -417,6 +431,36 @@ class Collector:
         noise.append(tape.draws)
         return res
 
+    def _consult_teacher(self, res: StepResult, cols: dict) -> StepResult:
+        """The teacher's actions for the loop's current step, recorded in ``cols``; returns
+        ``res`` with the teacher's action executed where the DAgger draw (probability
+        ``teacher_beta`` per agent-step, from the collector's generator) says so, its
+        log-probability the student's of the executed action."""
+        from .teachers import teacher_actions
+
+        loop = self.loop
+        labels = loop.to_torch(teacher_actions(self.teacher, self.env, loop.obs.cpu().numpy(),
+                                               loop.alive.cpu().numpy()), torch.long)
+        beta = float(self.teacher_beta)
+        if beta >= 1.0:
+            by_teacher = torch.ones_like(labels, dtype=torch.bool)
+        elif beta > 0.0:
+            by_teacher = torch.rand(labels.shape, generator=self.generator,
+                                    device=self.device) < beta
+        else:
+            by_teacher = torch.zeros_like(labels, dtype=torch.bool)
+        label_lp = res.log_probs.gather(-1, labels.unsqueeze(-1)).squeeze(-1)
+        cols["labels"].append(labels)
+        cols["by_teacher"].append(by_teacher)
+        cols["agree"].append(res.log_probs.detach().argmax(-1) == labels)
+        cols["label_lp"].append(label_lp)  # (without gradient in a grad=False batch)
+        if beta > 0.0:
+            actions = torch.where(by_teacher, labels, res.actions)
+            own = res.log_probs.gather(-1, res.actions.unsqueeze(-1)).squeeze(-1)
+            executed = torch.where(by_teacher, label_lp, own)
+            res = dataclasses.replace(res, actions=actions, log_prob=res.log_prob - own + executed)
+        return res
+
     def _bootstrap_value(self) -> Tensor:
         """V of the observation after the batch (no gradient); its state is the carried one,
         detached."""
@@ -429,7 +473,7 @@ class Collector:
 
 # the per-step columns of a batch that collect stacks over time
 _COLUMNS = ("alive", "actions", "rewards", "dones", "arrived", "log_prob", "entropy", "value",
-            "aux", "obs", "floor", "positions")
+            "aux", "obs", "floor", "positions", "labels", "by_teacher", "agree", "label_lp")
 
 
 def _plus(total: Optional[Tensor], x: Tensor) -> Tensor:
@@ -499,17 +543,21 @@ def _stack_batch(cols: dict, tally: _GraphTally, episodes: tuple, grad: bool, **
         positions=stack_or_none("positions"),
         episode_success=succ, episode_length=lens, episode_return=rets,
         aux_actions=stack_or_none("aux"), obs=torch.stack(cols["obs"]) if not grad else None,
-        floor_penalty=stack_or_none("floor"), **rest,
+        floor_penalty=stack_or_none("floor"), teacher_actions=stack_or_none("labels"),
+        by_teacher=stack_or_none("by_teacher"), teacher_agree=stack_or_none("agree"),
+        teacher_log_prob=stack_or_none("label_lp"), **rest,
     )
 
 def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] = None,
-           edge_probs: bool = False):
+           edge_probs: bool = False, teacher: bool = False):
     """Re-evaluate a ``grad=False`` batch with gradient: returns (log_prob, entropy, value,
     floor_penalty), each [T, B, N] (the last ``None`` without an exploration floor), for the
     same actions and internal decisions, replaying the policy's random draws. With
     ``edge_probs=True`` a fifth entry: the edge probabilities summed over the alive pairs of
     the replayed steps, per round ``[R]`` with gradient (:func:`edge_prob_sums`; ``None`` for a
-    policy without them), for a communication cost.
+    policy without them), for a communication cost. With ``teacher=True`` a last entry:
+    ``log pi(teacher action)`` [T, B, N] with gradient, for behaviour cloning (the batch must
+    hold ``teacher_actions``).
 
     ``envs`` (a long tensor of environment rows, optional) replays only those environments: a
     minibatch, [T, len(envs), N] outputs, from their recurrent state at the batch start, with
@@ -526,6 +574,8 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         raise ValueError("replay: batch was collected with grad=True (no stored observations)")
     if envs is not None and batch.noise is None:
         raise ValueError("replay: envs= needs a batch collected with record_noise=True")
+    if teacher and batch.teacher_actions is None:
+        raise ValueError("replay: teacher=True needs a batch collected with a teacher")
     rows = (lambda x: x) if envs is None else (lambda x: x.index_select(1, envs))
     obs, alive, actions = _rows_of_obs(batch, envs), rows(batch.alive), rows(batch.actions)
     if batch.positions is not None and envs is not None:
@@ -533,6 +583,7 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         raise ValueError("replay: minibatches of environments (envs=) are not available for a "
                          "policy on a candidate graph; use one minibatch (num_minibatches=1)")
     aux_actions = rows(batch.aux_actions) if batch.aux_actions is not None else None
+    labels = rows(batch.teacher_actions) if teacher else None
     restarts = rows(batch.arrived | batch.dones.unsqueeze(-1))  # [T, b, N], as in collect
     state = batch.initial_state if envs is None else tuple(s.index_select(0, envs)
                                                            for s in batch.initial_state)
@@ -543,11 +594,11 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         with input_sequence(policy, obs):
             if _readout_batches(policy, batch, aux_actions):
                 out = _replay_split(policy, obs, state, alive, actions, restarts, any_restart,
-                                    tbptt, envs, batch)
+                                    tbptt, envs, batch, labels)
             else:
                 out = _replay_steps(policy, batch, obs, state, alive, actions, aux_actions,
-                                    restarts, any_restart, tbptt, envs, edge_probs)
-    return out if edge_probs else out[:4]
+                                    restarts, any_restart, tbptt, envs, edge_probs, labels)
+    return out[:4] + ((out[4],) if edge_probs else ()) + ((out[5],) if teacher else ())
 
 
 @contextmanager
@@ -569,11 +620,12 @@ def _collection_rng(batch: Batch, device: torch.device):
 
 def _replay_steps(policy: CommPolicy, batch: Batch, obs: Tensor, state: State, alive: Tensor,
                   actions: Tensor, aux_actions: Optional[Tensor], restarts: Tensor,
-                  any_restart: list, tbptt: int, envs: Optional[Tensor], edge_probs: bool):
+                  any_restart: list, tbptt: int, envs: Optional[Tensor], edge_probs: bool,
+                  labels: Optional[Tensor]):
     """replay's whole policy step, ``T`` times: (log_prob, entropy, value, floor_penalty,
-    edge probability sum), as :func:`replay` returns them with ``edge_probs=True`` (the last
-    ``None`` without ``edge_probs``)."""
-    lps, ents, vals, floors = [], [], [], []
+    edge probability sum, log pi(labels)), as :func:`replay` returns them with
+    ``edge_probs=True, teacher=True`` (``None`` for the parts not asked for)."""
+    lps, ents, vals, floors, label_lps = [], [], [], [], []
     prob_sum = None
     for t in range(obs.shape[0]):
         aux = aux_actions[t] if aux_actions is not None else None
@@ -596,9 +648,12 @@ def _replay_steps(policy: CommPolicy, batch: Batch, obs: Tensor, state: State, a
         vals.append(res.value)
         if edge_probs and res.edge_probs is not None:
             prob_sum = _plus(prob_sum, edge_prob_sums(res.edge_probs, alive[t])[0])
+        if labels is not None:
+            label_lps.append(res.log_probs.gather(-1, labels[t].unsqueeze(-1)).squeeze(-1))
         state = _next_state(policy, res.state, restarts[t], any_restart[t], t, tbptt)
     return (torch.stack(lps), torch.stack(ents), torch.stack(vals),
-            torch.stack(floors) if floors else None, prob_sum)
+            torch.stack(floors) if floors else None, prob_sum,
+            torch.stack(label_lps) if label_lps else None)
 
 
 def _rows_of_obs(batch: Batch, envs: Optional[Tensor]) -> Tensor:
@@ -643,7 +698,7 @@ def _readout_batches(policy: CommPolicy, batch: Batch, aux_actions: Optional[Ten
 
 def _replay_split(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor, actions: Tensor,
                   restarts: Tensor, any_restart: list, tbptt: int, envs: Optional[Tensor],
-                  batch: Batch):
+                  batch: Batch, labels: Optional[Tensor] = None):
     """replay for a ``splits_readout`` policy: ``recur`` step by step, then one ``readout``
     on the ``T b`` stacked steps, with draw ``k`` of every step stacked in the same order."""
     T, b, N = alive.shape
@@ -661,5 +716,7 @@ def _replay_split(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor, 
     per_step = lambda x: None if x is None else x.view(T, b, N)
     prob_sum = (None if out.edge_probs is None
                 else edge_prob_sums(out.edge_probs, alive.flatten(0, 1))[0])
+    label_lp = None if labels is None else per_step(
+        res.log_probs.gather(-1, labels.flatten(0, 1).unsqueeze(-1)).squeeze(-1))
     return (per_step(res.log_prob), per_step(res.entropy), per_step(res.value),
-            per_step(res.floor_penalty), prob_sum)
+            per_step(res.floor_penalty), prob_sum, label_lp)

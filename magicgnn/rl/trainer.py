@@ -43,6 +43,7 @@ from .config import TrainConfig
 from .distributed import DistContext
 from .logger import Logger
 from .rollout import Collector, replay, replay_needs_noise, score_bin_centers
+from . import teachers
 from .value_norm import ValueNormalizer
 from ._aliases import deprecated_getattr
 
@@ -104,6 +105,9 @@ class Trainer:
         self.collector = Collector(env, policy, action_seed=self.seed + 17, device=self.device)
         # the offset control solves its step on the batch's edge scores
         self.collector.score_histogram = self.budget.holds_offset
+        # a teacher labels every step (magicgnn.rl.teachers): built by name, so a resumed run
+        # rebuilds it (or stops with teachers.make's one-line error)
+        self.collector.teacher = teachers.make(config.teacher) if config.teacher else None
         self.update = 0
         self.global_step = 0
         self.wall_time = 0.0
@@ -219,8 +223,14 @@ class Trainer:
                 if c.team_return:
                     adv = L.team_mean(adv, batch.alive)
                 returns = adv + values
+            # the policy gradient counts the student's own choices only (DAgger): the steps the
+            # teacher took teach through the cloning term
+            by_teacher = batch.by_teacher
             if c.normalize_advantage:
-                adv = L.masked_normalize(adv, batch.alive)
+                adv = L.masked_normalize(adv, batch.alive if by_teacher is None
+                                         else batch.alive & ~by_teacher)
+            if by_teacher is not None:
+                adv = adv.masked_fill(by_teacher, 0.0)
             if self.value_norm is not None:  # targets in the head's units, with this batch folded in
                 self.value_norm.update(returns, batch.alive, self.ctx.all_reduce_sum)
                 returns = self.value_norm.normalize(returns)
@@ -254,6 +264,32 @@ class Trainer:
         pairs = self.ctx.all_reduce_sum(alive_pairs(alive).reshape(1).cpu())
         return self.budget.cost(prob_sum, float(pairs.item()), type(self.policy).__name__)
 
+    def _cloning_loss(self, teacher_log_prob, alive, coef: float):
+        """Behaviour cloning, ``coef * mean(-log pi(a_teacher | o))`` over the alive agent-steps
+        of this (mini)batch on all processes; ``None`` without a teacher or at weight 0."""
+        if teacher_log_prob is None or coef <= 0.0:
+            return None
+        m = alive.to(teacher_log_prob.dtype)
+        n = self.ctx.all_reduce_sum(m.sum().detach().reshape(1).cpu())
+        return -coef * (teacher_log_prob * m).sum() / max(float(n.item()), 1.0)
+
+    def _teacher_metrics(self, batch, bc_coef: float, beta: float) -> dict:
+        """``teacher/``: the student's greedy agreement with the teacher, the share of
+        agent-steps the teacher executed and the cloning loss at collection, over alive
+        agent-steps of all processes, and this update's weights."""
+        if batch.teacher_actions is None:
+            return {}
+        with torch.no_grad():
+            alive = batch.alive
+            m = alive.to(torch.float64)
+            sums = torch.stack([m.sum(), (batch.teacher_agree & alive).to(torch.float64).sum(),
+                                (batch.by_teacher & alive).to(torch.float64).sum(),
+                                -(batch.teacher_log_prob.detach().double() * m).sum()]).cpu()
+        n, agree, executed, ce = self.ctx.all_reduce_sum(sums).tolist()
+        n = max(n, 1.0)
+        return {"teacher/agreement": agree / n, "teacher/executed": executed / n,
+                "teacher/bc_loss": ce / n, "teacher/bc_coef": bc_coef, "teacher/beta": beta}
+
     def _step_optimizer(self, loss) -> tuple[float, float, float]:
         """Backward, all-reduce, clip, step. Returns (backward s, optimizer s, grad norm)."""
         t0 = time.perf_counter()
@@ -270,19 +306,20 @@ class Trainer:
         self.optimizer.step()
         return t1 - t0, time.perf_counter() - t1, float(norm)
 
-    def _ppo_epochs(self, batch, adv, returns, entropy_coef):
+    def _ppo_epochs(self, batch, adv, returns, entropy_coef, bc_coef: float = 0.0):
         """PPO / MAPPO: ``ppo_epochs`` passes, each over ``num_minibatches`` minibatches of
         environments (whole rollouts), one optimiser step per minibatch. Returns the last
         minibatch's loss terms and the grad norm, and the times (replay, backward, optimiser)."""
         c = self.cfg
         old_lp, old_v = batch.log_prob.detach(), batch.value.detach()
+        clone = batch.teacher_actions is not None and bc_coef > 0.0
         t_fwd = t_bwd = t_opt = 0.0
         for epoch in range(c.ppo_epochs):
             for rows in self._minibatches(batch.alive.shape[1], epoch):
                 pick = (lambda x: x) if rows is None else (lambda x: x.index_select(1, rows))
                 t0 = time.perf_counter()
-                lp, ent, val, floor, prob_sum = replay(self.policy, batch, c.tbptt, envs=rows,
-                                                       edge_probs=True)
+                lp, ent, val, floor, prob_sum, *label_lp = replay(
+                    self.policy, batch, c.tbptt, envs=rows, edge_probs=True, teacher=clone)
                 alive = pick(batch.alive)
                 norm = self._normalizer(alive, alive.shape[0] * alive.shape[1])
                 terms = L.policy_gradient_loss(
@@ -292,8 +329,9 @@ class Trainer:
                     old_value=pick(old_v) if c.value_clip is not None else None,
                     value_clip=c.value_clip)
                 cost = self._comm_cost(prob_sum, alive)
+                bc = self._cloning_loss(label_lp[0] if clone else None, alive, bc_coef)
                 t_fwd += time.perf_counter() - t0
-                b, o, gnorm = self._step_optimizer(terms.loss if cost is None else terms.loss + cost)
+                b, o, gnorm = self._step_optimizer(_with_terms(terms.loss, cost, bc))
                 t_bwd += b
                 t_opt += o
         return terms, cost, gnorm, (t_fwd, t_bwd, t_opt)
@@ -309,6 +347,8 @@ class Trainer:
         if c.lr_decay_steps is not None:  # from global_step, so a resumed run continues the schedule
             for group in self.optimizer.param_groups:
                 group["lr"] = c.lr_at(self.global_step)
+        bc_coef = c.bc_coef_at(self.global_step)
+        beta = self.collector.teacher_beta = c.dagger_beta_at(self.global_step)
         record = replayed and replay_needs_noise(self.policy, minibatches=c.num_minibatches > 1)
         batch = self.collector.collect(c.rollout_steps, c.tbptt, grad=not replayed,
                                        record_noise=record)
@@ -320,14 +360,17 @@ class Trainer:
                                            floor_penalty=batch.floor_penalty,
                                            floor_coef=c.min_action_prob_coef)
             cost = self._comm_cost(batch.edge_prob_sum, batch.alive)
-            t_bwd, t_opt, gnorm = self._step_optimizer(terms.loss if cost is None else terms.loss + cost)
+            bc = self._cloning_loss(batch.teacher_log_prob, batch.alive, bc_coef)
+            t_bwd, t_opt, gnorm = self._step_optimizer(_with_terms(terms.loss, cost, bc))
             t_fwd_extra = 0.0
         else:
-            terms, cost, gnorm, (t_fwd_extra, t_bwd, t_opt) = self._ppo_epochs(batch, adv, returns,
-                                                                               entropy_coef)
+            terms, cost, gnorm, (t_fwd_extra, t_bwd, t_opt) = self._ppo_epochs(
+                batch, adv, returns, entropy_coef, bc_coef)
+        taught = self._teacher_metrics(batch, bc_coef, beta)
         if batch.edge_prob_sum is not None:
             batch.edge_prob_sum = batch.edge_prob_sum.detach()
         del batch.log_prob, batch.value, batch.entropy, batch.floor_penalty  # free the graph now
+        batch.teacher_log_prob = None
         batch.noise = None
         dt = time.perf_counter() - t_start
         self.update += 1
@@ -336,6 +379,7 @@ class Trainer:
         lam = self.budget.lam  # the lambda this update used (logged), before its dual step
         self.last_metrics = self._metrics(batch, terms, gnorm, entropy_coef, dt,
                                           (t_fwd_extra, t_bwd, t_opt), cost, lam)
+        self.last_metrics.update(taught)
         hist = batch.edge_score_hist
         if hist is not None:  # all processes' scores: every process takes the same step
             hist = self.ctx.all_reduce_sum(hist.reshape(-1).cpu())
@@ -503,6 +547,14 @@ class Trainer:
             if timeout:
                 return False, "time_limit" if not last else None
         return False, None
+
+
+def _with_terms(loss, *terms):
+    """``loss`` plus the extra loss terms that are not ``None`` (budget, cloning)."""
+    for t in terms:
+        if t is not None:
+            loss = loss + t
+    return loss
 
 
 def _renamed(log_dir, run_dir, description, run_spec):

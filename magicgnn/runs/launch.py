@@ -231,8 +231,9 @@ def _default_run_dir(request: TrainRequest, spec: RunSpec) -> str:
 def _fresh_spec(request: TrainRequest) -> RunSpec:
     """The new run: the user's imports first (they may register the env or policy named)."""
     import_user_code(request.imports)
-    if str(request.env or "").startswith("pettingzoo:"):  # a module the user named here
-        cwd_importable()
+    teacher = request.train.get("teacher")
+    if str(request.env or "").startswith("pettingzoo:") or (teacher and ":" in str(teacher)):
+        cwd_importable()  # a module the user named here (the env's, or the teacher's)
     if not (request.env or request.preset):
         raise ValueError("train: expected an environment name or --preset")
     overrides = {**request.train, **request.budget}

@@ -84,9 +84,12 @@ def import_user_code(specs: Sequence[str]) -> None:
                 raise ValueError(f"--import: no module {spec!r}") from err
 
 
-def run_imports(spec: dict, run_dir: str, explicit: Sequence[str], trust: bool) -> list:
+def run_imports(spec: dict, run_dir: str, explicit: Sequence[str], trust: bool,
+                training: bool = True) -> list:
     """The modules to import for a stored run: its ``run.json`` ``imports`` only if ``trust``
-    (``--trust-imports``) or named again in ``explicit`` (``--import``), then ``explicit``."""
+    (``--trust-imports``) or named again in ``explicit`` (``--import``), then ``explicit``.
+    ``training``: the run is resumed, so its teacher's module is checked too (an evaluation
+    does not import it)."""
     stored = [stored_form(s) for s in spec.get("imports", [])]
     explicit = [stored_form(s) for s in explicit or []]
     untrusted = [s for s in stored if s not in explicit]
@@ -94,16 +97,23 @@ def run_imports(spec: dict, run_dir: str, explicit: Sequence[str], trust: bool) 
         raise ValueError(f"{os.path.join(run_dir, 'run.json')} asks to import {untrusted}, and "
                          f"importing runs that code: pass --trust-imports if you trust this run "
                          f"folder, or --import the module(s) yourself")
-    # a module named by the env field (pettingzoo:MODULE) runs code too: the same rule, unless
-    # it is installed code (a loose MODULE.py beside run.json or in this folder is not)
+    # a module named by the env field (pettingzoo:MODULE) or by the teacher (MODULE:FUNCTION)
+    # runs code too: the same rule, unless it is installed code (a loose MODULE.py beside
+    # run.json or in this folder is not)
+    from ..rl.teachers import module_of
+
     env = str(spec.get("env", ""))
     prefix, colon, module = env.partition(":")
-    if colon and prefix == "pettingzoo" and module:
+    teacher = (spec.get("train") or {}).get("teacher")
+    named = [(f"the environment {env!r}", module)] if colon and prefix == "pettingzoo" and module else []
+    if training and teacher and module_of(teacher):
+        named.append((f"the teacher {teacher!r}", module_of(teacher)))
+    for what, module in named:
         if not (trust or module in explicit or _installed(module)):
-            raise ValueError(f"{os.path.join(run_dir, 'run.json')} names the environment {env!r}, "
-                             f"whose module {module!r} is not installed code, and importing it runs "
-                             f"that code: pass --trust-imports if you trust this run folder, or "
-                             f"--import {module} yourself")
+            raise ValueError(f"{os.path.join(run_dir, 'run.json')} names {what}, whose module "
+                             f"{module!r} is not installed code, and importing it runs that code: "
+                             f"pass --trust-imports if you trust this run folder, or --import "
+                             f"{module} yourself")
         if trust or module in explicit:
             cwd_importable()
     out = []
@@ -134,7 +144,7 @@ def load_trained(run_dir: str, num_envs: int, seed: int, checkpoint: Optional[st
     from .run_spec import RunSpec
 
     run = RunSpec.load(run_dir)
-    import_user_code(run_imports(run.to_dict(), run_dir, imports, trust_imports))
+    import_user_code(run_imports(run.to_dict(), run_dir, imports, trust_imports, training=False))
     ck = load_model_payload(weights_path(run_dir, checkpoint))
     own = run.to_dict()  # what the weights must fit: the run's own policy and env
     if env:

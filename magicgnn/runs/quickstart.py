@@ -45,7 +45,7 @@ class PresetRun:
 
 def from_preset(name: str, *, num_envs: int, seed: int = 0, eval_envs: int = 20,
                 eval_seed: int = 1234, policy_options: Optional[dict] = None,
-                **config_overrides) -> PresetRun:
+                env_options: Optional[dict] = None, **config_overrides) -> PresetRun:
     """Build the run of preset ``name`` (see ``magicgnn.runs.presets``).
 
     Args:
@@ -58,10 +58,12 @@ def from_preset(name: str, *, num_envs: int, seed: int = 0, eval_envs: int = 20,
         eval_seed (int, optional): seed of the test env. (default: :obj:`1234`)
         policy_options (dict, optional): policy options on top of the preset's, e.g.
             ``{"head_hidden": 128}``. (default: :obj:`None`)
+        env_options (dict, optional): environment options on top of the preset's, e.g.
+            ``{"p_arrive": 0.1}``. (default: :obj:`None`)
         **config_overrides: other :class:`TrainConfig` fields, e.g. ``total_steps``.
     """
     preset = presets.get(name)
-    spec = RunSpec.build(preset=name, policy_options=policy_options,
+    spec = RunSpec.build(preset=name, policy_options=policy_options, env_options=env_options,
                          train=dict(num_envs=num_envs, seed=seed, **config_overrides))
     env = spec.make_env()
     torch.manual_seed(seed)
