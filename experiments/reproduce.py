@@ -437,16 +437,18 @@ class Job:
     def remaining(self) -> float:
         return self.budget_s - trained_wall_time(self.path)
 
-    def at_step_cap(self) -> bool:
-        """Trained to the experiment's env-step cap (``max_steps``): the trainer ended the run."""
-        return progress(self.path)["global_step"] >= self.e.max_steps
+    def _finished(self, budget_s: float) -> bool:
+        """Trained for ``budget_s`` of wall time, or to the experiment's env-step cap
+        (``max_steps``, where the trainer itself ends the run): one read of metrics.csv."""
+        p = progress(self.path)
+        return budget_s - p["wall_time"] < 15 or p["global_step"] >= self.e.max_steps
 
     def done(self) -> bool:
-        return self.remaining() < 15 or self.sessions >= MAX_SESSIONS or self.at_step_cap()
+        return self.sessions >= MAX_SESSIONS or self._finished(self.budget_s)
 
     def complete(self) -> bool:
         """Trained for its whole planned budget (not one cut by --deadline), or to its step cap."""
-        return self.planned_s - trained_wall_time(self.path) < 15 or self.at_step_cap()
+        return self._finished(self.planned_s)
 
     def _new(self) -> bool:
         return not os.path.isfile(os.path.join(self.path, "checkpoint.pt"))

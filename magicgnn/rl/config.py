@@ -252,11 +252,6 @@ class TrainConfig:
                 if getattr(self, name):
                     bad(name, "0 without a teacher (set teacher to learn from one)")
 
-    @property
-    def learns_from_teacher(self) -> bool:
-        """Whether a teacher's actions enter the loss or the env (not only the logs)."""
-        return bool(self.bc_coef or self.dagger_beta or self.teacher_pretrain_steps)
-
     def bc_coef_at(self, global_step: int) -> float:
         """The behaviour-cloning weight after ``global_step`` env steps."""
         after = max(0, global_step - self.teacher_pretrain_steps)

@@ -42,6 +42,7 @@ from ..nn.masks import pair_mask
 from ..nn.noise_tape import NoiseTape
 from ..policies.base import CommPolicy, PolicyOutput, State
 from ..policies.encoders import input_sequence
+from .teachers import teacher_actions
 
 
 def env_arrivals(info: dict) -> np.ndarray:
@@ -436,8 +437,6 @@ class Collector:
         ``res`` with the teacher's action executed where the DAgger draw (probability
         ``teacher_beta`` per agent-step, from the collector's generator) says so, its
         log-probability the student's of the executed action."""
-        from .teachers import teacher_actions
-
         loop = self.loop
         labels = loop.to_torch(teacher_actions(self.teacher, self.env, loop.obs.cpu().numpy(),
                                                loop.alive.cpu().numpy()), torch.long)

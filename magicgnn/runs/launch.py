@@ -31,6 +31,7 @@ import torch
 from ..rl.checkpoint import CHECKPOINT
 from ..rl.config import RESUMABLE, TrainConfig
 from ..rl.distributed import DistContext
+from ..rl.teachers import module_of
 from ..rl.trainer import Trainer, rank_seed
 from .loading import cwd_importable, import_user_code, run_imports, stored_form
 from .run_dir import check_folder, prepare_train, remove_if_unused, training_lock
@@ -232,7 +233,7 @@ def _fresh_spec(request: TrainRequest) -> RunSpec:
     """The new run: the user's imports first (they may register the env or policy named)."""
     import_user_code(request.imports)
     teacher = request.train.get("teacher")
-    if str(request.env or "").startswith("pettingzoo:") or (teacher and ":" in str(teacher)):
+    if str(request.env or "").startswith("pettingzoo:") or (teacher and module_of(teacher)):
         cwd_importable()  # a module the user named here (the env's, or the teacher's)
     if not (request.env or request.preset):
         raise ValueError("train: expected an environment name or --preset")
