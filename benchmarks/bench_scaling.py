@@ -11,8 +11,15 @@ one thread, each configuration in a fresh process (so its peak resident memory i
 the median of several repeats after a warm-up. The dense form is skipped where its pair
 tensors alone would pass --dense-limit-gb.
 
+``--forms policy``: the whole MAGIC policy (``candidate_graph="radius:1"``, two rounds, hidden
+64) as the trainer runs a step of it: forward, the collector's graph statistics
+(``_GraphTally``), and backward of the log-probabilities plus the expected edge count (a
+communication cost's term). It shows what the policy's output costs beside the layers: graphs
+returned dense, ``[R, B, N, N]``, made the step O(B N²) in memory; on the candidate edges,
+``[R, E]``, it stays linear in them.
+
     python benchmarks/bench_scaling.py [--n 10 100 1000 10000] [--batch 4] [--csv out.csv]
-        [--plot out.png]
+        [--plot out.png] [--forms dense sparse policy]
 """
 from __future__ import annotations
 
@@ -51,6 +58,8 @@ def run_one(form: str, n: int, batch: int, repeats: int) -> dict:
     torch.manual_seed(0)
     pos = torch.rand(batch, n, 2) * side(n)
     x = torch.randn(batch, n, HIDDEN)
+    if form == "policy":
+        return _run_policy(n, batch, repeats, pos)
     if form == "dense":
         sched = Scheduler(HIDDEN, encoder_channels=ENC, encoder_heads=ENC_HEADS).train()
         conv = DenseDiffGATConv(HIDDEN, HIDDEN // HEADS, heads=HEADS).train()
@@ -85,6 +94,36 @@ def run_one(form: str, n: int, batch: int, repeats: int) -> dict:
             "edges_per_agent": edges / (batch * n), "peak_mb": peak_kb / 1024.0}
 
 
+def _run_policy(n: int, batch: int, repeats: int, pos) -> dict:
+    """``run_one`` of the ``policy`` form: MAGIC on a radius graph, a trainer's step of it."""
+    import torch
+
+    from magicgnn import policies
+    from magicgnn.rl.rollout import _GraphTally, act
+
+    obs_dim = 16
+    pol = policies.make("magic", obs_dim, 5, hidden_size=HIDDEN, candidate_graph="radius:1").train()
+    obs, alive = torch.randn(batch, n, obs_dim), torch.ones(batch, n, dtype=torch.bool)
+
+    def step():
+        res = act(pol, obs, pol.initial_state(batch, n), alive, positions=pos)
+        tally = _GraphTally(pairs=torch.zeros(()))
+        tally.add(res, alive, False)
+        (res.log_prob.sum() + tally.prob_sum.sum()).backward()
+        return float(res.candidate_edges.sum())
+
+    edges = step()  # warm-up
+    times = []
+    for _ in range(repeats):
+        pol.zero_grad(set_to_none=True)
+        t = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - t)
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"form": "policy", "n": n, "batch": batch, "ms": 1e3 * statistics.median(times),
+            "edges_per_agent": edges / (batch * n), "peak_mb": peak_kb / 1024.0}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="+", default=[10, 100, 1000, 10000])
@@ -92,6 +131,8 @@ def main() -> None:
     ap.add_argument("--dense-limit-gb", type=float, default=8.0)
     ap.add_argument("--csv", help="also write the table as CSV")
     ap.add_argument("--plot", help="also draw time per agent and peak memory against N (PNG)")
+    ap.add_argument("--forms", nargs="+", choices=("dense", "sparse", "policy"),
+                    default=["dense", "sparse"], help="what to time (default: the two layer forms)")
     ap.add_argument("--one", nargs=3, metavar=("FORM", "N", "REPEATS"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:  # a child process: one configuration, JSON on stdout
@@ -100,7 +141,7 @@ def main() -> None:
         return
     rows = []
     for n in args.n:
-        for form in ("dense", "sparse"):
+        for form in args.forms:
             if form == "dense" and dense_bytes(n, args.batch) > args.dense_limit_gb * 2**30:
                 rows.append({"form": form, "n": n, "batch": args.batch, "ms": math.nan,
                              "edges_per_agent": math.nan, "peak_mb": math.nan,

@@ -194,7 +194,7 @@ def _play(env, policy, args, comm_blocked: bool) -> _Episodes:
             with np.errstate(invalid="ignore"):  # nan where every predator is on the prey
                 searching = (dist * free).sum(-1) / free.sum(-1)
             tr = loop.step(greedy=args.deterministic)
-            g = tr.result.graphs.numpy()  # [R, B, N, N]
+            g = tr.result.dense_graphs().numpy()  # [R, B, N, N]
             if ep is None:
                 if g.shape[0] == 0:
                     raise SystemExit("heatmap: the policy reports no graphs (no communication rounds)")

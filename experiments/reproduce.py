@@ -72,6 +72,7 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
 
 from experiments.common import REPO, RUNS, machine_description
+from magicgnn.envs.soccer import GRF_CALIBRATED
 from magicgnn.rl.checkpoint import write_atomic
 
 PYTHON = sys.executable
@@ -198,6 +199,10 @@ _MAGIC_SPARSE = Method("magic", settings=dict(target_density=0.45, density_contr
 # the long runs (TJ medium, PP-10, soccer): MAGIC and the two baselines the paper ranks it against
 _WITH_BASELINES = {"magic": Method("magic"), **{k: _BASELINES[k] for k in ("commnet", "ic3net")}}
 
+# the teacher's schedule on soccer (issue 46; TrainConfig's teacher fields)
+_SOCCER_TEACHER = dict(teacher="soccer_run_and_shoot", bc_coef=1.0, bc_decay_steps=3_000_000,
+                       dagger_beta=0.5, dagger_beta_decay_steps=2_000_000,
+                       teacher_pretrain_steps=500_000)
 EXPERIMENTS: Dict[str, Experiment] = {
     "pp5": Experiment("predator_prey_5", 1800, {"magic": Method("magic"), "magic_gatv2": _MAGIC_GATV2,
                                                 "magic_hidden_head": _MAGIC_HIDDEN_HEAD,
@@ -241,6 +246,16 @@ EXPERIMENTS: Dict[str, Experiment] = {
                        seeds=(0,), note="Table 1, 20x20, 10 predators; 2-hour run"),
     "soccer": Experiment("soccer_3v2", 7200, _WITH_BASELINES, preset="soccer",
                          seeds=(0,), note="Table 3 on our simulator; 2-hour run"),
+    # issue 46: soccer on the calibrated simulator (the one models/soccer_magic was trained on)
+    # with the run-and-shoot teacher (17.5 % there): 0.5M env steps of cloning with the teacher
+    # driving, then DAgger (beta 0.5 -> 0 over 2M) and cloning (1.0 -> 0 over 3M) beside the
+    # paper's algorithm; MAGIC also without the teacher, all capped at the same 16M env steps
+    "soccer_teacher": Experiment("soccer_3v2", 4200, {
+        "magic_teacher": Method("magic", settings=_SOCCER_TEACHER), "magic": Method("magic"),
+        "commnet_teacher": Method("commnet", settings=_SOCCER_TEACHER),
+        "ic3net_teacher": Method("ic3net", settings=_SOCCER_TEACHER)},
+        preset="soccer", env_opts=dict(GRF_CALIBRATED), seeds=(0,), variant="paper_entdecay", max_steps=16e6,
+        note="soccer (calibrated) with and without the run-and-shoot teacher; 16M env steps"),
     # the PP-10 curriculum (not in the paper): 10 predators first learn on a 10x10 grid with 40
     # steps, then go on to the paper's 20x20 grid from those weights; coordinates observations,
     # whose size does not depend on the grid, so the same network fits both
@@ -395,7 +410,10 @@ def train_command(e: Experiment, method: str, variant: str, seed: int, path: str
     stops with a checkpoint when its wall time reaches ``budget_s`` (``--time-limit``)."""
     base = [PYTHON, "-m", "magicgnn", "train"]
     if os.path.isfile(os.path.join(path, "checkpoint.pt")):
-        return base + ["--run-dir", path, "--resume", "--no-progress", "--time-limit", f"{budget_s:.0f}"]
+        # the env-step cap again: a resume takes the experiment's current one
+        cap = ["--total-steps", f"{e.max_steps:.0f}"] if e.max_steps < 1e9 else []
+        return base + ["--run-dir", path, "--resume", "--no-progress", "--time-limit",
+                       f"{budget_s:.0f}"] + cap
     m = e.methods[method]
     cmd = base + [e.env, "--policy", m.policy]
     if e.preset:

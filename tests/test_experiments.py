@@ -581,3 +581,18 @@ def test_a_run_at_its_step_cap_is_done_though_time_is_left(tmp_path, monkeypatch
     assert not job.done() and not job.complete()
     _write(os.path.join(job.path, "metrics.csv"), [{"global_step": 9_000_000, "wall_time": 1617}])
     assert job.done() and job.complete() and job.remaining() > 1900
+
+
+def test_a_resumed_run_takes_the_experiments_current_step_cap(tmp_path):
+    from experiments import reproduce
+    e = reproduce.EXPERIMENTS["soccer_teacher"]
+    run = tmp_path / "run"
+    run.mkdir()
+    fresh = reproduce.train_command(e, "magic_teacher", e.variant, 0, str(run), e.budget_s)
+    assert fresh[fresh.index("--total-steps") + 1] == "16000000"
+    assert 'teacher="soccer_run_and_shoot"' in " ".join(fresh)
+    (run / "checkpoint.pt").write_bytes(b"")
+    resumed = reproduce.train_command(e, "magic_teacher", e.variant, 0, str(run), e.budget_s)
+    assert "--resume" in resumed and resumed[resumed.index("--total-steps") + 1] == "16000000"
+    uncapped = reproduce.train_command(reproduce.EXPERIMENTS["soccer"], "magic", "a2c", 0, str(run), 60)
+    assert "--total-steps" not in uncapped

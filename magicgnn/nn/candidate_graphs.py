@@ -216,6 +216,14 @@ def _number(text: str, kind):
         return None
 
 
+def per_env_sums(weights: Tensor, edge_index: Tensor, batch_size: int, num_agents: int) -> Tensor:
+    """Edge weights ``[L, E]`` summed per environment of the receiver: ``[L, B]``, in memory
+    linear in the edges (what the dense forms get by summing ``[L, B, N, N]`` graphs)."""
+    env = edge_index[1] // num_agents
+    out = weights.new_zeros(weights.size(0), batch_size)
+    return out.index_add(1, env, weights)
+
+
 def to_dense(weights: Tensor, edge_index: Tensor, batch_size: int, num_agents: int) -> Tensor:
     """Edge weights ``[L, E]`` on ``edge_index`` as dense graphs ``[L, B, N, N]`` (row =
     receiver, column = sender; 0 off the edges), with gradient into ``weights``."""
@@ -227,4 +235,4 @@ def to_dense(weights: Tensor, edge_index: Tensor, batch_size: int, num_agents: i
 
 
 __all__ = ["radius_graph", "knn_graph", "complete_graph", "add_self_loops", "CandidateGraph",
-           "to_dense"]
+           "to_dense", "per_env_sums"]

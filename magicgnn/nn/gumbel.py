@@ -9,10 +9,13 @@ from torch import Tensor
 from . import noise_tape
 
 
-def sample_gumbel(shape, like: Tensor) -> Tensor:
+def sample_gumbel(shape, like: Tensor, row_nodes: Optional[Tensor] = None) -> Tensor:
     """Standard Gumbel noise ``-log(-log U)``, ``U ~ Uniform(0, 1)``, clamped away from 0 and 1.
 
-    Inside a ``magicgnn.nn.noise_tape.NoiseTape`` the draw is recorded, or played back."""
+    Inside a ``magicgnn.nn.noise_tape.NoiseTape`` the draw is recorded, or played back.
+    ``row_nodes`` (``[shape[0]]``, for a draw per edge of a candidate graph): the flattened
+    receiver node of each row, recorded with the draw so that a minibatch of environments can
+    take its rows (:func:`magicgnn.nn.noise_tape.select_rows`)."""
     tape = noise_tape.active()
     if tape is not None and not tape.recording:
         return tape.take(shape)
@@ -23,6 +26,7 @@ def sample_gumbel(shape, like: Tensor) -> Tensor:
     g = u.log_().neg_().log_().neg_()
     if tape is not None:
         tape.draws.append(g)
+        tape.row_nodes.append(row_nodes)
     return g
 
 

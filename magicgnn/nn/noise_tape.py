@@ -3,7 +3,7 @@
 PPO re-evaluates a batch after collecting it. A learned scheduler's graph depends on Gumbel
 noise, so the re-evaluation must use the noise of the collection, or the "old" and "new"
 policies differ before any update. With the whole batch this is done by restoring the torch RNG
-(:func:`magicgnn.rl.rollout.replay`); a minibatch of environments draws noise of another shape,
+(``magicgnn.rl.rollout.replay``); a minibatch of environments draws noise of another shape,
 so instead every draw of :func:`magicgnn.nn.sample_gumbel` is recorded during collection and
 the minibatch's rows of each draw are played back in the same order.
 
@@ -14,12 +14,22 @@ Usage::
     with NoiseTape.playback([d[rows] for d in tape.draws]):
         policy(obs[rows], ...)         # the same draws, rows only
 
-Draws must have the batch as their first dimension (the schedulers' ``[B, N, N, 2]`` do).
+Draws have the batch as their first dimension (the dense schedulers' ``[B, N, N, 2]``), or one
+row per edge of a candidate graph (the sparse scheduler's ``[E, 2]``). The latter are recorded
+with the flattened receiver node ``b N + i`` of each row (``row_nodes``, nondecreasing, as the
+candidate-graph builders order their edges), and :func:`select_rows` takes an environment's rows
+by that::
+
+    draws = [select_rows(d, nodes, rows, num_agents=N) for d, nodes in zip(tape.draws, tape.row_nodes)]
+
+A minibatch's candidate graph, rebuilt from its environments' positions, has the same edges per
+environment in the same order, so the rows line up.
 """
 from __future__ import annotations
 
 from typing import List, Optional
 
+import torch
 from torch import Tensor
 
 _ACTIVE: Optional["NoiseTape"] = None
@@ -31,6 +41,8 @@ class NoiseTape:
     def __init__(self, draws: Optional[List[Tensor]] = None):
         self.recording = draws is None
         self.draws: List[Tensor] = [] if draws is None else list(draws)
+        # per draw: None (batch-first) or the receiver node of each row (draws per edge)
+        self.row_nodes: List[Optional[Tensor]] = []
         self._next = 0
         self._outer: Optional[NoiseTape] = None
 
@@ -62,6 +74,25 @@ class NoiseTape:
                                f"{tuple(draw.shape)}, the forward pass asks for {tuple(shape)}")
         self._next += 1
         return draw
+
+
+def select_rows(draw: Tensor, row_nodes: Optional[Tensor], envs: Tensor, num_agents: int) -> Tensor:
+    """The rows of a recorded ``draw`` that belong to the environments ``envs`` (a long tensor,
+    in its order): ``draw[envs]`` for a batch-first draw (``row_nodes`` None); for a draw per
+    edge, the rows whose receiver node ``row_nodes`` (nondecreasing) lies in
+    ``[e N, (e + 1) N)``, environment by environment."""
+    if row_nodes is None:
+        return draw.index_select(0, envs)
+    if row_nodes.numel() > 1 and bool((row_nodes[1:] < row_nodes[:-1]).any()):
+        raise ValueError("select_rows: row_nodes must be nondecreasing (edges ordered by receiver, "
+                         "as the candidate-graph builders give them)")
+    lo = torch.searchsorted(row_nodes, envs * num_agents)
+    count = torch.searchsorted(row_nodes, (envs + 1) * num_agents) - lo
+    first = torch.cumsum(count, 0) - count  # where each environment's rows start in the output
+    total = int(count.sum())
+    idx = (torch.repeat_interleave(lo - first, count)
+           + torch.arange(total, device=draw.device))  # lo[e] + (k - first[e]) for its k-th row
+    return draw.index_select(0, idx)
 
 
 def active() -> Optional[NoiseTape]:

@@ -273,10 +273,12 @@ class Scheduler(torch.nn.Module):
 
     # ------------------------------------------------------------------ helpers
     @staticmethod
-    def _gumbel_noise(logits: Tensor, noise: Optional[Tensor]) -> Tensor:
-        """A fresh Gumbel draw shaped like ``logits``, or the given ``noise`` checked."""
+    def _gumbel_noise(logits: Tensor, noise: Optional[Tensor],
+                      row_nodes: Optional[Tensor] = None) -> Tensor:
+        """A fresh Gumbel draw shaped like ``logits``, or the given ``noise`` checked
+        (``row_nodes``: see :func:`magicgnn.nn.sample_gumbel`)."""
         if noise is None:
-            return sample_gumbel(logits.shape, logits)
+            return sample_gumbel(logits.shape, logits, row_nodes)
         if tuple(noise.shape) != tuple(logits.shape):
             raise ValueError(f"noise must have shape {tuple(logits.shape)}, got {tuple(noise.shape)}")
         return noise

@@ -107,7 +107,7 @@ class SparseScheduler(Scheduler):
             back = logits[reverse.clamp_min(0)]
             logits = torch.where(has.unsqueeze(-1), 0.5 * (logits + back), logits)
         if not deterministic:
-            noise = self._gumbel_noise(logits, noise)
+            noise = self._gumbel_noise(logits, noise, row_nodes=edge_index[1])
             if reverse is not None:  # one draw per pair, the dense form's: receiver <= sender's
                 src, dst = edge_index
                 use_back = (reverse >= 0) & (dst > src)

@@ -48,7 +48,7 @@ class PolicyOutput:
     logits: Tensor  # [B, N, A] unnormalised log-probabilities of the env actions
     value: Tensor  # [B, N]
     state: State  # next recurrent state
-    graphs: Tensor  # [R, B, N, N] communication graphs used this step
+    graphs: Tensor  # [R, B, N, N] communication graphs used this step ([R, E] with edge_index)
     aux_log_prob: Optional[Tensor] = None  # [B, N]
     aux_entropy: Optional[Tensor] = None  # [B, N]
     aux_actions: Optional[Tensor] = None  # [B, N] long
@@ -56,6 +56,9 @@ class PolicyOutput:
     edge_probs: Optional[Tensor] = None
     # [B] candidate edges among alive agents per environment (a policy on a candidate graph)
     candidate_edges: Optional[Tensor] = None
+    # [2, E] the candidate graph of the step (sender, receiver over nodes b N + i): given, graphs
+    # and edge_probs are its edges' weights [R, E], memory linear in the edges (to_dense: [R, B, N, N])
+    edge_index: Optional[Tensor] = None
 
 
 class CommPolicy(nn.Module):

@@ -15,7 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from ..nn import CommStack
-from ..nn.candidate_graphs import CandidateGraph, to_dense
+from ..nn.candidate_graphs import CandidateGraph
 from ..nn.comm_stack import round_defaults
 from ..nn.gumbel import edge_entropy, edge_log_prob
 from ..nn.magic_options import MagicOptions, build, takes
@@ -164,7 +164,9 @@ class MAGIC(CommPolicy):
           alive :math:`(B, N)` bool, positions :math:`(B, N, 2)` (with ``candidate_graph``)
         - **output:** logits :math:`(B, N, A)`, value :math:`(B, N)`, graphs :math:`(L, B, N, N)`,
           edge_probs :math:`(L, B, N, N)` (:math:`P(g_{ij} = 1)` with gradient; zeros when
-          ``comm_blocked``)
+          ``comm_blocked``). With ``candidate_graph``: graphs and edge_probs :math:`(L, E)` on
+          the step's candidate edges, ``edge_index`` :math:`(2, E)` (memory linear in the
+          edges; :func:`magicgnn.nn.candidate_graphs.to_dense` for the dense form)
     """
 
     splits_readout = True  # the LSTM reads the observation only: recur + readout (CommPolicy)
@@ -291,7 +293,10 @@ class MAGIC(CommPolicy):
             gate, gate_actions, gate_log_prob, gate_entropy = self.send_gate(
                 h, deterministic=not self.training, actions=aux_actions)
             gate = gate * alive.to(h.dtype)  # [B, N]: 1 = agent j sends this step
-        if self.comm_blocked:
+        if self.comm_blocked and self.candidates is not None:  # no edges at all
+            m, edge_index = torch.zeros_like(h), torch.zeros(2, 0, dtype=torch.long, device=h.device)
+            graphs = probs = h.new_zeros(self.rounds, 0)
+        elif self.comm_blocked:
             m = torch.zeros_like(h)
             graphs = probs = h.new_zeros(self.rounds, B, N, N)
         else:
@@ -303,15 +308,17 @@ class MAGIC(CommPolicy):
             z = self.head_trunk(z)  # [B, N, head_hidden]
         logits, value = self.heads(z, alive)
         aux_log_prob, aux_entropy = self._aux_terms(graphs, probs, alive.to(h.dtype),
-                                                    gate_log_prob, gate_entropy)
+                                                    gate_log_prob, gate_entropy, edge_index)
         return PolicyOutput(logits=logits, value=value, state=None, graphs=graphs,
                             edge_probs=probs, aux_log_prob=aux_log_prob, aux_entropy=aux_entropy,
-                            aux_actions=gate_actions, candidate_edges=candidates)
+                            aux_actions=gate_actions, candidate_edges=candidates,
+                            edge_index=edge_index)
 
     def _communicate(self, h: Tensor, alive: Tensor, gate: Optional[Tensor],
                      edge_index: Optional[Tensor]):
         r"""The received messages :math:`m^{(L)}` :math:`(B, N, H)`, the graphs and the edge
-        probabilities (dense :math:`(L, B, N, N)`; with a send gate :math:`p_{ij} P(\gamma_j = 1)`)."""
+        probabilities (dense :math:`(L, B, N, N)`, or :math:`(L, E)` on a candidate
+        ``edge_index``; with a send gate :math:`p_{ij} P(\gamma_j = 1)`)."""
         B, N, _ = h.shape
         m0 = h if self.message_encoder is None else self.message_encoder(h)
         # everyone alive (always in Predator-Prey): no mask, so the stack skips its masking
@@ -330,29 +337,37 @@ class MAGIC(CommPolicy):
         m, graphs, probs = self.comm(m0, mask=mask, scheduler_input=sched_in,
                                      deterministic=not self.training, return_probs=True,
                                      sender_gate=gate, edge_index=edge_index,
-                                     _trusted=True)  # [B, N, H], [L, B, N, N] x 2
-        if edge_index is not None:  # edge weights [L, E]: dense for the trainer's statistics
-            graphs, probs = to_dense(graphs, edge_index, B, N), to_dense(probs, edge_index, B, N)
+                                     _trusted=True)  # [B, N, H], [L, B, N, N] or [L, E] x 2
         if gate is not None:
             # P(message sent) = P(edge) P(gate open), with gradient into both
             p_send = torch.softmax(self.send_gate.head(h), dim=-1)[..., 1] * alive.to(h.dtype)
             gated = [l for l, k in enumerate(self.comm.graph_kinds) if k != "fixed"]
-            scale = h.new_ones(self.rounds, B, 1, N)
-            scale[gated] = p_send.unsqueeze(1)
+            if edge_index is None:
+                scale = h.new_ones(self.rounds, B, 1, N)
+                scale[gated] = p_send.unsqueeze(1)
+            else:  # each edge's sender
+                scale = h.new_ones(self.rounds, edge_index.size(1))
+                scale[gated] = p_send.reshape(-1)[edge_index[0]]
             probs = probs * scale
         return m, graphs, probs
 
     def _aux_terms(self, graphs: Tensor, probs: Tensor, live: Tensor,
-                   gate_log_prob: Optional[Tensor], gate_entropy: Optional[Tensor]):
+                   gate_log_prob: Optional[Tensor], gate_entropy: Optional[Tensor],
+                   edge_index: Optional[Tensor] = None):
         r"""``aux_log_prob`` and ``aux_entropy`` :math:`(B, N)` (or ``None``): the received learned
         edges' under ``edge_gradient="reinforce"``, plus the send gate's (``live``: alive as 0/1)."""
         aux_log_prob = aux_entropy = None
         if self.comm.edge_gradient == "reinforce" and not self.comm_blocked:
             # the learned rounds only: a shared round reuses its graph, a fixed one has p = g
             learned = [l for l, k in enumerate(self.comm.graph_kinds) if k == "learned"]
-            g, p = graphs[learned], probs[learned]  # [L', B, N, N]
-            aux_log_prob = edge_log_prob(g, p).sum(dim=(0, 3))  # [B, N]: row i = receiver
-            aux_entropy = edge_entropy(p).sum(dim=(0, 3))
+            g, p = graphs[learned], probs[learned]  # [L', B, N, N] or [L', E]
+            lp, ent = edge_log_prob(g, p), edge_entropy(p)
+            if edge_index is None:  # [B, N]: row i = receiver
+                aux_log_prob, aux_entropy = lp.sum(dim=(0, 3)), ent.sum(dim=(0, 3))
+            else:  # summed into each edge's receiver node b N + i
+                per_node = lambda x: live.new_zeros(live.numel()).index_add(  # noqa: E731
+                    0, edge_index[1], x.sum(0)).view_as(live)
+                aux_log_prob, aux_entropy = per_node(lp), per_node(ent)
         if gate_log_prob is not None:
             # the gate is the sender's action: credited with the sender's own advantage, or
             # (team) each alive agent carries the mean gate log-prob: the team's mean advantage

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from ._aliases import deprecated_getattr, same_names
+from ..nn.candidate_graphs import per_env_sums
 from ..nn.masks import pair_mask
 from .rollout import EnvLoop, finished_episodes, graph_edges
 
@@ -122,16 +123,17 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
                 break
             counting = done_count < quota  # [B]: rows whose quota of episodes is not full
             tr = loop.step(greedy=deterministic)
-            e, p = graph_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device))
+            ei = tr.result.edge_index
+            e, p = graph_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device), ei)
             edges = e if edges is None else edges + e
             pairs += float(p)
-            d, dp = self_pair_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device))
+            d, dp = self_pair_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device), ei)
             diag_edges = d if diag_edges is None else diag_edges + d
             diag_pairs += float(dp)
             if tr.result.candidate_edges is not None:
                 rows = torch.as_tensor(counting, device=device)
                 candidates += float((tr.result.candidate_edges * rows).sum())
-            split.step(tr.result.graphs, tr.alive, tr.info, counting)
+            split.step(tr.result.graphs, tr.alive, tr.info, counting, ei)
             s_, l_, r_ = finished_episodes(tr.info, rows=counting)
             succ += s_
             lens += l_
@@ -173,9 +175,15 @@ def _result(succ, lens, rets, edges, pairs, diag_edges, diag_pairs, candidates, 
     )
 
 
-def self_pair_edges(graphs, alive, rows):
-    """``(edges [R], pairs [])`` of the self-pairs ``(i, i)`` alone, as :func:`graph_edges`."""
+def self_pair_edges(graphs, alive, rows, edge_index=None):
+    """``(edges [R], pairs [])`` of the self-pairs ``(i, i)`` alone, as :func:`graph_edges`
+    (``edge_index``: ``graphs`` are ``[R, E]`` on its edges)."""
     with torch.no_grad():
+        if edge_index is not None:
+            loops = (edge_index[0] == edge_index[1]).to(graphs.dtype)
+            per_env = per_env_sums(graphs.detach() * loops, edge_index, *alive.shape)  # [R, B]
+            on = (alive & rows.view(-1, 1)).to(graphs.dtype)
+            return (per_env * rows).sum(-1), on.sum()
         diag = graphs.detach().diagonal(dim1=-2, dim2=-1)  # [R, B, N]
         on = (alive & rows.view(-1, 1)).to(diag.dtype)  # [B, N]
         return (diag * on).sum(dim=(1, 2)) if graphs.shape[0] else diag.new_zeros(0), on.sum()
@@ -192,14 +200,18 @@ class _EventSplit:
         self.total = None  # [2, R + 1]
         self.episodes = 0
 
-    def step(self, graphs, alive, info: dict, counting: np.ndarray) -> None:
+    def step(self, graphs, alive, info: dict, counting: np.ndarray, edge_index=None) -> None:
         if self.key is None:
             self.key = next((k for k in TASK_EVENTS if k in info), False)
         if not self.key or graphs.shape[0] == 0:
             return
         g = graphs.detach().to(torch.float64)
-        pair = pair_mask(alive).to(g.dtype)  # [B, N, N]
-        counts = torch.cat([(g * pair).sum(dim=(2, 3)).T, pair.sum(dim=(1, 2))[:, None]], 1).cpu().numpy()
+        if edge_index is None:
+            pair = pair_mask(alive).to(g.dtype)  # [B, N, N]
+            per_env, pairs = (g * pair).sum(dim=(2, 3)), pair.sum(dim=(1, 2))  # [R, B], [B]
+        else:  # [R, E] on the candidate edges (alive agents only)
+            per_env, pairs = per_env_sums(g, edge_index, *alive.shape), alive.sum(-1).to(g.dtype) ** 2
+        counts = torch.cat([per_env.T, pairs[:, None]], 1).cpu().numpy()
         if self.run is None:
             self.run = np.zeros((2, *counts.shape))
             self.total = np.zeros((2, counts.shape[1]))
@@ -268,7 +280,7 @@ def record_episode(policy, env, seed: int = 0, deterministic: bool = True, frame
             if frames:
                 out["frames"].append(np.asarray(env.render("rgb_array", index=0)))
             tr = loop.step(greedy=deterministic)
-            out["graphs"].append(tr.result.graphs[:, 0].cpu().numpy())
+            out["graphs"].append(tr.result.dense_graphs()[:, 0].cpu().numpy())
             out["alive"].append(tr.alive[0].cpu().numpy())
             out["actions"].append(tr.result.actions[0].cpu().numpy())
             if tr.info["episode_done"][0]:

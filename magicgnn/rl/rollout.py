@@ -38,8 +38,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..nn.candidate_graphs import per_env_sums, to_dense
 from ..nn.masks import pair_mask
-from ..nn.noise_tape import NoiseTape
+from ..nn.noise_tape import NoiseTape, select_rows
 from ..policies.base import CommPolicy, PolicyOutput, State
 from ..policies.encoders import input_sequence
 from .teachers import teacher_actions
@@ -81,11 +82,20 @@ class StepResult:
     entropy: Tensor  # [B, N]
     value: Tensor  # [B, N]
     state: State
-    graphs: Tensor  # [R, B, N, N]
+    graphs: Tensor  # [R, B, N, N], or [R, E] on edge_index
     aux_actions: Optional[Tensor]
     floor_penalty: Optional[Tensor] = None  # [B, N], with min_prob > 0
-    edge_probs: Optional[Tensor] = None  # [R, B, N, N] P(edge), with gradient (learned graphs)
+    edge_probs: Optional[Tensor] = None  # as graphs: P(edge), with gradient (learned graphs)
     candidate_edges: Optional[Tensor] = None  # [B] candidate edges (a policy on a candidate graph)
+    edge_index: Optional[Tensor] = None  # [2, E] the candidate graph (PolicyOutput.edge_index)
+
+    def dense_graphs(self) -> Tensor:
+        """``graphs`` as ``[R, B, N, N]`` (scattered from the candidate edges where there are
+        some): for figures of a few environments, not for large teams."""
+        if self.edge_index is None:
+            return self.graphs
+        B, N = self.actions.shape
+        return to_dense(self.graphs, self.edge_index, B, N)
 
 
 def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
@@ -126,7 +136,7 @@ def action_terms(out: PolicyOutput, generator: Optional[torch.Generator] = None,
     if min_prob > 0.0:
         floor = torch.relu(math.log(min_prob) - logp_all).square().sum(-1)
     return StepResult(actions, logp_all, log_prob, entropy, out.value, out.state, out.graphs,
-                      out.aux_actions, floor, out.edge_probs, out.candidate_edges)
+                      out.aux_actions, floor, out.edge_probs, out.candidate_edges, out.edge_index)
 
 
 @dataclass
@@ -241,10 +251,21 @@ def finished_episodes(info: dict, rows: Optional[np.ndarray] = None):
     return pick("episode_success"), pick("episode_length"), pick("episode_return")
 
 
-def graph_edges(graphs: Tensor, alive: Tensor, rows: Optional[Tensor] = None):
+def graph_edges(graphs: Tensor, alive: Tensor, rows: Optional[Tensor] = None,
+                edge_index: Optional[Tensor] = None):
     """``(edges [R], pairs [])`` of one step: per round, the summed edge weights of the graphs
     ``[R, B, N, N]`` over alive (receiver, sender) pairs, and the number of such pairs (``rows``,
-    a bool [B]: only those environments). Their ratio over many steps is the graph density."""
+    a bool [B]: only those environments). Their ratio over many steps is the graph density.
+    With ``edge_index`` the graphs are ``[R, E]`` on its edges (which join alive agents only),
+    and nothing of size ``B N N`` is made."""
+    if edge_index is not None:
+        with torch.no_grad():
+            B, N = alive.shape
+            per_env = per_env_sums(graphs.detach(), edge_index, B, N)  # [R, B]
+            n = alive.sum(-1).to(per_env.dtype)  # [B]
+            if rows is not None:
+                per_env, n = per_env * rows, n * rows
+            return per_env.sum(-1), (n * n).sum()
     with torch.no_grad():
         g = graphs.detach()
         pair = pair_mask(alive)  # [B, N, N]
@@ -255,12 +276,17 @@ def graph_edges(graphs: Tensor, alive: Tensor, rows: Optional[Tensor] = None):
         return edges, pair.sum()
 
 
-def edge_prob_sums(edge_probs: Tensor, alive: Tensor):
+def edge_prob_sums(edge_probs: Tensor, alive: Tensor, edge_index: Optional[Tensor] = None):
     """``(prob_sum [R], undecided [R])`` of one step: per round, the summed edge probabilities
     ``edge_probs`` ``[R, B, N, N]`` over alive (receiver, sender) pairs, with gradient, and the
     number of those pairs whose probability is undecided, ``0.05 < p < 0.95`` (no gradient).
     Divided by :func:`graph_edges`' pairs, they are the expected density and the undecided
-    fraction."""
+    fraction. With ``edge_index``: ``edge_probs`` ``[R, E]`` on its edges (0 off them)."""
+    if edge_index is not None:
+        with torch.no_grad():
+            p = edge_probs.detach()
+            undecided = ((p > 0.05) & (p < 0.95)).to(p.dtype).sum(-1)
+        return edge_probs.sum(-1), undecided
     pair = pair_mask(alive).to(edge_probs.dtype)  # [B, N, N]
     prob_sum = (edge_probs * pair).sum(dim=(1, 2, 3))
     with torch.no_grad():
@@ -273,13 +299,21 @@ SCORE_BINS = 512  # histogram of the edge scores logit(p_ij) for the offset dens
 SCORE_RANGE = 16.0  # |logit p| <= 16: float32 probabilities saturate beyond
 
 
-def edge_score_histogram(edge_probs: Tensor, alive: Tensor) -> Tensor:
+def edge_score_histogram(edge_probs: Tensor, alive: Tensor,
+                         edge_index: Optional[Tensor] = None) -> Tensor:
     """``[SCORE_BINS]`` counts of the edge scores ``logit p_ij`` (after the schedulers' offset)
     of one step over alive pairs and rounds, in ``[-SCORE_RANGE, SCORE_RANGE]`` (clipped): what
-    :meth:`magicgnn.nn.comm_budget.CommBudget.update` solves the offset on. No gradient."""
+    :meth:`magicgnn.nn.comm_budget.CommBudget.update` solves the offset on. No gradient. With
+    ``edge_index`` (``edge_probs`` ``[R, E]``): the alive pairs off the candidate edges have
+    ``p = 0`` and are counted in the lowest bin, as the dense form counts them."""
     with torch.no_grad():
         p = edge_probs.detach().to(torch.float32).clamp(1e-7, 1 - 1e-7)
-        score = torch.logit(p).clamp(-SCORE_RANGE, SCORE_RANGE)  # [R, B, N, N]
+        score = torch.logit(p).clamp(-SCORE_RANGE, SCORE_RANGE)  # [R, B, N, N] or [R, E]
+        if edge_index is not None:
+            hist = torch.histc(score, bins=SCORE_BINS, min=-SCORE_RANGE, max=SCORE_RANGE)
+            pairs = alive.sum(-1).to(torch.float32).square().sum()
+            hist[0] += score.shape[0] * pairs - score.numel()
+            return hist
         pair = pair_mask(alive).expand_as(score)
         return torch.histc(score[pair], bins=SCORE_BINS, min=-SCORE_RANGE, max=SCORE_RANGE)
 
@@ -325,6 +359,8 @@ class Batch:
     min_prob: float = 0.0  # the exploration floor of the batch (see act)
     floor_penalty: Optional[Tensor] = None  # [T, B, N], with min_prob > 0
     noise: Optional[list] = None  # per step, the Gumbel draws of the forward pass (record_noise)
+    # per step and draw: None (batch-first) or the receiver node of each row (draws per edge)
+    noise_rows: Optional[list] = None
     cuda_rng_state: Optional[Tensor] = None  # the policy's CUDA RNG at collection (cuda only)
     # the minibatch replays' observation rows, one buffer per minibatch size (replay)
     obs_buffers: dict = field(default_factory=dict)
@@ -398,7 +434,7 @@ class Collector:
         rng_state = torch.get_rng_state() if not grad else None
         cuda_rng = (torch.cuda.get_rng_state(self.device)
                     if not grad and self.device.type == "cuda" else None)
-        noise = [] if record_noise else None
+        noise = ([], []) if record_noise else None  # the draws, their row nodes
         for t in range(steps):
             t0 = time.perf_counter()
             res = self._act(grad, noise)
@@ -420,16 +456,18 @@ class Collector:
         return _stack_batch(
             cols, tally, episodes, grad, next_value=next_value, next_alive=loop.alive,
             initial_state=initial_state, rng_state=rng_state, time_env=t_env,
-            time_forward=t_fwd, min_prob=self.min_prob, noise=noise, cuda_rng_state=cuda_rng)
+            time_forward=t_fwd, min_prob=self.min_prob, noise=noise and noise[0],
+            noise_rows=noise and noise[1], cuda_rng_state=cuda_rng)
 
-    def _act(self, grad: bool, noise: Optional[list]) -> StepResult:
-        """The policy's step on the loop's observation; with ``noise`` (a list) its Gumbel draws
-        are recorded and appended to it."""
+    def _act(self, grad: bool, noise: Optional[tuple]) -> StepResult:
+        """The policy's step on the loop's observation; with ``noise`` (two lists) its Gumbel
+        draws and their row nodes are recorded and appended to them."""
         if noise is None:
             return self.loop.act(min_prob=self.min_prob, grad=grad)
         with NoiseTape() as tape:
             res = self.loop.act(min_prob=self.min_prob, grad=grad)
-        noise.append(tape.draws)
+        noise[0].append(tape.draws)
+        noise[1].append(tape.row_nodes)
         return res
 
     def _consult_teacher(self, res: StepResult, cols: dict) -> StepResult:
@@ -493,17 +531,18 @@ class _GraphTally:
     candidates: Optional[Tensor] = None
 
     def add(self, res: StepResult, alive: Tensor, score_histogram: bool) -> None:
-        e, p = graph_edges(res.graphs, alive)
+        e, p = graph_edges(res.graphs, alive, edge_index=res.edge_index)
         self.edges = _plus(self.edges, e)
         self.pairs = self.pairs + p
         if res.candidate_edges is not None:
             self.candidates = _plus(self.candidates, res.candidate_edges.sum())
         if res.edge_probs is not None:
-            ps, und = edge_prob_sums(res.edge_probs, alive)
+            ps, und = edge_prob_sums(res.edge_probs, alive, res.edge_index)
             self.prob_sum = _plus(self.prob_sum, ps)
             self.undecided = _plus(self.undecided, und)
             if score_histogram:
-                self.hist = _plus(self.hist, edge_score_histogram(res.edge_probs, alive))
+                self.hist = _plus(self.hist, edge_score_histogram(res.edge_probs, alive,
+                                                                  res.edge_index))
 
 
 def _record_step(cols: dict, loop: EnvLoop, res: StepResult, tr: Transition, grad: bool) -> None:
@@ -577,10 +616,7 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         raise ValueError("replay: teacher=True needs a batch collected with a teacher")
     rows = (lambda x: x) if envs is None else (lambda x: x.index_select(1, envs))
     obs, alive, actions = _rows_of_obs(batch, envs), rows(batch.alive), rows(batch.actions)
-    if batch.positions is not None and envs is not None:
-        # a candidate graph's Gumbel draws are per edge, not per environment: no rows to take
-        raise ValueError("replay: minibatches of environments (envs=) are not available for a "
-                         "policy on a candidate graph; use one minibatch (num_minibatches=1)")
+    positions = None if batch.positions is None else rows(batch.positions)
     aux_actions = rows(batch.aux_actions) if batch.aux_actions is not None else None
     labels = rows(batch.teacher_actions) if teacher else None
     restarts = rows(batch.arrived | batch.dones.unsqueeze(-1))  # [T, b, N], as in collect
@@ -593,10 +629,11 @@ def replay(policy: CommPolicy, batch: Batch, tbptt: int, envs: Optional[Tensor] 
         with input_sequence(policy, obs):
             if _readout_batches(policy, batch, aux_actions):
                 out = _replay_split(policy, obs, state, alive, actions, restarts, any_restart,
-                                    tbptt, envs, batch, labels)
+                                    tbptt, envs, batch, labels, positions)
             else:
                 out = _replay_steps(policy, batch, obs, state, alive, actions, aux_actions,
-                                    restarts, any_restart, tbptt, envs, edge_probs, labels)
+                                    restarts, any_restart, tbptt, envs, edge_probs, labels,
+                                    positions)
     return out[:4] + ((out[4],) if edge_probs else ()) + ((out[5],) if teacher else ())
 
 
@@ -620,7 +657,7 @@ def _collection_rng(batch: Batch, device: torch.device):
 def _replay_steps(policy: CommPolicy, batch: Batch, obs: Tensor, state: State, alive: Tensor,
                   actions: Tensor, aux_actions: Optional[Tensor], restarts: Tensor,
                   any_restart: list, tbptt: int, envs: Optional[Tensor], edge_probs: bool,
-                  labels: Optional[Tensor]):
+                  labels: Optional[Tensor], positions: Optional[Tensor]):
     """replay's whole policy step, ``T`` times: (log_prob, entropy, value, floor_penalty,
     edge probability sum, log pi(labels)), as :func:`replay` returns them with
     ``edge_probs=True, teacher=True`` (``None`` for the parts not asked for)."""
@@ -628,16 +665,14 @@ def _replay_steps(policy: CommPolicy, batch: Batch, obs: Tensor, state: State, a
     prob_sum = None
     for t in range(obs.shape[0]):
         aux = aux_actions[t] if aux_actions is not None else None
-        pos = None if batch.positions is None else batch.positions[t]
+        pos = None if positions is None else positions[t]
         if batch.noise is None:  # the RNG state of the collection replays the draws
             res = act(policy, obs[t], state, alive[t], actions=actions[t],
                       aux_actions=aux, min_prob=batch.min_prob, positions=pos)
         else:
             # the recorded draws: also exact where the collection drew more from the RNG
             # than the replay does (a sampled send gate, given back as aux_actions)
-            draws = batch.noise[t] if envs is None else [d.index_select(0, envs)
-                                                         for d in batch.noise[t]]
-            with NoiseTape.playback(draws):
+            with NoiseTape.playback(_step_draws(batch, t, envs, alive.shape[-1])):
                 res = act(policy, obs[t], state, alive[t], actions=actions[t],
                           aux_actions=aux, min_prob=batch.min_prob, positions=pos)
         if res.floor_penalty is not None:
@@ -646,7 +681,7 @@ def _replay_steps(policy: CommPolicy, batch: Batch, obs: Tensor, state: State, a
         ents.append(res.entropy)
         vals.append(res.value)
         if edge_probs and res.edge_probs is not None:
-            prob_sum = _plus(prob_sum, edge_prob_sums(res.edge_probs, alive[t])[0])
+            prob_sum = _plus(prob_sum, edge_prob_sums(res.edge_probs, alive[t], res.edge_index)[0])
         if labels is not None:
             label_lps.append(res.log_probs.gather(-1, labels[t].unsqueeze(-1)).squeeze(-1))
         state = _next_state(policy, res.state, restarts[t], any_restart[t], t, tbptt)
@@ -679,6 +714,15 @@ def _next_state(policy: CommPolicy, state: State, restart: Tensor, any_restart: 
     return policy.detach_state(state) if (t + 1) % tbptt == 0 else state
 
 
+def _step_draws(batch: Batch, t: int, envs: Optional[Tensor], num_agents: int) -> list:
+    """The recorded Gumbel draws of step ``t``, or their rows of the environments ``envs``
+    (a draw per candidate edge by its row nodes, :func:`magicgnn.nn.noise_tape.select_rows`)."""
+    if envs is None:
+        return batch.noise[t]
+    nodes = batch.noise_rows[t] if batch.noise_rows is not None else [None] * len(batch.noise[t])
+    return [select_rows(d, n, envs, num_agents) for d, n in zip(batch.noise[t], nodes)]
+
+
 def replay_needs_noise(policy: CommPolicy, minibatches: bool) -> bool:
     """Whether ``replay`` of a batch plays its recorded Gumbel draws back, so that ``collect``
     must record them (``record_noise=True``): a minibatch replay (``envs=``) takes its rows of
@@ -697,7 +741,8 @@ def _readout_batches(policy: CommPolicy, batch: Batch, aux_actions: Optional[Ten
 
 def _replay_split(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor, actions: Tensor,
                   restarts: Tensor, any_restart: list, tbptt: int, envs: Optional[Tensor],
-                  batch: Batch, labels: Optional[Tensor] = None):
+                  batch: Batch, labels: Optional[Tensor] = None,
+                  positions: Optional[Tensor] = None):
     """replay for a ``splits_readout`` policy: ``recur`` step by step, then one ``readout``
     on the ``T b`` stacked steps, with draw ``k`` of every step stacked in the same order."""
     T, b, N = alive.shape
@@ -706,15 +751,15 @@ def _replay_split(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor, 
         h, state = policy.recur(obs[t], state, alive[t])
         hs.append(h)
         state = _next_state(policy, state, restarts[t], any_restart[t], t, tbptt)
-    pick = (lambda d: d) if envs is None else (lambda d: d.index_select(0, envs))
-    draws = [torch.cat([pick(step[k]) for step in batch.noise]) for k in range(len(batch.noise[0]))]
-    extra = {} if batch.positions is None else {"positions": batch.positions.flatten(0, 1)}
+    steps = [_step_draws(batch, t, envs, N) for t in range(T)]
+    draws = [torch.cat([step[k] for step in steps]) for k in range(len(batch.noise[0]))]
+    extra = {} if positions is None else {"positions": positions.flatten(0, 1)}
     with NoiseTape.playback(draws):
         out = policy.readout(torch.stack(hs).flatten(0, 1), alive.flatten(0, 1), **extra)  # [T b, N, ...]
     res = action_terms(out, actions=actions.flatten(0, 1), min_prob=batch.min_prob)
     per_step = lambda x: None if x is None else x.view(T, b, N)
     prob_sum = (None if out.edge_probs is None
-                else edge_prob_sums(out.edge_probs, alive.flatten(0, 1))[0])
+                else edge_prob_sums(out.edge_probs, alive.flatten(0, 1), out.edge_index)[0])
     label_lp = None if labels is None else per_step(
         res.log_probs.gather(-1, labels.flatten(0, 1).unsqueeze(-1)).squeeze(-1))
     return (per_step(res.log_prob), per_step(res.entropy), per_step(res.value),

@@ -85,10 +85,6 @@ class Trainer:
             raise ValueError(f"env: expected config.num_envs / world size = {config.num_envs} / "
                              f"{self.ctx.world_size} environments per process (num_envs a "
                              f"multiple of the world size), got {env.num_envs}")
-        if getattr(policy, "uses_positions", False) and config.num_minibatches > 1:
-            # a candidate graph's Gumbel draws are per edge: no environment rows to replay
-            raise ValueError(f"num_minibatches: expected 1 for a policy on a candidate graph "
-                             f"(candidate_graph), got {config.num_minibatches}")
         self.env, self.policy, self.cfg = env, policy, config
         self.log_dir = log_dir
         self.checkpoint = checkpoint or (os.path.join(log_dir, CHECKPOINT) if log_dir else None)
@@ -371,7 +367,7 @@ class Trainer:
             batch.edge_prob_sum = batch.edge_prob_sum.detach()
         del batch.log_prob, batch.value, batch.entropy, batch.floor_penalty  # free the graph now
         batch.teacher_log_prob = None
-        batch.noise = None
+        batch.noise = batch.noise_rows = None
         dt = time.perf_counter() - t_start
         self.update += 1
         self.global_step += c.steps_per_update

@@ -9,6 +9,7 @@ import torch
 
 from magicgnn import envs, policies
 from magicgnn.nn import CandidateGraph
+from magicgnn.nn.candidate_graphs import to_dense
 from magicgnn.rl.rollout import Collector, replay
 
 torch.set_num_threads(1)
@@ -35,8 +36,9 @@ def test_complete_candidates_give_the_dense_policy():
     b = step(sparse, obs, alive, positions=torch.randn(3, 5, 2))
     assert torch.allclose(a.logits, b.logits, atol=1e-5)
     assert torch.allclose(a.value, b.value, atol=1e-5)
-    assert torch.equal(a.graphs, b.graphs)
-    assert torch.allclose(a.edge_probs, b.edge_probs, atol=1e-6)
+    assert b.graphs.shape == (2, b.edge_index.shape[1])  # [R, E]: linear in the edges
+    assert torch.equal(a.graphs, to_dense(b.graphs, b.edge_index, 3, 5))
+    assert torch.allclose(a.edge_probs, to_dense(b.edge_probs, b.edge_index, 3, 5), atol=1e-6)
     assert torch.equal(b.candidate_edges, (alive.sum(1) ** 2))
 
 
@@ -47,8 +49,9 @@ def test_graphs_stay_on_the_radius_graph():
     out = step(pol, torch.randn(4, 9, 6), alive, pos)
     d = torch.cdist(pos, pos)  # [B, N(i), N(j)]
     outside = (d > 1.0) | ~(alive.unsqueeze(-1) & alive.unsqueeze(-2))
-    assert out.graphs.shape == (2, 4, 9, 9)
-    assert torch.all(out.graphs[:, outside] == 0) and torch.all(out.edge_probs[:, outside] == 0)
+    graphs, probs = to_dense(out.graphs, out.edge_index, 4, 9), to_dense(out.edge_probs, out.edge_index, 4, 9)
+    assert graphs.shape == (2, 4, 9, 9)
+    assert torch.all(graphs[:, outside] == 0) and torch.all(probs[:, outside] == 0)
     expected = CandidateGraph("radius:1.0")(pos, alive)
     assert torch.equal(out.candidate_edges, torch.bincount(expected[1] // 9, minlength=4))
     out.logits.sum().backward()
@@ -113,8 +116,53 @@ def test_replay_of_a_whole_batch_is_exact(candidate_graph, gate):
         return
     assert batch.positions.shape == (10, 3, 5, 2)
     assert 0 < batch.candidate_edges <= 10 * 3 * 25
-    with pytest.raises(ValueError, match="num_minibatches=1"):
-        replay(pol, batch, tbptt=4, envs=torch.tensor([0, 2]))
+    # a minibatch of environments, out of order: its rows of the per-edge draws (by receiver
+    # node), on the candidate graph rebuilt from its own positions
+    rows_ = torch.tensor([2, 0])
+    lp, _, val, _ = replay(pol, batch, tbptt=4, envs=rows_)
+    assert lp.shape == (10, 2, 5)
+    torch.testing.assert_close(lp.detach(), batch.log_prob[:, rows_], rtol=0, atol=1e-5)
+    torch.testing.assert_close(val.detach(), batch.value[:, rows_], rtol=0, atol=1e-5)
+    assert any(n is not None for step in batch.noise_rows for n in step)  # per-edge draws
+
+
+def test_a_minibatch_without_the_row_nodes_replays_differently():
+    """The check above can fail: taking a per-edge draw's first rows as if it were batch-first
+    gives other graphs (or another shape), so other log-probs."""
+    env = pp()
+    torch.manual_seed(0)
+    pol = policies.make("magic", env.obs_dim, env.num_actions, hidden_size=16, candidate_graph="radius:2")
+    col = Collector(env, pol, action_seed=0)
+    col.reset(seed=0)
+    batch = col.collect(10, tbptt=4, grad=False, record_noise=True)
+    batch.noise_rows = None  # every draw read as batch-first
+    rows_ = torch.tensor([2, 0])
+    try:
+        lp, _, _, _ = replay(pol, batch, tbptt=4, envs=rows_)
+    except RuntimeError as err:  # the tape notices a draw of another shape
+        assert "NoiseTape" in str(err)
+    else:
+        assert not torch.allclose(lp.detach(), batch.log_prob[:, rows_], atol=1e-3)
+
+
+def test_mappo_with_minibatches_trains_on_a_radius_graph():
+    """Minibatches of environments (once refused for candidate graphs): each takes a step."""
+    from magicgnn.rl import TrainConfig, Trainer
+    env = pp(num_envs=4)
+    torch.manual_seed(0)
+    pol = policies.make("magic", env.obs_dim, env.num_actions, hidden_size=16, candidate_graph="radius:2")
+    cfg = TrainConfig.for_algo("mappo", num_envs=4, rollout_steps=6, num_minibatches=2, ppo_epochs=2,
+                               seed=0, checkpoint_every=0)
+    t = Trainer(env, pol, cfg)
+    t._seed_everything()
+    t.collector.reset(seed=t.seed)
+    steps = []
+    orig = t._step_optimizer
+    t._step_optimizer = lambda loss: steps.append(1) or orig(loss)
+    before = [p.detach().clone() for p in pol.parameters()]
+    m = t.train_one_update()
+    assert len(steps) == 2 * 2 and m["losses/approx_kl"] == m["losses/approx_kl"]  # not NaN
+    assert any(not torch.equal(a, b.detach()) for a, b in zip(before, pol.parameters()))
 
 
 class NoPositions:

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from magicgnn import envs, policies
-from magicgnn.nn.noise_tape import NoiseTape
+from magicgnn.nn.noise_tape import NoiseTape, select_rows
 from magicgnn.nn import sample_gumbel
 from magicgnn.rl import losses as L
 from magicgnn.rl.config import TrainConfig
@@ -149,3 +149,15 @@ def test_minibatches_split_the_environments_and_each_takes_a_step():
     m = t.train_one_update()
     assert len(steps) == 3 * 2
     assert "charts/value_norm_std" in m and "losses/approx_kl" in m
+
+
+def test_select_rows_takes_each_environments_edges_in_order():
+    N = 3
+    nodes = torch.tensor([0, 0, 2, 4, 5, 5, 9, 10])  # receivers b N + i: envs 0 0 0 1 1 1 3 3
+    draw = torch.arange(8.0).unsqueeze(-1).expand(8, 2)
+    got = select_rows(draw, nodes, torch.tensor([3, 0, 2]), num_agents=N)  # env 2 has no edges
+    want = torch.cat([draw[nodes // N == e] for e in (3, 0, 2)])
+    assert torch.equal(got, want) and got[:, 0].tolist() == [6, 7, 0, 1, 2]
+    assert torch.equal(select_rows(draw, None, torch.tensor([1]), N), draw[1:2])  # batch-first
+    with pytest.raises(ValueError, match="nondecreasing"):
+        select_rows(draw, nodes.flip(0), torch.tensor([0]), N)

@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 import torch
 
@@ -174,3 +175,39 @@ def test_replay_reproduces_the_exploration_floor_of_the_batch():
     assert batch.min_prob == 0.3 and batch.floor_penalty.shape == batch.log_prob.shape
     lp, _, _, floor = replay(pol, batch, tbptt=3)
     assert torch.allclose(lp.detach(), batch.log_prob) and torch.allclose(floor.detach(), batch.floor_penalty)
+
+
+def test_graph_statistics_on_candidate_edges_equal_the_dense_ones():
+    """graphs [R, E] on a candidate edge_index give the statistics of their dense [R, B, N, N]
+    form (zeros off the edges), without making anything of size B N N."""
+    from magicgnn.nn.candidate_graphs import radius_graph, to_dense
+    from magicgnn.rl.evaluate import _EventSplit, self_pair_edges
+    from magicgnn.rl.rollout import edge_prob_sums, edge_score_histogram, graph_edges
+    torch.manual_seed(0)
+    B, N, R = 4, 7, 2
+    pos, alive = torch.rand(B, N, 2) * 2, torch.rand(B, N) < 0.8
+    ei = radius_graph(pos, 0.9, alive, loop=True)
+    probs = torch.rand(R, ei.shape[1]).requires_grad_(True)
+    graphs = (probs > 0.5).float()
+    dg, dp = to_dense(graphs, ei, B, N), to_dense(probs, ei, B, N)
+    rows = torch.tensor([True, False, True, True])
+    for got, want in [(graph_edges(graphs, alive, rows, ei), graph_edges(dg, alive, rows)),
+                      (graph_edges(graphs, alive, edge_index=ei), graph_edges(dg, alive)),
+                      (self_pair_edges(graphs, alive, rows, ei), self_pair_edges(dg, alive, rows))]:
+        torch.testing.assert_close(got[0], want[0])
+        assert float(got[1]) == float(want[1])
+    (s_sum, s_und), (d_sum, d_und) = edge_prob_sums(probs, alive, ei), edge_prob_sums(dp, alive)
+    torch.testing.assert_close(s_sum, d_sum)
+    torch.testing.assert_close(s_und, d_und)
+    g_s, = torch.autograd.grad(s_sum.sum(), probs)
+    g_d, = torch.autograd.grad(d_sum.sum(), probs)
+    torch.testing.assert_close(g_s, g_d)
+    torch.testing.assert_close(edge_score_histogram(probs, alive, ei), edge_score_histogram(dp, alive))
+    first = {"reached": np.array([[1], [0], [0], [1]]), "episode_done": np.zeros(B, bool)}
+    then = {"reached": np.zeros((B, 1)), "episode_done": np.array([True, True, False, True])}
+    sparse, dense = _EventSplit(B), _EventSplit(B)
+    for split, g, e in ((sparse, graphs, ei), (dense, dg, None)):
+        for info in (first, then):  # envs 0 and 3: one step before their event, one after
+            split.step(g, alive, info, np.ones(B, bool), e)
+    assert sparse.result() == dense.result() and sparse.episodes == 2
+    assert sparse.total[1].sum() > 0  # edges counted after the event too
