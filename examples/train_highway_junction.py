@@ -4,7 +4,7 @@ traffic, p_arrive 0.03), warm-started from the scripted yield rule, and compare 
 untrained policy. Needs highway-env (``pip install magicgnn[highway]``).
 
     python examples/train_highway_junction.py [--total-steps 200000] [--seed 0] [--run-dir runs/example_hj]
-        [--p-arrive 0.03] [--teacher highway_yield | none]
+        [--p-arrive 0.03] [--teacher highway_yield | none] [--head-hidden 0]
 
 The recipe is the preset's (MAGIC as for PP-5, but 2 heads in the scheduler's encoder): MAPPO
 (Adam, GAE 0.95, value normalisation, ratio and value clipping 0.2) with 5 epochs of 2
@@ -56,6 +56,8 @@ ap.add_argument("--gif-from", help="only draw the GIF (--gif) from this run or m
 ap.add_argument("--gif-round", type=int, default=0, help="communication round drawn")
 ap.add_argument("--gif-seed", type=int, default=7, help="seed of the GIF's episode (7: five cars)")
 ap.add_argument("--p-arrive", type=float, default=0.03, help="arrival probability per entry and step")
+ap.add_argument("--head-hidden", type=int, default=0,
+                help="a tanh layer of this width before MAGIC's heads (0: the paper's linear heads)")
 ap.add_argument("--teacher", default="highway_yield",
                 help="teacher to warm-start from ('none': reinforcement learning alone)")
 ap.add_argument("--pretrain-steps", type=float, default=TEACHER["teacher_pretrain_steps"],
@@ -126,6 +128,7 @@ teaching = {} if args.teacher == "none" else dict(
     dagger_beta_decay_steps=int(args.dagger_decay_steps) or None)
 run = from_preset("highway_junction", num_envs=args.num_envs, seed=args.seed, **teaching,
                   env_options=dict(p_arrive=args.p_arrive),
+                  policy_options=dict(head_hidden=args.head_hidden) if args.head_hidden else None,
                   eval_envs=min(64, args.eval_episodes), eval_seed=1234, total_steps=total,
                   lr_decay_steps=total, entropy_coef_decay_steps=total,  # settle at the end
                   num_minibatches=min(2, args.num_envs))  # minibatches split the envs

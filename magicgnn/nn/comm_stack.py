@@ -412,6 +412,9 @@ class CommStack(torch.nn.Module):
         """The rounds on a candidate graph: every scheduler, encoder and processor sees only
         its edges (among alive agents); graphs are returned as edge weights ``[L, E]``."""
         B, N, _ = x.shape
+        if self.prune_attention > 0.0 or self.prune_topk:
+            raise ValueError("prune_attention / prune_topk: need the dense form; a candidate graph "
+                             "(edge_index) runs the sparse one")
         self._check_edge_index(edge_index, B * N, trusted)
         E = edge_index.size(1)
         keep = None

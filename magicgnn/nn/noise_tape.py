@@ -76,13 +76,19 @@ class NoiseTape:
         return draw
 
 
-def select_rows(draw: Tensor, row_nodes: Optional[Tensor], envs: Tensor, num_agents: int) -> Tensor:
+def select_rows(draw: Tensor, row_nodes: Optional[Tensor], envs: Tensor, num_agents: int,
+                cache: Optional[dict] = None) -> Tensor:
     """The rows of a recorded ``draw`` that belong to the environments ``envs`` (a long tensor,
     in its order): ``draw[envs]`` for a batch-first draw (``row_nodes`` None); for a draw per
     edge, the rows whose receiver node ``row_nodes`` (nondecreasing) lies in
-    ``[e N, (e + 1) N)``, environment by environment."""
+    ``[e N, (e + 1) N)``, environment by environment. ``cache`` (a dict, optional) keeps the row
+    index of each ``row_nodes`` tensor, for several draws over the same edges."""
     if row_nodes is None:
         return draw.index_select(0, envs)
+    # the same edges (views of one edge_index) give the same key; all are alive while cached
+    key = (row_nodes.data_ptr(), row_nodes.numel(), row_nodes.stride(0))
+    if cache is not None and key in cache:
+        return draw.index_select(0, cache[key])
     if row_nodes.numel() > 1 and bool((row_nodes[1:] < row_nodes[:-1]).any()):
         raise ValueError("select_rows: row_nodes must be nondecreasing (edges ordered by receiver, "
                          "as the candidate-graph builders give them)")
@@ -92,6 +98,8 @@ def select_rows(draw: Tensor, row_nodes: Optional[Tensor], envs: Tensor, num_age
     total = int(count.sum())
     idx = (torch.repeat_interleave(lo - first, count)
            + torch.arange(total, device=draw.device))  # lo[e] + (k - first[e]) for its k-th row
+    if cache is not None:
+        cache[key] = idx
     return draw.index_select(0, idx)
 
 

@@ -5,7 +5,7 @@ environments (B) and agent slots (N), float32::
 
     state = policy.initial_state(batch_size=B, num_agents=N)
     out = policy(obs [B, N, D], state, alive [B, N] bool)
-    out.logits [B, N, A], out.value [B, N], out.state, out.graphs [R, B, N, N]
+    out.logits [B, N, A], out.value [B, N], out.state, out.graphs [R, B, N, N] (or [R, E])
 
 * ``state`` is a tuple of tensors, each with leading dims [B, N] (recurrent memory and, for
   gated policies, the previous gate decision). ``reset_state`` restarts the slots of finished
@@ -24,7 +24,10 @@ environments (B) and agent slots (N), float32::
   penalises (:mod:`magicgnn.nn.comm_budget`).
 * Policies that build a candidate graph from the agents' positions (MAGIC's
   ``candidate_graph``) set ``uses_positions`` and take ``positions`` [B, N, 2] (the env's
-  ``info["positions"]``) in ``forward`` and ``readout``; they return ``candidate_edges`` [B].
+  ``info["positions"]``) in ``forward`` and ``readout``; they return ``candidate_edges`` [B],
+  and ``graphs`` / ``edge_probs`` as ``[R, E]`` on the step's candidate ``edge_index`` [2, E]
+  (sender, receiver over nodes ``b N + i``), so nothing of size ``B N N`` is made; the trainer's
+  statistics take either form.
 * ``policy.comm_blocked = True`` switches communication off (messages zeroed or graph empty)
   for the communication-efficiency analysis; ``policy.eval()`` makes the internal decisions
   deterministic (argmax / threshold instead of sampling).

@@ -147,8 +147,10 @@ class MAGIC(CommPolicy):
             the candidate graph and the cost is linear in its edges; ``forward`` then needs
             ``positions`` :math:`(B, N, 2)` (the envs' ``info["positions"]``), and the output's
             ``candidate_edges`` :math:`(B)` counts the candidate edges (the denominator of the
-            density over candidates). The returned ``graphs`` stay dense :math:`(L, B, N, N)`,
-            zero off the candidates. (default: :obj:`None`)
+            density over candidates). ``graphs`` and ``edge_probs`` are then the candidate
+            edges' weights :math:`(L, E)` on ``out.edge_index`` :math:`(2, E)` (memory linear in
+            the edges; ``magicgnn.nn.candidate_graphs.to_dense`` scatters them to
+            :math:`(L, B, N, N)`). (default: :obj:`None`)
         attention_prune (float, optional): attention pruning (not in the paper), meant for a
             trained model at evaluation: in every learned, shared and complete round an edge
             :math:`j \to i` of the scheduler's graph is dropped where every head's attention

@@ -280,7 +280,7 @@ def record_episode(policy, env, seed: int = 0, deterministic: bool = True, frame
             if frames:
                 out["frames"].append(np.asarray(env.render("rgb_array", index=0)))
             tr = loop.step(greedy=deterministic)
-            out["graphs"].append(tr.result.dense_graphs()[:, 0].cpu().numpy())
+            out["graphs"].append(tr.result.dense_graphs(env=0).cpu().numpy())
             out["alive"].append(tr.alive[0].cpu().numpy())
             out["actions"].append(tr.result.actions[0].cpu().numpy())
             if tr.info["episode_done"][0]:

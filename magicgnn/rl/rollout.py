@@ -89,13 +89,16 @@ class StepResult:
     candidate_edges: Optional[Tensor] = None  # [B] candidate edges (a policy on a candidate graph)
     edge_index: Optional[Tensor] = None  # [2, E] the candidate graph (PolicyOutput.edge_index)
 
-    def dense_graphs(self) -> Tensor:
+    def dense_graphs(self, env: Optional[int] = None) -> Tensor:
         """``graphs`` as ``[R, B, N, N]`` (scattered from the candidate edges where there are
-        some): for figures of a few environments, not for large teams."""
-        if self.edge_index is None:
-            return self.graphs
+        some), or environment ``env``'s alone, ``[R, N, N]``: for figures, not for large teams."""
         B, N = self.actions.shape
-        return to_dense(self.graphs, self.edge_index, B, N)
+        if self.edge_index is None:
+            return self.graphs if env is None else self.graphs[:, env]
+        if env is None:
+            return to_dense(self.graphs, self.edge_index, B, N)
+        own = self.edge_index[1] // N == env
+        return to_dense(self.graphs[:, own], self.edge_index[:, own] - env * N, 1, N)[:, 0]
 
 
 def act(policy: CommPolicy, obs: Tensor, state: State, alive: Tensor,
@@ -720,7 +723,9 @@ def _step_draws(batch: Batch, t: int, envs: Optional[Tensor], num_agents: int) -
     if envs is None:
         return batch.noise[t]
     nodes = batch.noise_rows[t] if batch.noise_rows is not None else [None] * len(batch.noise[t])
-    return [select_rows(d, n, envs, num_agents) for d, n in zip(batch.noise[t], nodes)]
+    # the learned rounds of a step share one receiver list: its rows are found once
+    found = {}
+    return [select_rows(d, n, envs, num_agents, found) for d, n in zip(batch.noise[t], nodes)]
 
 
 def replay_needs_noise(policy: CommPolicy, minibatches: bool) -> bool:

@@ -126,6 +126,25 @@ def test_replay_of_a_whole_batch_is_exact(candidate_graph, gate):
     assert any(n is not None for step in batch.noise_rows for n in step)  # per-edge draws
 
 
+@pytest.mark.parametrize("options", [dict(candidate_graph="knn:2", directed=False),
+                                     dict(candidate_graph="radius:1.5", graphs=["learned", "shared"],
+                                          send_gate=True)])
+def test_a_minibatch_replays_exactly_with_absent_agents(options):
+    """Traffic Junction's cars come and go (absent slots have no edges): a minibatch's replay on
+    an undirected k-nearest graph, and on a radius graph with a shared round and a send gate."""
+    env = envs.make("traffic_junction_easy", num_envs=4, seed=0)
+    torch.manual_seed(0)
+    pol = policies.make("magic", env.obs_dim, env.num_actions, hidden_size=16, **options)
+    col = Collector(env, pol, action_seed=0)
+    col.reset(seed=0)
+    batch = col.collect(12, tbptt=4, grad=False, record_noise=True)
+    assert not batch.alive.all()
+    rows_ = torch.tensor([3, 1])
+    lp, _, val, _ = replay(pol, batch, tbptt=4, envs=rows_)
+    torch.testing.assert_close(lp.detach(), batch.log_prob[:, rows_], rtol=0, atol=1e-5)
+    torch.testing.assert_close(val.detach(), batch.value[:, rows_], rtol=0, atol=1e-5)
+
+
 def test_a_minibatch_without_the_row_nodes_replays_differently():
     """The check above can fail: taking a per-edge draw's first rows as if it were batch-first
     gives other graphs (or another shape), so other log-probs."""
