@@ -379,9 +379,24 @@ class Trainer:
         hist = batch.edge_score_hist
         if hist is not None:  # all processes' scores: every process takes the same step
             hist = self.ctx.all_reduce_sum(hist.reshape(-1).cpu())
+            self._check_target_reachable(batch)
         self.budget.update(self.last_metrics.get("comm/expected_density", math.nan), self.policy,
                            hist, score_bin_centers())
         return self.last_metrics
+
+    def _check_target_reachable(self, batch) -> None:
+        """Warn once when the offset's ``target_density`` (over all alive pairs) is at or above
+        what the candidate graph allows (its edges' share of the alive pairs): pairs off the
+        candidates have p = 0 whatever the offset, which then runs to its bound."""
+        if getattr(self, "_target_checked", False) or batch.candidate_edges is None:
+            return
+        self._target_checked = True
+        share = float(batch.candidate_edges) / max(float(batch.graph_pairs), 1.0)
+        if self.cfg.target_density is not None and self.cfg.target_density >= share:
+            warnings.warn(f"target_density {self.cfg.target_density:g} is at or above the candidate "
+                          f"graph's share of the alive pairs ({share:.3g}): the edge offset cannot "
+                          f"reach it (pairs off the candidates never send); set target_density "
+                          f"below {share:.3g}", RuntimeWarning, stacklevel=2)
 
     def _metrics(self, batch, terms, gnorm, entropy_coef, dt, times, cost=None, lam=0.0) -> dict:
         """The metrics row of an update; episode and graph statistics summed over processes."""

@@ -235,3 +235,27 @@ def test_cli_trains_on_a_radius_graph_and_a_fixed_graph_and_evals_at_another_bat
         else:
             assert len(result["density_candidates"]) == 2
             assert result["density_candidates"][0] >= result["density"][0]
+
+
+def test_an_unreachable_target_density_on_a_candidate_graph_is_named():
+    """The offset holds the density over all alive pairs; pairs off the candidate graph never
+    send, so a target above the candidates' share is refused with a warning, once."""
+    import warnings
+
+    from magicgnn.rl import TrainConfig, Trainer
+    env = pp(num_envs=2)
+    torch.manual_seed(0)
+    pol = policies.make("magic", env.obs_dim, env.num_actions, hidden_size=16, candidate_graph="radius:1")
+    for target, warned in ((0.95, True), (0.05, False)):
+        cfg = TrainConfig(num_envs=2, rollout_steps=4, seed=0, checkpoint_every=0,
+                          target_density=target, density_control="offset")
+        t = Trainer(env, pol, cfg)
+        t.collector.reset(seed=0)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            t.train_one_update()
+            t.train_one_update()
+        msgs = [str(w.message) for w in caught if "target_density" in str(w.message)]
+        assert len(msgs) == (1 if warned else 0), msgs
+        if warned:
+            assert "candidate graph's share" in msgs[0]
