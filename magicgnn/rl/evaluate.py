@@ -122,16 +122,16 @@ def evaluate(policy, env, episodes: int = 100, deterministic: bool = False,
             if (done_count >= quota).all():
                 break
             counting = done_count < quota  # [B]: rows whose quota of episodes is not full
+            rows = torch.as_tensor(counting, device=device)
             tr = loop.step(greedy=deterministic)
             ei = tr.result.edge_index
-            e, p = graph_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device), ei)
+            e, p = graph_edges(tr.result.graphs, tr.alive, rows, ei)
             edges = e if edges is None else edges + e
             pairs += float(p)
-            d, dp = self_pair_edges(tr.result.graphs, tr.alive, torch.as_tensor(counting, device=device), ei)
+            d, dp = self_pair_edges(tr.result.graphs, tr.alive, rows, ei)
             diag_edges = d if diag_edges is None else diag_edges + d
             diag_pairs += float(dp)
             if tr.result.candidate_edges is not None:
-                rows = torch.as_tensor(counting, device=device)
                 candidates += float((tr.result.candidate_edges * rows).sum())
             split.step(tr.result.graphs, tr.alive, tr.info, counting, ei)
             s_, l_, r_ = finished_episodes(tr.info, rows=counting)

@@ -39,6 +39,7 @@ import torch
 from torch import Tensor
 
 from ..nn.candidate_graphs import per_env_sums, to_dense
+from ..nn.comm_budget import alive_pairs
 from ..nn.masks import pair_mask
 from ..nn.noise_tape import NoiseTape, select_rows
 from ..policies.base import CommPolicy, PolicyOutput, State
@@ -314,7 +315,7 @@ def edge_score_histogram(edge_probs: Tensor, alive: Tensor,
         score = torch.logit(p).clamp(-SCORE_RANGE, SCORE_RANGE)  # [R, B, N, N] or [R, E]
         if edge_index is not None:
             hist = torch.histc(score, bins=SCORE_BINS, min=-SCORE_RANGE, max=SCORE_RANGE)
-            pairs = alive.sum(-1).to(torch.float32).square().sum()
+            pairs = alive_pairs(alive)
             hist[0] += score.shape[0] * pairs - score.numel()
             return hist
         pair = pair_mask(alive).expand_as(score)

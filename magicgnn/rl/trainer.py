@@ -95,6 +95,7 @@ class Trainer:
         self.seed = rank_seed(config.seed, self.ctx.rank)
         self.optimizer = self._make_optimizer()
         self.value_norm = ValueNormalizer(config.value_norm_beta) if config.value_norm else None
+        self._target_checked = False  # _check_target_reachable has run (once per Trainer)
         self.budget = CommBudget(config.comm_cost, config.target_density, config.comm_cost_lr,
                                  config.density_control)
         self.budget.attach(self.policy)
@@ -388,7 +389,7 @@ class Trainer:
         """Warn once when the offset's ``target_density`` (over all alive pairs) is at or above
         what the candidate graph allows (its edges' share of the alive pairs): pairs off the
         candidates have p = 0 whatever the offset, which then runs to its bound."""
-        if getattr(self, "_target_checked", False) or batch.candidate_edges is None:
+        if self._target_checked or batch.candidate_edges is None:
             return
         self._target_checked = True
         share = float(batch.candidate_edges) / max(float(batch.graph_pairs), 1.0)
